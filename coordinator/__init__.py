@@ -1,0 +1,1 @@
+"""Archive merge, termination, control service, local launcher and the CLI."""

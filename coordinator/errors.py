@@ -1,0 +1,19 @@
+"""How commands report bad input: one line naming the problem, exit code 2, no traceback."""
+
+from __future__ import annotations
+
+import click
+
+EXIT_BAD_INPUT = 2
+
+
+class InputError(click.ClickException):
+    """A user error (file, field, value); click prints it as `error: ...` and exits with 2."""
+
+    exit_code = EXIT_BAD_INPUT
+
+    def format_message(self) -> str:
+        return self.message
+
+    def show(self, file=None) -> None:  # noqa: ANN001 - click's signature
+        click.echo(f"error: {self.format_message()}", err=True, file=file)

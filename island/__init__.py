@@ -1,0 +1,1 @@
+"""The island process: evolve loop, migration policies, control, checkpoint."""

@@ -1,0 +1,1 @@
+"""archipel: what every process uses (scenario, problems, MOEA core, bus, log)."""

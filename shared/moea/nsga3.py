@@ -1,0 +1,225 @@
+"""NSGA-III and DSNSGA-III as small state machines: ``init(rng) -> state``, ``step(state)``.
+
+Both share mating (binary tournament by CV), evaluation and NSGA-III survival over
+R = P + Q + immigrants. They differ only in variation: NSGA-III crosses every pair with
+probability 1 and mutates 1/n of the variables; DSNSGA-III crosses each UAV's threat and
+non-threat segments as blocks with the dynamic probabilities pc1/pc2, mutates with the
+scenario's per-variable probability and repairs (SCENARIO.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from shared.moea.dynamic_pc import segment_probabilities
+from shared.moea.operators import (
+    binary_tournament,
+    pair_mask,
+    polynomial_mutation,
+    sbx,
+    segmented_mask,
+)
+from shared.moea.population import Population
+from shared.moea.refpoints import RefDirs, das_dennis
+from shared.moea.survival import Normalisation, nsga3_survival
+from shared.problems.base import Problem
+from shared.scenario.model import AlgorithmSettings
+
+
+@dataclass(frozen=True)
+class State:
+    """Everything an algorithm needs to go on: a checkpoint is exactly this."""
+
+    pop: Population
+    gen: int
+    n_eval: int
+    memory: Normalisation
+    means: np.ndarray  # population means of the reported objective values
+    prev_means: np.ndarray | None
+    pc1: float  # the probabilities used to breed the current population
+    pc2: float
+    immigrants: int  # immigrants offered to the last survival
+    rng: np.random.Generator
+
+
+def reported_means(problem: Problem, F: np.ndarray) -> np.ndarray:
+    """Population means of the objectives as a person reads them (coordination positive)."""
+    return (F * problem.signs).mean(axis=0)
+
+
+class NSGA3:
+    """Deb and Jain's NSGA-III with constrained tournament and feasible-first survival."""
+
+    name = "nsga3"
+    repairs = False
+
+    def __init__(
+        self,
+        problem: Problem,
+        settings: AlgorithmSettings | None = None,
+        population: int | None = None,
+    ) -> None:
+        self.problem = problem
+        self.settings = settings or AlgorithmSettings()
+        self.n = int(population or self.settings.population)
+        self.ref_dirs = RefDirs(das_dennis(problem.n_obj, self.settings.partitions))
+
+    # -- pieces a subclass may change -------------------------------------------------
+    def mutation_probability(self) -> float:
+        return 1.0 / self.problem.n_var
+
+    def crossover_mask(
+        self, parents: np.ndarray, state: State, pc: tuple[float, float]
+    ) -> np.ndarray:
+        """Which variables of each pair are open to SBX: the whole pair, always."""
+        return pair_mask(parents.shape[0], self.problem.n_var, 1.0, state.rng)
+
+    def crossover_probabilities(
+        self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None
+    ) -> tuple[float, float]:
+        return 1.0, 1.0
+
+    def repair(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if self.repairs and self.settings.repair and hasattr(self.problem, "repair"):
+            return self.problem.repair(X, rng)
+        return X
+
+    # -- the state machine ------------------------------------------------------------
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        """The initial decision vectors: uniform in the box unless the problem samples."""
+        p = self.problem
+        if hasattr(p, "sample"):
+            return p.sample(self.n, rng)
+        return p.xl + rng.random((self.n, p.n_var)) * (p.xu - p.xl)
+
+    def init(self, rng: np.random.Generator) -> State:
+        X = self.repair(self.sample(rng), rng)
+        pop = Population.evaluated(self.problem, X)
+        memory = Normalisation.initial(self.problem.n_obj)
+        pc0 = self.settings.pc_initial if self.name == "dsnsga3" else 1.0
+        return State(
+            pop=pop,
+            gen=0,
+            n_eval=len(pop),
+            memory=memory,
+            means=reported_means(self.problem, pop.F),
+            prev_means=None,
+            pc1=pc0,
+            pc2=pc0,
+            immigrants=0,
+            rng=rng,
+        )
+
+    def offspring(
+        self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, tuple[float, float]]:
+        """Mating, crossover, mutation and repair: N new decision vectors."""
+        p, rng = self.problem, state.rng
+        pc = self.crossover_probabilities(state, pc_means)
+        n_pairs = (self.n + 1) // 2
+        parents = binary_tournament(state.pop.CV, 2 * n_pairs, rng).reshape(n_pairs, 2)
+        active = self.crossover_mask(parents, state, pc)
+        X = state.pop.X
+        C1, C2 = sbx(
+            X[parents[:, 0]], X[parents[:, 1]], p.xl, p.xu, self.settings.eta_c, rng, active=active
+        )
+        Q = np.concatenate([C1, C2])[: self.n]
+        Q = polynomial_mutation(
+            Q, p.xl, p.xu, self.settings.eta_m, self.mutation_probability(), rng
+        )
+        return self.repair(Q, rng), pc
+
+    def step(
+        self,
+        state: State,
+        immigrants: Population | None = None,
+        pc_means: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> State:
+        """One generation. ``pc_means`` replaces this population's (current, previous)
+        objective means for the dynamic crossover (pc_scope = global)."""
+        Q, (pc1, pc2) = self.offspring(state, pc_means)
+        offspring = Population.evaluated(self.problem, Q)
+        parts = [state.pop, offspring]
+        if immigrants is not None and len(immigrants):
+            parts.append(immigrants)
+        pool = Population.concat(*parts)
+        idx, memory = nsga3_survival(
+            pool.F, pool.CV, self.n, self.ref_dirs, state.memory, state.rng
+        )
+        pop = pool.take(np.sort(idx))
+        return replace(
+            state,
+            pop=pop,
+            gen=state.gen + 1,
+            n_eval=state.n_eval + len(offspring),
+            memory=memory,
+            means=reported_means(self.problem, pop.F),
+            prev_means=state.means,
+            pc1=pc1,
+            pc2=pc2,
+            immigrants=0 if immigrants is None else len(immigrants),
+        )
+
+
+class DSNSGA3(NSGA3):
+    """Bai et al.'s DSNSGA-III: segmented SBX with dynamic pc1/pc2, mutation, repair."""
+
+    name = "dsnsga3"
+    repairs = True
+
+    def mutation_probability(self) -> float:
+        return self.settings.mutation_probability
+
+    def crossover_probabilities(
+        self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None
+    ) -> tuple[float, float]:
+        means, prev = pc_means if pc_means is not None else (state.means, state.prev_means)
+        s = self.settings
+        return segment_probabilities(
+            means,
+            prev,
+            pc_objectives(self.problem),
+            base=s.pc_initial,
+            bounds=s.pc_bounds,
+            rule=s.pc_rule,
+        )
+
+    def crossover_mask(
+        self, parents: np.ndarray, state: State, pc: tuple[float, float]
+    ) -> np.ndarray:
+        p = self.problem
+        X = state.pop.X
+        if hasattr(p, "threat_mask"):
+            t1, t2 = p.threat_mask(X[parents[:, 0]]), p.threat_mask(X[parents[:, 1]])
+            blocks = p.blocks
+        else:  # a problem without threat areas: one block, all of it non-threat
+            t1 = t2 = np.zeros((parents.shape[0], p.n_var), dtype=bool)
+            blocks = np.zeros(p.n_var, dtype=np.intp)
+        return segmented_mask(blocks, t1, t2, pc[0], pc[1], state.rng)
+
+
+def pc_objectives(problem: Problem) -> tuple[tuple[int, int], tuple[int, int]]:
+    """Objectives driving pc1 and pc2; for problems that name none, the first and last two."""
+    if hasattr(problem, "pc_objectives"):
+        return problem.pc_objectives
+    M = problem.n_obj
+    return (0, 1 % M), ((M - 2) % M, M - 1)
+
+
+ALGORITHMS: dict[str, type[NSGA3]] = {"nsga3": NSGA3, "dsnsga3": DSNSGA3}
+
+
+def make_algorithm(
+    name: str,
+    problem: Problem,
+    settings: AlgorithmSettings | None = None,
+    population: int | None = None,
+) -> NSGA3:
+    """Build an algorithm by its CLI name."""
+    try:
+        cls = ALGORITHMS[name]
+    except KeyError:
+        raise ValueError(f"unknown algorithm {name!r}; choose from {sorted(ALGORITHMS)}") from None
+    return cls(problem, settings, population)

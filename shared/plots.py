@@ -1,0 +1,188 @@
+"""Pictures of a result: trajectories in 3D and from above, convergence, the final front.
+
+Matplotlib with the Agg backend and fixed metadata, so the same data give the same bytes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from shared.scenario.model import Scenario  # noqa: E402
+
+PNG_META = {"Software": None}  # no version string: same bytes across matplotlib builds
+COLOURS = plt.get_cmap("tab10").colors
+# Trajectory line styles per 'best for' objective, so several plans are told apart.
+STYLES = ("-", "--", ":", "-.")
+
+
+def _save(fig: plt.Figure, path: Path) -> None:
+    fig.savefig(path, dpi=110, metadata=PNG_META)
+    plt.close(fig)
+
+
+def _terrain_grid(
+    scenario: Scenario, height: Callable[[np.ndarray, np.ndarray], np.ndarray], n: int = 81
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    xs = np.linspace(*scenario.space.x, n)
+    ys = np.linspace(*scenario.space.y, n)
+    GX, GY = np.meshgrid(xs, ys, indexing="ij")
+    return GX, GY, height(GX, GY)
+
+
+def _sphere(centre: np.ndarray, radius_grid: np.ndarray, n: int = 18):
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2))
+    return (
+        centre[0] + radius_grid[0] * np.cos(u) * np.sin(v),
+        centre[1] + radius_grid[1] * np.sin(u) * np.sin(v),
+        centre[2] + radius_grid[2] * np.cos(v),
+    )
+
+
+def plot_trajectories(
+    scenario: Scenario,
+    height: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    plans: Sequence[tuple[str, np.ndarray]],
+    path_3d: Path,
+    path_top: Path,
+) -> None:
+    """Fig. 6 and 7: each plan is (label, points (q, n+1, 3) in grid coordinates)."""
+    GX, GY, H = _terrain_grid(scenario, height)
+    hs = scenario.space.horizontal_scale
+    # -- 3D view ---------------------------------------------------------------------------
+    fig = plt.figure(figsize=(9, 7))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot_surface(GX, GY, H, cmap="terrain", alpha=0.55, linewidth=0, antialiased=False)
+    for r in scenario.radars:
+        sx, sy, sz = _sphere(np.array(r.centre), np.array([r.radius / hs, r.radius / hs, r.radius]))
+        ax.plot_wireframe(sx, sy, sz, color="red", alpha=0.25, linewidth=0.5)
+    if scenario.weather is not None:
+        _box_3d(ax, scenario.weather.box_min, scenario.weather.box_max)
+    for p, (label, pts) in enumerate(plans):
+        for u in range(pts.shape[0]):
+            ax.plot(
+                pts[u, :, 0],
+                pts[u, :, 1],
+                pts[u, :, 2],
+                STYLES[p % len(STYLES)],
+                color=COLOURS[u % 10],
+                linewidth=1.6,
+                label=f"{label}: UAV {u + 1}" if len(plans) == 1 or u == 0 else None,
+            )
+    for u, s in enumerate(scenario.uavs.starts):
+        ax.scatter(*s, color=COLOURS[u % 10], marker="o", s=30)
+    ax.scatter(*scenario.uavs.target, color="black", marker="*", s=120)
+    ax.set(
+        xlabel="x (grid)",
+        ylabel="y (grid)",
+        zlabel="z (m)",
+        xlim=scenario.space.x,
+        ylim=scenario.space.y,
+        zlim=scenario.space.z,
+        title=f"{scenario.name}: planned trajectories",
+    )
+    ax.view_init(elev=28, azim=-125)
+    ax.legend(loc="upper left", fontsize=7)
+    _save(fig, path_3d)
+    # -- top view --------------------------------------------------------------------------
+    fig, ax = plt.subplots(figsize=(8, 7))
+    cs = ax.contourf(GX, GY, H, levels=14, cmap="terrain")
+    fig.colorbar(cs, ax=ax, label="terrain height (m)")
+    for r in scenario.radars:
+        ax.add_patch(plt.Circle(r.centre[:2], r.radius / hs, color="red", alpha=0.25))
+        ax.add_patch(plt.Circle(r.centre[:2], r.radius / hs, color="red", fill=False))
+    if scenario.weather is not None:
+        w = scenario.weather
+        ax.add_patch(
+            plt.Rectangle(
+                w.box_min[:2],
+                w.box_max[0] - w.box_min[0],
+                w.box_max[1] - w.box_min[1],
+                color="steelblue",
+                alpha=0.2,
+                label="weather",
+            )
+        )
+    for p, (label, pts) in enumerate(plans):
+        for u in range(pts.shape[0]):
+            ax.plot(
+                pts[u, :, 0],
+                pts[u, :, 1],
+                STYLES[p % len(STYLES)],
+                color=COLOURS[u % 10],
+                linewidth=1.6,
+                label=f"{label}" if u == 0 else None,
+            )
+    ax.plot(*scenario.uavs.target[:2], "k*", markersize=14)
+    ax.set(
+        xlabel="x (grid)",
+        ylabel="y (grid)",
+        xlim=scenario.space.x,
+        ylim=scenario.space.y,
+        aspect="equal",
+        title="top view (red: radars)",
+    )
+    ax.legend(loc="lower right", fontsize=7)
+    _save(fig, path_top)
+
+
+def _box_3d(ax: Any, lo: Sequence[float], hi: Sequence[float]) -> None:
+    xs, ys, zs = zip(lo, hi, strict=True)
+    for a in (0, 1):
+        for b in (0, 1):
+            ax.plot([xs[0], xs[1]], [ys[a]] * 2, [zs[b]] * 2, color="steelblue", lw=0.7)
+            ax.plot([xs[a]] * 2, [ys[0], ys[1]], [zs[b]] * 2, color="steelblue", lw=0.7)
+            ax.plot([xs[a]] * 2, [ys[b]] * 2, [zs[0], zs[1]], color="steelblue", lw=0.7)
+
+
+def plot_convergence(
+    history: Sequence[dict[str, Any]], names: Sequence[str], path: Path, title: str = ""
+) -> None:
+    """Fig. 3 style: the population mean of each objective per generation, plus the
+    feasible share and the hypervolume."""
+    gens = np.array([r["gen"] for r in history])
+    panels = [(f"mean_{n}", f"mean {n}") for n in names]
+    panels += [("feasible_share", "feasible share"), ("hv", "hypervolume (normalised)")]
+    cols = 3
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
+    for ax, (key, label) in zip(axes.flat, panels, strict=False):
+        ax.plot(gens, [r[key] for r in history], color="tab:blue", lw=1.2)
+        ax.set(xlabel="generation", title=label)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.axis("off")
+    fig.suptitle(title or "convergence")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_parallel(
+    F_reported: np.ndarray, feasible: np.ndarray, names: Sequence[str], path: Path, title: str = ""
+) -> None:
+    """The final front in parallel coordinates, each objective scaled to [0, 1]."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    if len(F_reported):
+        lo, hi = F_reported.min(axis=0), F_reported.max(axis=0)
+        span = np.where(hi > lo, hi - lo, 1.0)
+        G = (F_reported - lo) / span
+        xs = np.arange(len(names))
+        for g, ok in zip(G, feasible, strict=True):
+            ax.plot(xs, g, color="tab:green" if ok else "tab:red", alpha=0.45, lw=0.9)
+        ax.set_xticks(
+            xs, [f"{n}\n[{a:.4g}, {b:.4g}]" for n, a, b in zip(names, lo, hi, strict=True)]
+        )
+    ax.set(
+        ylabel="scaled value (0 = min, 1 = max)",
+        title=title or "final front (green: feasible, red: infeasible)",
+    )
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)

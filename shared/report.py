@@ -1,0 +1,91 @@
+"""Write a whole result folder (files and pictures) from a final population and history."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared import plots, results
+from shared.moea.population import Population
+from shared.moea.ranking import constrained_nondominated
+from shared.problems.base import Problem
+from shared.scenario.model import Scenario
+
+
+def final_front(pop: Population) -> Population:
+    """The first constrained front of a population, in index order."""
+    return pop.take(np.flatnonzero(constrained_nondominated(pop.F, pop.CV)))
+
+
+def write_result_folder(
+    out: Path,
+    problem: Problem,
+    pop: Population,
+    history: Sequence[dict[str, Any]],
+    summary: dict[str, Any],
+    scenario: Scenario | None = None,
+    title: str = "",
+) -> dict[str, Any]:
+    """front.csv/json, best.json, history.csv/json, summary.json/txt and the pictures.
+
+    Returns the completed summary (with the best-per-objective table)."""
+    out.mkdir(parents=True, exist_ok=True)
+    front = final_front(pop)
+    results.write_front(out, problem, front)
+    best = results.best_per_objective(problem, front)
+    results._json_dump(best, out / "best.json")
+    results.write_history(out, history)
+    names = problem.objective_names
+    summary = dict(summary)
+    summary.update(
+        front_size=len(front),
+        feasible_in_front=int(front.feasible.sum()),
+        best=best,
+        final=history[-1] if history else None,
+        files=sorted(
+            [
+                "front.csv",
+                "front.json",
+                "best.json",
+                "history.csv",
+                "history.json",
+                "summary.json",
+                "summary.txt",
+                "convergence.png",
+                "front_parallel.png",
+            ]
+            + (["trajectories_3d.png", "top_view.png"] if scenario is not None else [])
+        ),
+    )
+    text = [title or f"{summary.get('algorithm', '')} on {problem.name}", ""]
+    text.append(f"front: {len(front)} solutions, {summary['feasible_in_front']} feasible")
+    if history:
+        h = history[-1]
+        text.append(
+            f"generation {h['gen']}, {h['evaluations']} evaluations, feasible share "
+            f"{h['feasible_share']:.2f}, hypervolume {h['hv']:.6f}"
+        )
+    text += ["", "best solution for each objective:", results.table(best, names)]
+    results.write_summary(out, summary, "\n".join(text))
+    if history:
+        plots.plot_convergence(history, names, out / "convergence.png", title=title)
+    plots.plot_parallel(
+        front.F * problem.signs, front.feasible, names, out / "front_parallel.png", title=title
+    )
+    if scenario is not None and best:
+        plans = [
+            (f"best {row['best_for']}", np.array(row["trajectories"]))
+            for row in best
+            if row["best_for"] in ("distance", "coordination")
+        ]
+        plots.plot_trajectories(
+            scenario,
+            problem.terrain_height,
+            plans,
+            out / "trajectories_3d.png",
+            out / "top_view.png",
+        )
+    return summary
