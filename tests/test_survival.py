@@ -96,12 +96,16 @@ def check_survival(F: np.ndarray, CV: np.ndarray, n: int, sel: np.ndarray) -> No
 
 
 def check_water_filling(
-    Fn_S: np.ndarray, ranks_S: np.ndarray, last: int, chosen_S: np.ndarray
+    Fn_S: np.ndarray,
+    ranks_S: np.ndarray,
+    last: int,
+    chosen_S: np.ndarray,
+    refs: RefDirs = REFS4,
 ) -> None:
     """After niching: a niche that kept unselected members has a count >= any niche that
     received a pick minus one; a count-0 niche that received a pick kept its closest member."""
-    niche, dist = associate(Fn_S, REFS4)
-    H = REFS4.n_points
+    niche, dist = associate(Fn_S, refs)
+    H = refs.n_points
     before = ranks_S < last
     in_last = ranks_S == last
     rho = np.bincount(niche[before], minlength=H)
@@ -299,46 +303,73 @@ def test_associate_accepts_plain_array() -> None:
 # --------------------------------------------------------------------------- niching
 
 
-def test_niching_distribution_matches_pymoo() -> None:
-    niche = np.array([0, 0, 0, 1, 1, 2, 3, 3, 3, 3, 4, 4, 5])
-    dist = np.array([0.2, 0.1, 0.1, 0.5, 0.3, 0.9, 0.4, 0.3, 0.2, 0.1, 0.6, 0.7, 0.05])
-    rho = np.array([0, 1, 0, 2, 1, 3])
-    n_select, trials = 6, 3000
-    ours = np.zeros(len(niche))
-    theirs = np.zeros(len(niche))
-    ours_counts: dict[tuple[int, ...], int] = {}
-    theirs_counts: dict[tuple[int, ...], int] = {}
+def _niching_frequencies(
+    picker: str, n_select: int, rho: np.ndarray, niche: np.ndarray, dist: np.ndarray, trials: int
+) -> tuple[np.ndarray, dict[tuple[int, ...], int]]:
+    """Per-member selection frequency and the distribution of the picked niche counts."""
+    freq = np.zeros(len(niche))
+    counts: dict[tuple[int, ...], int] = {}
     rng = np.random.default_rng(11)
     for t in range(trials):
-        a = niching(n_select, rho, niche, dist, rng)
-        assert np.unique(a).shape == (n_select,)
-        ours[a] += 1
-        key = tuple(np.bincount(niche[a], minlength=6))
-        ours_counts[key] = ours_counts.get(key, 0) + 1
-        b = np.asarray(
-            pm_nsga3.niching(
-                np.empty(len(niche)),
-                n_select,
-                rho.copy(),
-                niche,
-                dist,
-                random_state=np.random.default_rng(10_000 + t),
+        if picker == "ours":
+            a = niching(n_select, rho, niche, dist, rng)
+        else:
+            a = np.asarray(
+                pm_nsga3.niching(
+                    np.empty(len(niche)),
+                    n_select,
+                    rho.copy(),
+                    niche,
+                    dist,
+                    random_state=np.random.default_rng(10_000 + t),
+                )
             )
-        )
-        theirs[b] += 1
-        key = tuple(np.bincount(niche[b], minlength=6))
-        theirs_counts[key] = theirs_counts.get(key, 0) + 1
-    p, q = ours / trials, theirs / trials
+        assert np.unique(a).shape == (n_select,)
+        freq[a] += 1
+        key = tuple(np.bincount(niche[a], minlength=len(rho)))
+        counts[key] = counts.get(key, 0) + 1
+    return freq / trials, counts
+
+
+NICHING_CASES = {
+    # hand-made: ties for the closest (members 1, 2), count-0, count-1 and crowded niches
+    "mixed": (
+        6,
+        np.array([0, 1, 0, 2, 1, 3]),
+        np.array([0, 0, 0, 1, 1, 2, 3, 3, 3, 3, 4, 4, 5]),
+        np.array([0.2, 0.1, 0.1, 0.5, 0.3, 0.9, 0.4, 0.3, 0.2, 0.1, 0.6, 0.7, 0.05]),
+    ),
+    # duplicates: one niche, all at the same distance -> uniform
+    "duplicates": (3, np.array([0, 0]), np.zeros(8, dtype=int), np.full(8, 0.25)),
+    # a single front (all counts 0), random niches with coarse distances
+    "one_front": (
+        7,
+        np.zeros(5, dtype=int),
+        np.array([0, 0, 1, 1, 1, 2, 3, 3, 4, 4, 4, 4]),
+        np.array([1, 1, 2, 1, 1, 3, 2, 2, 1, 2, 3, 1]) / 4,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(NICHING_CASES))
+def test_niching_distribution_matches_pymoo(case: str) -> None:
+    n_select, rho, niche, dist = NICHING_CASES[case]
+    trials = 3000
+    p, ours = _niching_frequencies("ours", n_select, rho, niche, dist, trials)
+    q, theirs = _niching_frequencies("pymoo", n_select, rho, niche, dist, trials)
     tol = 5 * np.sqrt(np.maximum(p * (1 - p), 1e-4) * 2 / trials) + 1e-9
     assert np.all(np.abs(p - q) <= tol), (p, q)
-    keys = set(ours_counts) | set(theirs_counts)
-    tv = 0.5 * sum(abs(ours_counts.get(k, 0) - theirs_counts.get(k, 0)) for k in keys) / trials
-    assert tv < 0.05, (ours_counts, theirs_counts)
-    # by hand: levels 0 = {closest of niche 0, member 5}, 1 = {2nd of niche 0, one each of
-    # niches 1 and 4}, then one of the four level-2 members. Members 1 and 2 tie for closest.
-    expected = {0: 0.625, 1: 0.8125, 2: 0.8125, 5: 1.0, 12: 0.0}
-    for i, e in expected.items():
-        assert abs(p[i] - e) < 0.04 and abs(q[i] - e) < 0.04, (i, p[i], q[i], e)
+    keys = set(ours) | set(theirs)
+    tv = 0.5 * sum(abs(ours.get(k, 0) - theirs.get(k, 0)) for k in keys) / trials
+    assert tv < 0.05, (ours, theirs)
+    if case == "mixed":
+        # by hand: levels 0 = {closest of niche 0, member 5}, 1 = {2nd of niche 0, one each
+        # of niches 1 and 4}, then one of the four level-2 members
+        expected = {0: 0.625, 1: 0.8125, 2: 0.8125, 5: 1.0, 12: 0.0}
+        for i, e in expected.items():
+            assert abs(p[i] - e) < 0.04 and abs(q[i] - e) < 0.04, (i, p[i], q[i], e)
+    if case == "duplicates":
+        np.testing.assert_allclose(p, 3 / 8, atol=0.04)
 
 
 def test_niching_edge_cases() -> None:
@@ -434,10 +465,17 @@ def test_survival_properties(pool: tuple[np.ndarray, np.ndarray, int, int]) -> N
     refs = RefDirs(das_dennis(F.shape[1], 4))
     sel, mem = nsga3_survival(F, CV, n, refs, None, np.random.default_rng(seed))
     check_survival(F, CV, n, sel)
-    if (CV <= 0).any():
+    feas = np.flatnonzero(CV <= 0)
+    if feas.shape[0]:
         for v in (mem.ideal, mem.worst, mem.extremes, mem.nadir):
             assert np.all(np.isfinite(v))
         assert np.all(mem.nadir >= mem.ideal)
+        if n > 0:
+            ranks, last = last_front_split(F[feas], min(n, feas.shape[0]))
+            S = ranks <= last
+            Fn_S = normalise(F[feas][S], mem.ideal, mem.nadir)
+            chosen_S = np.isin(feas, sel)[S]
+            check_water_filling(Fn_S, ranks[S], last, chosen_S, refs)
     # a second generation with memory still satisfies the invariants
     sel2, _ = nsga3_survival(F[::-1], CV[::-1], n, refs, mem, np.random.default_rng(seed + 1))
     check_survival(F[::-1], CV[::-1], n, sel2)

@@ -16,6 +16,7 @@ import numpy as np
 from shared.moea.dynamic_pc import segment_probabilities
 from shared.moea.operators import (
     binary_tournament,
+    block_sbx,
     pair_mask,
     polynomial_mutation,
     sbx,
@@ -67,14 +68,26 @@ class NSGA3:
         self.ref_dirs = RefDirs(das_dennis(problem.n_obj, self.settings.partitions))
 
     # -- pieces a subclass may change -------------------------------------------------
-    def mutation_probability(self) -> float:
-        return 1.0 / self.problem.n_var
+    def mutate(self, Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Polynomial mutation of every child, each variable with probability 1/n."""
+        p = self.problem
+        return polynomial_mutation(Q, p.xl, p.xu, self.settings.eta_m, 1.0 / p.n_var, rng)
 
-    def crossover_mask(
+    def crossover(
         self, parents: np.ndarray, state: State, pc: tuple[float, float]
-    ) -> np.ndarray:
-        """Which variables of each pair are open to SBX: the whole pair, always."""
-        return pair_mask(parents.shape[0], self.problem.n_var, 1.0, state.rng)
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Plain SBX: every pair crossed, each variable with probability 0.5."""
+        p, X = self.problem, state.pop.X
+        active = pair_mask(parents.shape[0], p.n_var, 1.0, state.rng)
+        return sbx(
+            X[parents[:, 0]],
+            X[parents[:, 1]],
+            p.xl,
+            p.xu,
+            self.settings.eta_c,
+            state.rng,
+            active=active,
+        )
 
     def crossover_probabilities(
         self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None
@@ -116,20 +129,13 @@ class NSGA3:
         self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None = None
     ) -> tuple[np.ndarray, tuple[float, float]]:
         """Mating, crossover, mutation and repair: N new decision vectors."""
-        p, rng = self.problem, state.rng
+        rng = state.rng
         pc = self.crossover_probabilities(state, pc_means)
         n_pairs = (self.n + 1) // 2
         parents = binary_tournament(state.pop.CV, 2 * n_pairs, rng).reshape(n_pairs, 2)
-        active = self.crossover_mask(parents, state, pc)
-        X = state.pop.X
-        C1, C2 = sbx(
-            X[parents[:, 0]], X[parents[:, 1]], p.xl, p.xu, self.settings.eta_c, rng, active=active
-        )
+        C1, C2 = self.crossover(parents, state, pc)
         Q = np.concatenate([C1, C2])[: self.n]
-        Q = polynomial_mutation(
-            Q, p.xl, p.xu, self.settings.eta_m, self.mutation_probability(), rng
-        )
-        return self.repair(Q, rng), pc
+        return self.repair(self.mutate(Q, rng), rng), pc
 
     def step(
         self,
@@ -169,8 +175,15 @@ class DSNSGA3(NSGA3):
     name = "dsnsga3"
     repairs = True
 
-    def mutation_probability(self) -> float:
-        return self.settings.mutation_probability
+    def mutate(self, Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The paper's mutation probability, per child (default) or per variable."""
+        p, s = self.problem, self.settings
+        if s.mutation_scope == "variable":
+            return polynomial_mutation(Q, p.xl, p.xu, s.eta_m, s.mutation_probability, rng)
+        chosen = np.flatnonzero(rng.random(Q.shape[0]) < s.mutation_probability)
+        out = Q.copy()
+        out[chosen] = polynomial_mutation(Q[chosen], p.xl, p.xu, s.eta_m, 1.0 / p.n_var, rng)
+        return out
 
     def crossover_probabilities(
         self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None
@@ -186,18 +199,25 @@ class DSNSGA3(NSGA3):
             rule=s.pc_rule,
         )
 
-    def crossover_mask(
+    def crossover(
         self, parents: np.ndarray, state: State, pc: tuple[float, float]
-    ) -> np.ndarray:
-        p = self.problem
-        X = state.pop.X
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Segmented SBX: per pair and UAV, the threat segment opens with pc1, the rest
+        with pc2; opened segments are crossed as blocks (or per variable, if so set)."""
+        p, X, rng = self.problem, state.pop.X, state.rng
+        P1, P2 = X[parents[:, 0]], X[parents[:, 1]]
         if hasattr(p, "threat_mask"):
-            t1, t2 = p.threat_mask(X[parents[:, 0]]), p.threat_mask(X[parents[:, 1]])
+            t1, t2 = p.threat_mask(P1), p.threat_mask(P2)
             blocks = p.blocks
         else:  # a problem without threat areas: one block, all of it non-threat
-            t1 = t2 = np.zeros((parents.shape[0], p.n_var), dtype=bool)
+            t1 = t2 = np.zeros(P1.shape, dtype=bool)
             blocks = np.zeros(p.n_var, dtype=np.intp)
-        return segmented_mask(blocks, t1, t2, pc[0], pc[1], state.rng)
+        active = segmented_mask(blocks, t1, t2, pc[0], pc[1], rng)
+        eta = self.settings.eta_c
+        if self.settings.segment_sbx == "variable":
+            return sbx(P1, P2, p.xl, p.xu, eta, rng, active=active)
+        segment = 2 * blocks[None, :] + (t1 | t2)
+        return block_sbx(P1, P2, p.xl, p.xu, eta, rng, active, segment)
 
 
 def pc_objectives(problem: Problem) -> tuple[tuple[int, int], tuple[int, int]]:

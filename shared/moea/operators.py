@@ -24,6 +24,7 @@ import numpy as np
 
 __all__ = [
     "binary_tournament",
+    "block_sbx",
     "pair_mask",
     "polynomial_mutation",
     "sbx",
@@ -276,6 +277,48 @@ def sbx(
     f1 = P1.reshape(-1)
     f2 = P2.reshape(-1)
     v1, v2 = _sbx_values(f1.take(idx), f2.take(idx), lo.take(col), hi.take(col), eta, u, swap)
+    C1 = P1.copy()
+    C2 = P2.copy()
+    C1.reshape(-1)[idx] = v1
+    C2.reshape(-1)[idx] = v2
+    return C1, C2
+
+
+def block_sbx(
+    P1: np.ndarray,
+    P2: np.ndarray,
+    xl: np.ndarray | float,
+    xu: np.ndarray | float,
+    eta: float,
+    rng: np.random.Generator,
+    active: np.ndarray,
+    segment: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """SBX applied to whole segments: DSNSGA-III's "SBX on each segment, as one block".
+
+    ``segment`` (n_pairs, n_var) int gives each variable's segment id within its pair (ids
+    0..S-1); ``active`` marks the opened segments. Every variable of an opened segment is
+    crossed with one uniform shared by the segment, through the bounded SBX formulas, and each
+    child keeps its own parent's side (no per-variable exchange), so two smooth parent paths
+    give two smooth children. Draws: n_pairs * S uniforms (pair-major), nothing else.
+    """
+    P1 = np.ascontiguousarray(P1, dtype=np.float64)
+    P2 = np.ascontiguousarray(P2, dtype=np.float64)
+    n_pairs, n_var = P1.shape
+    lo, hi = _bounds(xl, xu, n_var)
+    segment = np.asarray(segment, dtype=np.intp)
+    n_seg = int(segment.max()) + 1 if segment.size else 0
+    u_seg = rng.random((n_pairs, n_seg))
+    cross = np.asarray(active, dtype=bool) & (np.abs(P1 - P2) > SBX_EPS)
+    fixed = lo == hi
+    if fixed.any():
+        cross[:, fixed] = False
+    idx = np.flatnonzero(cross)
+    u = np.take_along_axis(u_seg, segment, axis=1).reshape(-1).take(idx)
+    col = np.tile(np.arange(n_var, dtype=np.intp), n_pairs).take(idx)
+    f1 = P1.reshape(-1).take(idx)
+    f2 = P2.reshape(-1).take(idx)
+    v1, v2 = _sbx_values(f1, f2, lo.take(col), hi.take(col), float(eta), u, f1 > f2)
     C1 = P1.copy()
     C2 = P2.copy()
     C1.reshape(-1)[idx] = v1

@@ -69,6 +69,14 @@ def update_ideal_worst(
 
 
 @lru_cache(maxsize=16)
+def _ones(n_obj: int) -> np.ndarray:
+    """A read-only vector of ones (the right-hand side of the hyperplane system)."""
+    b = np.ones(n_obj)
+    b.flags.writeable = False
+    return b
+
+
+@lru_cache(maxsize=16)
 def _asf_weights(n_obj: int) -> np.ndarray:
     """(M, M, 1) ASF weights w[j, i]: 1 on axis j, 1e6 elsewhere (broadcast over candidates)."""
     W = np.full((n_obj, n_obj), _ASF_WEIGHT)
@@ -91,8 +99,10 @@ def extreme_points(
     T = np.ascontiguousarray((C - ideal).T)
     T[T < _EXTREME_ZERO] = 0.0
     Y = T[None, :, :] * _asf_weights(T.shape[0])  # Y[j, i, c] = T[c, i] * w[j, i]
-    asf = Y[:, 0, :].copy()
-    for i in range(1, T.shape[0]):  # loop over objectives, not individuals
+    if T.shape[0] == 1:
+        return C[Y[:, 0, :].argmin(axis=1)]
+    asf = np.maximum(Y[:, 0, :], Y[:, 1, :])
+    for i in range(2, T.shape[0]):  # loop over objectives, not individuals
         np.maximum(asf, Y[:, i, :], out=asf)
     return C[asf.argmin(axis=1)]
 
@@ -112,18 +122,17 @@ def nadir_point(
     ``worst_of_population``. Returns a new array.
     """
     A = extremes - ideal
-    b = np.ones(A.shape[1])
     nadir = None
     try:
-        plane = np.linalg.solve(A, b)
+        plane = np.linalg.solve(A, _ones(A.shape[1]))
     except np.linalg.LinAlgError:
         pass
     else:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             intercepts = 1.0 / plane
-            # np.allclose(A @ plane, b) written out (|x - 1| <= atol + rtol * 1; NaN fails)
-            fits = bool((np.abs(A @ plane - b) <= 1e-8 + 1e-5).all())
-        if fits and not (intercepts <= _MIN_INTERCEPT).any():
+        # np.allclose(A @ plane, 1): max |residual| <= atol + rtol (NaN fails the test); a NaN
+        # intercept needs a NaN plane, which fails it too, so min() > 1e-6 is pymoo's any(<=)
+        if np.abs(A @ plane - 1.0).max() <= 1e-8 + 1e-5 and intercepts.min() > _MIN_INTERCEPT:
             nadir = np.minimum(ideal + intercepts, worst)
     if nadir is None:
         nadir = np.array(worst_of_front, dtype=float)
@@ -152,7 +161,8 @@ def update_normalisation(F: np.ndarray, front1: np.ndarray, memory: Normalisatio
 def normalise(F: np.ndarray, ideal: np.ndarray, nadir: np.ndarray) -> np.ndarray:
     """(F - ideal) / (nadir - ideal), a zero denominator replaced by 1e-12 (as pymoo)."""
     denom = nadir - ideal
-    denom[denom == 0] = _ZERO_DENOM
+    if not denom.all():
+        denom[denom == 0] = _ZERO_DENOM
     return (F - ideal) / denom
 
 
@@ -170,7 +180,7 @@ def associate(Fn: np.ndarray, ref_dirs: RefDirs | np.ndarray) -> tuple[np.ndarra
     niche = (np.abs(P) if Fn.size and Fn.min() < 0.0 else P).argmax(axis=1)
     proj = P[np.arange(P.shape[0]), niche]
     diff = Fn - proj[:, None] * unit[niche]
-    dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    dist = np.sqrt(np.vecdot(diff, diff))
     return niche, dist
 
 
@@ -205,25 +215,22 @@ def niching(
     queue = u[0] + 1.0  # in [1, 2]: random order within a niche
     zero = count == 0
     if zero.any():
-        # closest member of each count-0 niche, uniformly random among equal distances
-        min_dist = np.full(n_niches, np.inf)
-        np.minimum.at(min_dist, niche, dist)
-        tied = zero & (dist == min_dist[niche])
-        tie_key = np.where(tied, u[1], 2.0)
-        min_key = np.full(n_niches, 2.0)
-        np.minimum.at(min_key, niche, tie_key)
-        queue[tied & (tie_key == min_key[niche])] = 0.0  # goes first in its niche
-    # queue position: sort by (niche, queue) as one exact float key, niches 4 apart
-    order = (queue + 4.0 * niche).argsort()
-    per_niche = np.bincount(niche, minlength=n_niches)
-    niche_start = per_niche.cumsum() - per_niche
+        # closest member of each count-0 niche, uniformly random among equal distances:
+        # complex numbers compare lexicographically, so min(dist + i u) is (min dist, min u)
+        key = dist + 1j * u[1]
+        best = np.full(n_niches, np.inf, dtype=complex)
+        np.minimum.at(best, niche, key)
+        queue[zero & (key == best[niche])] = 0.0  # goes first in its niche
+    # sort by (niche, queue) as one exact float key, niches 4 apart; the position in the
+    # niche's queue is the distance to the first entry of the same niche
+    queue += 4.0 * niche
+    order = queue.argsort()
     sorted_niche = niche[order]
-    level = np.empty(n, dtype=np.int64)
-    level[order] = count[order] + (np.arange(n) - niche_start[sorted_niche])
-    # level by level; u[2] in [0, 1) orders members within a level, and 2 * level + u[2]
-    # keeps levels strictly apart after rounding
-    key = u[2] + 2.0 * level
-    chosen = key.argpartition(n_select - 1)[:n_select]
+    position = np.arange(n) - sorted_niche.searchsorted(sorted_niche)
+    # level by level (in sorted order): u[2] in [0, 1) orders members within a level, and
+    # 2 * level + u[2] keeps levels strictly apart after rounding
+    key2 = u[2] + 2.0 * (count[order] + position)
+    chosen = order[key2.argpartition(n_select - 1)[:n_select]]
     chosen.sort()
     return chosen
 

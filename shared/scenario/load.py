@@ -62,10 +62,12 @@ Layout (grid coordinates (x, y, z); metric point (hs*x, hs*y, z); lengths/speeds
     eta_c = 30                           # >= 0
     eta_m = 20                           # >= 0
     mutation_probability = 0.1           # in [0, 1]
+    mutation_scope = "individual"        # "individual" | "variable"
     pc_initial = 0.8                     # in (0, 1]
     pc_bounds = [0.1, 1.0]               # 0 < low <= high <= 1
     pc_rule = "formula"                  # "formula" | "prose"
     pc_scope = "local"                   # "local" | "global"
+    segment_sbx = "block"                # "block" | "variable" (DSNSGA-III's SBX on a segment)
     threat_radius_factor = 1.25          # > 0
     repair = true                        # boolean
     runs = 20                            # integer >= 1
@@ -575,6 +577,10 @@ def _algorithm(ck: _Checker, top: _Table) -> AlgorithmSettings:
         pc_bounds=pc_bounds,
         pc_rule=t.string("pc_rule", d.pc_rule, choices=("formula", "prose")),
         pc_scope=t.string("pc_scope", d.pc_scope, choices=("local", "global")),
+        mutation_scope=t.string(
+            "mutation_scope", d.mutation_scope, choices=("individual", "variable")
+        ),
+        segment_sbx=t.string("segment_sbx", d.segment_sbx, choices=("block", "variable")),
         threat_radius_factor=t.number("threat_radius_factor", d.threat_radius_factor, gt=0),
         repair=t.boolean("repair", d.repair),
         runs=t.integer("runs", d.runs, ge=1),

@@ -109,11 +109,18 @@ class AlgorithmSettings:
     partitions: int = 6  # Das-Dennis p: 84 reference points for 4 objectives
     eta_c: float = 30.0
     eta_m: float = 20.0
-    mutation_probability: float = 0.1  # per variable (DSNSGA-III, as the paper states)
+    mutation_probability: float = 0.1  # the paper's 0.1 (DSNSGA-III)
+    # "individual": a child is mutated with that probability, then each of its variables with
+    # probability 1/n (pymoo's prob / prob_var); "variable": every variable with it.
+    mutation_scope: str = "individual"
     pc_initial: float = 0.8
     pc_bounds: tuple[float, float] = (0.1, 1.0)
     pc_rule: str = "formula"  # "formula" (eqs. 11-14) or "prose"
     pc_scope: str = "local"  # "local" or "global" (island runs)
+    # How DSNSGA-III's SBX treats an opened segment: "block" draws one spread factor per
+    # segment and keeps each child on its own parent's side, so a child path stays smooth;
+    # "variable" is pymoo's per-variable SBX (probability 0.5 per variable, random exchange).
+    segment_sbx: str = "block"
     threat_radius_factor: float = 1.25
     repair: bool = True  # DSNSGA-III repairs; the NSGA-III baseline never does
     runs: int = 20  # independent runs per experiment (paper Section 5)

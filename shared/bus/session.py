@@ -1,0 +1,570 @@
+"""Zenoh sessions for archipel: the config factory, safe open/close, a writer and inboxes.
+
+Everything that touches the zenoh API outside tests lives here, so the pitfalls of
+zenoh-python 1.10 are handled once (see ``/work/shared/notes/zenoh-and-mcap.md`` section 4):
+
+* Exit hang: a session with a callback subscriber keeps a non-daemon Python thread and hangs
+  interpreter exit unless closed. ``atexit`` runs too late (after non-daemon threads are
+  joined), so :func:`open_session` registers the session with ``threading._register_atexit``,
+  which runs before that join, and closes every session still open.
+* ``close()`` can raise (``ZError: close operation timed out``) when a BLOCK publisher's peer
+  vanished: :func:`close_session` logs and swallows it.
+* fork after ``zenoh.open()`` hangs the child: start processes with :func:`mp_context`
+  (``spawn``); a fork child that inherited open sessions logs an error at once.
+* Early publications can be lost before routes exist: :meth:`BusWriter.wait_matching`.
+* Subscriber callbacks only enqueue (:class:`Inbox`, :class:`AliveWatch`); decoding happens in
+  ``drain()`` on the caller's thread, and callbacks catch every exception.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import multiprocessing
+import os
+import socket
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from contextlib import contextmanager
+from types import MappingProxyType
+from typing import Any, NamedTuple
+
+import zenoh
+
+from shared.bus import codec
+from shared.bus import keys as bus_keys
+
+__all__ = [
+    "LOCAL_DEFAULTS",
+    "MSGPACK",
+    "AliveChange",
+    "AliveWatch",
+    "BusWriter",
+    "Inbox",
+    "close_session",
+    "free_tcp_port",
+    "local_endpoint",
+    "make_config",
+    "mp_context",
+    "open_session",
+    "opened",
+    "query",
+]
+
+log = logging.getLogger(__name__)
+
+MSGPACK = zenoh.Encoding("application/msgpack")
+MODES = ("peer", "client", "router")
+
+# The embedded default: peers on loopback, no multicast scouting (slow in containers, and
+# two test runs on one host must not find each other).
+LOCAL_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {"mode": "peer", "multicast": False, "timestamping": True, "host": "127.0.0.1"}
+)
+
+# Control gets ahead of bulk data (a stop must not queue behind checkpoints).
+_PRIORITY = {"control": zenoh.Priority.DATA_HIGH, "topology": zenoh.Priority.DATA_HIGH}
+_CONGESTION = {
+    "block": zenoh.CongestionControl.BLOCK,
+    "drop": zenoh.CongestionControl.DROP,
+}
+
+
+# -- configuration ---------------------------------------------------------------------------
+def local_endpoint(port: int, host: str = LOCAL_DEFAULTS["host"]) -> str:
+    """``tcp/<host>:<port>``, the endpoint form zenoh wants."""
+    if not 0 <= int(port) <= 65535:
+        raise ValueError(f"port {port} out of range")
+    return f"tcp/{host}:{int(port)}"
+
+
+def _endpoints(what: str, values: Iterable[str]) -> list[str]:
+    out = list(values) if not isinstance(values, str) else [values]
+    for e in out:
+        if not isinstance(e, str) or "/" not in e:
+            raise ValueError(f"{what} endpoint {e!r} is not of the form proto/address:port")
+    return out
+
+
+def make_config(
+    mode: str = "peer",
+    listen: Iterable[str] = (),
+    connect: Iterable[str] = (),
+    multicast: bool = False,
+    lease_ms: int | None = None,
+    timestamping: bool = True,
+    extra: Mapping[str, Any] | None = None,
+) -> zenoh.Config:
+    """A zenoh Config built from keyword settings (the one place configs are made).
+
+    Values go through ``insert_json5(key, json.dumps(value))``: zenoh wants JSON5 *text*.
+    ``lease_ms`` sets ``transport/link/tx/lease`` (about 2000 on clusters, so a lost host is
+    noticed within ~2 s); ``extra`` maps further config paths to JSON-able values.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    c.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
+    listen, connect = _endpoints("listen", listen), _endpoints("connect", connect)
+    if listen:
+        c.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect:
+        c.insert_json5("connect/endpoints", json.dumps(connect))
+    if lease_ms is not None:
+        if int(lease_ms) <= 0:
+            raise ValueError(f"lease_ms must be positive, got {lease_ms}")
+        c.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
+    c.insert_json5("timestamping/enabled", json.dumps(bool(timestamping)))
+    for path, value in (extra or {}).items():
+        c.insert_json5(path, json.dumps(value))
+    return c
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago (bind to port 0); for tests and local runs."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def mp_context() -> multiprocessing.context.SpawnContext:
+    """The multiprocessing context for anything that opens zenoh: ``spawn``, never fork."""
+    return multiprocessing.get_context("spawn")
+
+
+# -- open / close ----------------------------------------------------------------------------
+# Strong references (zenoh.Session cannot be weakly referenced); close_session removes them.
+_open_sessions: dict[int, zenoh.Session] = {}
+_registry_lock = threading.Lock()
+_exit_hook_installed = False
+
+
+def close_session(session: zenoh.Session) -> None:
+    """Close a session, logging instead of raising if zenoh's close times out."""
+    try:
+        if not session.is_closed():
+            session.close()
+    except Exception as e:  # ZError("close operation timed out") and the like
+        log.warning("zenoh session close failed: %s", e)
+    finally:
+        with _registry_lock:
+            _open_sessions.pop(id(session), None)
+
+
+def _close_all() -> None:
+    """Close every session still open; runs before the interpreter joins its threads."""
+    with _registry_lock:
+        sessions = list(_open_sessions.values())
+    for s in sessions:
+        close_session(s)
+
+
+def _install_exit_hook() -> None:
+    global _exit_hook_installed
+    if _exit_hook_installed:
+        return
+    register = getattr(threading, "_register_atexit", None)
+    try:
+        if register is not None:  # runs before non-daemon threads are joined
+            register(_close_all)
+        else:  # pragma: no cover - every CPython >= 3.9 has it
+            import atexit
+
+            atexit.register(_close_all)
+        _exit_hook_installed = True
+    except RuntimeError:  # interpreter already shutting down
+        pass
+
+
+def _after_fork_in_child() -> None:
+    if _open_sessions:
+        log.error(
+            "forked with %d zenoh session(s) open: zenoh does not survive fork; "
+            "use shared.bus.session.mp_context() (spawn)",
+            len(_open_sessions),
+        )
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def open_session(config: zenoh.Config | None = None) -> zenoh.Session:
+    """Open a zenoh session (default: :data:`LOCAL_DEFAULTS`, no endpoints) that is closed
+    at interpreter exit if the caller forgets. Prefer ``with opened(cfg) as s:`` or
+    :func:`close_session` in a ``finally``."""
+    if config is None:
+        d = LOCAL_DEFAULTS
+        config = make_config(d["mode"], multicast=d["multicast"], timestamping=d["timestamping"])
+    session = zenoh.open(config)
+    with _registry_lock:
+        for k, old in list(_open_sessions.items()):  # forget sessions closed elsewhere
+            if old.is_closed():
+                del _open_sessions[k]
+        _open_sessions[id(session)] = session
+        _install_exit_hook()
+    return session
+
+
+@contextmanager
+def opened(config: zenoh.Config | None = None) -> Iterator[zenoh.Session]:
+    """``with opened(cfg) as session:`` -- :func:`open_session`, then :func:`close_session`
+    (which, unlike ``Session.__exit__``, never raises on a close timeout)."""
+    session = open_session(config)
+    try:
+        yield session
+    finally:
+        close_session(session)
+
+
+# -- writing ---------------------------------------------------------------------------------
+class BusWriter:
+    """One sender on the bus: owns its per-sender ``seq`` counter, declares one publisher per
+    key with the QoS of :data:`shared.bus.keys.KEYS` (BLOCK for migrants, checkpoints and
+    control; DROP for stats), encodes ``application/msgpack`` and stamps each sample with a
+    session timestamp (the MCAP recorder's publish_time). Thread-safe."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        sender: str,
+        *,
+        limits: codec.Limits | None = None,
+        validate: bool = True,
+    ) -> None:
+        self.session = session
+        self.sender = bus_keys.check_name(sender, "sender")
+        self.limits = limits
+        self.validate = validate
+        self._seq = 0
+        self._seq_lock = threading.Lock()
+        self._pub_lock = threading.Lock()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._declared: list[Any] = []
+
+    @property
+    def seq(self) -> int:
+        """The seq the next message will carry."""
+        return self._seq
+
+    def _encode_locked(self, kind: str, body: Mapping[str, Any]) -> tuple[int, bytes]:
+        seq = self._seq
+        payload = codec.encode(
+            kind, self.sender, seq, body, validate=self.validate, limits=self.limits
+        )
+        self._seq += 1  # only once encoding succeeded: seq has no gaps
+        return seq, payload
+
+    def encode(self, kind: str, body: Mapping[str, Any]) -> bytes:
+        """Encode with the next sequence number (for query replies and requests)."""
+        with self._seq_lock:
+            return self._encode_locked(kind, body)[1]
+
+    def publisher(self, key: str) -> zenoh.Publisher:
+        """The publisher of a concrete key, declared on first use with the key's QoS."""
+        pub = self._publishers.get(key)
+        if pub is not None:
+            return pub
+        match = bus_keys.parse(key)
+        if match is None:
+            raise ValueError(f"{key!r} is not an archipel key")
+        spec = bus_keys.spec(match.kind)
+        if spec.use != "put":
+            raise ValueError(f"{key!r} is a {spec.use} key, not published")
+        with self._pub_lock:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self.session.declare_publisher(
+                    key,
+                    encoding=MSGPACK,
+                    congestion_control=_CONGESTION[spec.congestion],
+                    priority=_PRIORITY.get(spec.name, zenoh.Priority.DATA),
+                )
+                self._publishers[key] = pub
+        return pub
+
+    def put(self, key: str, kind: str, body: Mapping[str, Any]) -> int:
+        """Publish one message on ``key``; returns the seq it carried. Encoding and
+        publication happen under one lock, so this sender's seq order is its wire order."""
+        match = bus_keys.parse(key)
+        if match is None:
+            raise ValueError(f"{key!r} is not an archipel key")
+        if kind not in bus_keys.spec(match.kind).kinds:
+            raise ValueError(f"kind {kind!r} does not travel on {key!r}")
+        pub = self.publisher(key)
+        with self._seq_lock:
+            seq, payload = self._encode_locked(kind, body)
+            pub.put(payload, timestamp=self.session.new_timestamp())
+        return seq
+
+    def wait_matching(self, key: str, timeout: float = 5.0) -> bool:
+        """Wait until some subscriber matches ``key`` (publications sent before routes
+        exist are lost); False on timeout."""
+        pub = self.publisher(key)
+        deadline = time.monotonic() + timeout
+        while not pub.matching_status:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def serve(
+        self,
+        key: str,
+        handler: Callable[[codec.Message | None], tuple[str, Mapping[str, Any]]],
+        *,
+        expect: str | Iterable[str] | None = None,
+    ) -> zenoh.Queryable:
+        """Answer queries on ``key``: ``handler(request)`` gets the decoded request (None for
+        an empty query) and returns ``(kind, body)`` to reply with. It runs on zenoh's
+        callback thread, so it must be quick and must not block (read a snapshot); a bad
+        request or a handler exception becomes a ``reply_err`` with the reason."""
+        match = bus_keys.parse(key)
+        if match is None or bus_keys.spec(match.kind).use != "queryable":
+            raise ValueError(f"{key!r} is not a queryable archipel key")
+        if expect is None:
+            kinds = bus_keys.spec(match.kind).kinds
+            expect = kinds[:1] if len(kinds) > 1 else ()
+
+        def on_query(q: zenoh.Query) -> None:
+            try:
+                request = None
+                payload = q.payload
+                if payload is not None and len(raw := payload.to_bytes()):
+                    try:
+                        request = codec.decode(raw, expect=expect, limits=self.limits)
+                    except codec.DecodeError as e:
+                        q.reply_err(f"bad request: {e}".encode())
+                        return
+                kind, body = handler(request)
+                q.reply(key, self.encode(kind, body), encoding=MSGPACK)
+            except Exception as e:  # never raise into zenoh
+                log.exception("queryable %s failed", key)
+                with contextlib.suppress(Exception):
+                    q.reply_err(f"{type(e).__name__}: {e}".encode())
+
+        qbl = self.session.declare_queryable(key, on_query)
+        self._declared.append(qbl)
+        return qbl
+
+    def close(self) -> None:
+        """Undeclare the publishers and queryables (the session stays open)."""
+        with self._pub_lock:
+            entities = [*self._publishers.values(), *self._declared]
+            self._publishers.clear()
+            self._declared.clear()
+        for e in entities:
+            try:
+                e.undeclare()
+            except Exception as exc:
+                log.debug("undeclare failed: %s", exc)
+
+
+def query(
+    session: zenoh.Session,
+    key: str,
+    *,
+    request: bytes | None = None,
+    expect: str | Iterable[str] | None = None,
+    limits: codec.Limits | None = None,
+    timeout: float = 2.0,
+) -> list[codec.Message]:
+    """Query ``key`` and decode the replies (blocking, so never from a callback).
+    Error replies and undecodable replies raise ValueError / DecodeError."""
+    replies = session.get(
+        key,
+        payload=request,
+        encoding=MSGPACK if request is not None else None,
+        timeout=timeout,
+        target=zenoh.QueryTarget.ALL,
+    )
+    out = []
+    for r in replies:
+        if r.ok is None:
+            err = r.err.payload.to_bytes().decode("utf-8", "replace") if r.err else "?"
+            raise ValueError(f"query {key} failed: {err}")
+        out.append(codec.decode(r.ok.payload.to_bytes(), expect=expect, limits=limits))
+    return out
+
+
+# -- receiving -------------------------------------------------------------------------------
+class _DropLog:
+    """Log a drop reason at WARNING the first time, then at most once per ``interval``
+    seconds with the count suppressed meanwhile."""
+
+    def __init__(self, name: str, interval: float) -> None:
+        self.name, self.interval = name, interval
+        self._last: dict[str, float] = {}
+        self._quiet: Counter[str] = Counter()
+
+    def __call__(self, reason: str, detail: str) -> None:
+        now = time.monotonic()
+        last = self._last.get(reason)
+        if last is not None and now - last < self.interval:
+            self._quiet[reason] += 1
+            return
+        self._last[reason] = now
+        more = self._quiet.pop(reason, 0)
+        suffix = f" ({more} more since the last report)" if more else ""
+        log.warning("%s: dropped a message (%s): %s%s", self.name, reason, detail[:300], suffix)
+
+
+class _Raw(NamedTuple):
+    key: str
+    payload: bytes
+    received_ns: int
+
+
+class Inbox:
+    """Messages from subscriptions, queued by callbacks and decoded by :meth:`drain`.
+
+    Pass :attr:`callback` to ``session.declare_subscriber``. The callback only copies the
+    payload into a bounded queue and never raises; :meth:`drain` (on the caller's thread)
+    decodes, validates against ``expect``/``limits`` and checks that the ids in the body match
+    the key (``migrants/<src>/<dst>`` must carry that src and dst). Every rejected message is
+    counted in :attr:`dropped` by reason -- a :data:`shared.bus.codec.REASONS` code, or
+    ``delete``, ``queue_full``, ``callback_error``, ``key_mismatch`` -- and logged,
+    rate-limited.
+    """
+
+    def __init__(
+        self,
+        name: str = "inbox",
+        *,
+        expect: str | Iterable[str] | None = None,
+        limits: codec.Limits | None = None,
+        maxsize: int = 10_000,
+        check_keys: bool = True,
+        log_interval: float = 10.0,
+    ) -> None:
+        self.name = name
+        self.expect = expect
+        self.limits = limits
+        self.maxsize = maxsize
+        self.check_keys = check_keys
+        self.dropped: Counter[str] = Counter()
+        self.received = 0
+        self._q: deque[_Raw] = deque()
+        self._lock = threading.Lock()
+        self._log = _DropLog(name, log_interval)
+        self._subs: list[Any] = []
+
+    def subscribe(self, session: zenoh.Session, key_expr: str) -> Inbox:
+        """Declare a subscriber on ``key_expr`` that feeds this inbox; returns self."""
+        self._subs.append(session.declare_subscriber(key_expr, self.callback))
+        return self
+
+    def close(self) -> None:
+        """Undeclare the subscribers made by :meth:`subscribe`."""
+        subs, self._subs = self._subs, []
+        for s in subs:
+            try:
+                s.undeclare()
+            except Exception as e:
+                log.debug("undeclare failed: %s", e)
+
+    def drop(self, reason: str, detail: str = "") -> None:
+        """Count and log one dropped message."""
+        with self._lock:
+            self.dropped[reason] += 1
+            self._log(reason, detail)
+
+    def callback(self, sample: zenoh.Sample) -> None:
+        """The zenoh subscriber callback: enqueue, never block, never raise."""
+        try:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self.drop("delete", str(sample.key_expr))
+                return
+            if len(self._q) >= self.maxsize:
+                self.drop("queue_full", f"{self.maxsize} messages waiting")
+                return
+            self._q.append(_Raw(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+        except Exception as e:  # a callback must never raise into zenoh
+            with contextlib.suppress(Exception):
+                self.drop("callback_error", f"{type(e).__name__}: {e}")
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+    def _check_key(self, key: str, msg: codec.Message) -> str | None:
+        m = bus_keys.parse(key)
+        if m is None:
+            return f"{key!r} is not an archipel key"
+        spec = bus_keys.spec(m.kind)
+        if msg.kind not in spec.kinds:
+            return f"{msg.kind} on {key}"
+        for name in ("island", "src", "dst"):
+            if name in m.fields and name in msg.body and msg.body[name] != m.fields[name]:
+                return f"body {name}={msg.body[name]!r} on key {key}"
+        return None
+
+    def drain(self, max_items: int | None = None) -> list[codec.Message]:
+        """Decode and return the queued messages in arrival order (at most ``max_items``),
+        dropping and counting the invalid ones."""
+        out: list[codec.Message] = []
+        while self._q and (max_items is None or len(out) < max_items):
+            raw = self._q.popleft()
+            self.received += 1
+            try:
+                msg = codec.decode(raw.payload, expect=self.expect, limits=self.limits)
+            except codec.DecodeError as e:
+                self.drop(e.reason, f"{raw.key}: {e.detail}")
+                continue
+            if self.check_keys:
+                problem = self._check_key(raw.key, msg)
+                if problem is not None:
+                    self.drop("key_mismatch", problem)
+                    continue
+            out.append(msg)
+        return out
+
+
+class AliveChange(NamedTuple):
+    """A liveliness token appeared (``alive``) or went away: ``kind`` is ``alive_island``
+    or ``alive_coordinator`` and ``fields`` the key's fields (``island``)."""
+
+    key: str
+    kind: str
+    fields: dict[str, str]
+    alive: bool
+    received_ns: int
+
+
+class AliveWatch:
+    """Liveliness changes under ``archipel/<run>/alive/**``, queued by the callback and
+    returned by :meth:`drain` (join on PUT, leave or crash on DELETE)."""
+
+    def __init__(self, session: zenoh.Session, run: str, *, history: bool = True) -> None:
+        self._q: deque[AliveChange] = deque()
+        self.ignored = 0
+        self._sub = session.liveliness().declare_subscriber(
+            bus_keys.alive(run), self.callback, history=history
+        )
+
+    def callback(self, sample: zenoh.Sample) -> None:
+        try:
+            key = str(sample.key_expr)
+            m = bus_keys.parse(key)
+            if m is None or not m.kind.startswith("alive_"):
+                self.ignored += 1
+                return
+            alive = sample.kind == zenoh.SampleKind.PUT
+            self._q.append(AliveChange(key, m.kind, m.fields, alive, time.time_ns()))
+        except Exception:
+            self.ignored += 1
+
+    def drain(self) -> list[AliveChange]:
+        out = []
+        while self._q:
+            out.append(self._q.popleft())
+        return out
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception as e:
+            log.debug("undeclare failed: %s", e)
