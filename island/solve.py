@@ -13,11 +13,12 @@ from island.evolve import GenerationStats, evolve, generation_stats
 from shared.moea.nsga3 import NSGA3, State
 
 
-def island_rng(seed: int, island: int = 0, islands: int = 1) -> np.random.Generator:
-    """The stream of island ``island``: SeedSequence(seed) spawned by island index.
+def island_rng(seed: int, island: int = 0) -> np.random.Generator:
+    """The stream of island ``island``: the child of SeedSequence(seed) with that spawn key.
 
-    A single-island solve is island 0, so it draws the same stream as island 0 of a run."""
-    return np.random.default_rng(np.random.SeedSequence(seed).spawn(islands)[island])
+    This equals ``SeedSequence(seed).spawn(n)[island]`` for any n > island, so it does not
+    depend on how many islands a run has; a single-island solve is island 0."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(island,)))
 
 
 @dataclass

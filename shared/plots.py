@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
 from shared.scenario.model import Scenario  # noqa: E402
 
@@ -53,19 +54,23 @@ def plot_trajectories(
     path_3d: Path,
     path_top: Path,
 ) -> None:
-    """Fig. 6 and 7: each plan is (label, points (q, n+1, 3) in grid coordinates)."""
+    """Fig. 6 and 7: each plan is (label, points (q, n+1, 3) in grid coordinates).
+
+    Colours name the UAVs, line styles the plans."""
     GX, GY, H = _terrain_grid(scenario, height)
     hs = scenario.space.horizontal_scale
+    legend = _legend(plans, scenario.uavs.count)
     # -- 3D view ---------------------------------------------------------------------------
     fig = plt.figure(figsize=(9, 7))
     ax = fig.add_subplot(projection="3d")
     ax.plot_surface(GX, GY, H, cmap="terrain", alpha=0.55, linewidth=0, antialiased=False)
     for r in scenario.radars:
-        sx, sy, sz = _sphere(np.array(r.centre), np.array([r.radius / hs, r.radius / hs, r.radius]))
+        radii = np.array([r.radius / hs, r.radius / hs, r.radius])
+        sx, sy, sz = _sphere(np.array(r.centre), radii)
         ax.plot_wireframe(sx, sy, sz, color="red", alpha=0.25, linewidth=0.5)
     if scenario.weather is not None:
         _box_3d(ax, scenario.weather.box_min, scenario.weather.box_max)
-    for p, (label, pts) in enumerate(plans):
+    for p, (_, pts) in enumerate(plans):
         for u in range(pts.shape[0]):
             ax.plot(
                 pts[u, :, 0],
@@ -74,7 +79,6 @@ def plot_trajectories(
                 STYLES[p % len(STYLES)],
                 color=COLOURS[u % 10],
                 linewidth=1.6,
-                label=f"{label}: UAV {u + 1}" if len(plans) == 1 or u == 0 else None,
             )
     for u, s in enumerate(scenario.uavs.starts):
         ax.scatter(*s, color=COLOURS[u % 10], marker="o", s=30)
@@ -86,18 +90,18 @@ def plot_trajectories(
         xlim=scenario.space.x,
         ylim=scenario.space.y,
         zlim=scenario.space.z,
-        title=f"{scenario.name}: planned trajectories",
+        title=f"{scenario.name}: planned trajectories (red: radar spheres)",
     )
     ax.view_init(elev=28, azim=-125)
-    ax.legend(loc="upper left", fontsize=7)
+    ax.legend(handles=legend, loc="upper left", fontsize=7)
     _save(fig, path_3d)
     # -- top view --------------------------------------------------------------------------
     fig, ax = plt.subplots(figsize=(8, 7))
     cs = ax.contourf(GX, GY, H, levels=14, cmap="terrain")
     fig.colorbar(cs, ax=ax, label="terrain height (m)")
     for r in scenario.radars:
-        ax.add_patch(plt.Circle(r.centre[:2], r.radius / hs, color="red", alpha=0.25))
-        ax.add_patch(plt.Circle(r.centre[:2], r.radius / hs, color="red", fill=False))
+        ax.add_patch(plt.Circle(r.centre[:2], r.radius / hs, color="red", fill=False, lw=1.5))
+        ax.plot(*r.centre[:2], "r+", markersize=8)
     if scenario.weather is not None:
         w = scenario.weather
         ax.add_patch(
@@ -105,12 +109,13 @@ def plot_trajectories(
                 w.box_min[:2],
                 w.box_max[0] - w.box_min[0],
                 w.box_max[1] - w.box_min[1],
-                color="steelblue",
-                alpha=0.2,
-                label="weather",
+                fill=False,
+                hatch="//",
+                edgecolor="steelblue",
+                lw=0.8,
             )
         )
-    for p, (label, pts) in enumerate(plans):
+    for p, (_, pts) in enumerate(plans):
         for u in range(pts.shape[0]):
             ax.plot(
                 pts[u, :, 0],
@@ -118,7 +123,6 @@ def plot_trajectories(
                 STYLES[p % len(STYLES)],
                 color=COLOURS[u % 10],
                 linewidth=1.6,
-                label=f"{label}" if u == 0 else None,
             )
     ax.plot(*scenario.uavs.target[:2], "k*", markersize=14)
     ax.set(
@@ -127,10 +131,20 @@ def plot_trajectories(
         xlim=scenario.space.x,
         ylim=scenario.space.y,
         aspect="equal",
-        title="top view (red: radars)",
+        title="top view (red: radar spheres, hatched: weather)",
     )
-    ax.legend(loc="lower right", fontsize=7)
+    ax.legend(handles=legend, loc="lower right", fontsize=7)
     _save(fig, path_top)
+
+
+def _legend(plans: Sequence[tuple[str, np.ndarray]], q: int) -> list[Line2D]:
+    """Legend handles: one colour per UAV, one line style per plan."""
+    handles = [Line2D([], [], color=COLOURS[u % 10], lw=2, label=f"UAV {u + 1}") for u in range(q)]
+    handles += [
+        Line2D([], [], color="black", ls=STYLES[p % len(STYLES)], label=label)
+        for p, (label, _) in enumerate(plans)
+    ]
+    return handles
 
 
 def _box_3d(ax: Any, lo: Sequence[float], hi: Sequence[float]) -> None:

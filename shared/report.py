@@ -79,7 +79,7 @@ def write_result_folder(
         plans = [
             (f"best {row['best_for']}", np.array(row["trajectories"]))
             for row in best
-            if row["best_for"] in ("distance", "coordination")
+            if row["best_for"] in ("distance", "threat")
         ]
         plots.plot_trajectories(
             scenario,

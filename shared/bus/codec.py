@@ -554,6 +554,7 @@ SCHEMA: dict[str, Record] = {
             "immigrant batches consumed this generation, [src, batch], in the order used",
         ),
         paused=(Bool(), "the island is paused"),
+        dropped=_opt(MapOf(COUNT), "bus messages this island dropped so far, by reason"),
     ),
     "front": _rec(
         "An island's non-dominated set (island/<id>/front).",

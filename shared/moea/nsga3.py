@@ -203,20 +203,19 @@ class DSNSGA3(NSGA3):
         self, parents: np.ndarray, state: State, pc: tuple[float, float]
     ) -> tuple[np.ndarray, np.ndarray]:
         """Segmented SBX: per pair and UAV, the threat segment opens with pc1, the rest
-        with pc2; opened segments are crossed as blocks (or per variable, if so set)."""
+        with pc2; opened segments are crossed as blocks (or per variable, if so set).
+        A problem without threat areas has no segments: plain SBX with probability pc2."""
         p, X, rng = self.problem, state.pop.X, state.rng
         P1, P2 = X[parents[:, 0]], X[parents[:, 1]]
-        if hasattr(p, "threat_mask"):
-            t1, t2 = p.threat_mask(P1), p.threat_mask(P2)
-            blocks = p.blocks
-        else:  # a problem without threat areas: one block, all of it non-threat
-            t1 = t2 = np.zeros(P1.shape, dtype=bool)
-            blocks = np.zeros(p.n_var, dtype=np.intp)
-        active = segmented_mask(blocks, t1, t2, pc[0], pc[1], rng)
         eta = self.settings.eta_c
+        if not hasattr(p, "threat_mask"):  # no segments: each pair crossed with pc2
+            active = pair_mask(P1.shape[0], p.n_var, pc[1], rng)
+            return sbx(P1, P2, p.xl, p.xu, eta, rng, active=active)
+        t1, t2 = p.threat_mask(P1), p.threat_mask(P2)
+        active = segmented_mask(p.blocks, t1, t2, pc[0], pc[1], rng)
         if self.settings.segment_sbx == "variable":
             return sbx(P1, P2, p.xl, p.xu, eta, rng, active=active)
-        segment = 2 * blocks[None, :] + (t1 | t2)
+        segment = 2 * p.blocks[None, :] + (t1 | t2)
         return block_sbx(P1, P2, p.xl, p.xu, eta, rng, active, segment)
 
 
