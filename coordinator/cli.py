@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import click
 
+from coordinator.cmd_coordinator import coordinator
+from coordinator.cmd_ctl import ctl
 from coordinator.cmd_evaluate import evaluate
+from coordinator.cmd_island import island
+from coordinator.cmd_run import run
 from coordinator.cmd_solve import solve
 
 
@@ -16,3 +20,10 @@ def main() -> None:
 
 main.add_command(evaluate)
 main.add_command(solve)
+main.add_command(run)
+main.add_command(coordinator)
+main.add_command(island)
+main.add_command(ctl)
+
+if __name__ == "__main__":
+    main()

@@ -111,9 +111,10 @@ def solve(
     """Optimise SCENARIO (a TOML file) or a built-in --problem on one island, without a bus.
 
     Writes to --out: front.csv/json (the final first front: objectives, cv, feasible,
-    x0..), best.json (the best solution for each objective, with trajectories), history.csv
-    /json (per generation: objective means, pc1, pc2, feasible share, hypervolume),
-    summary.json/txt and pictures. The same seed gives the same files, bit for bit.
+    x0..), best.json (the best solution for each objective, with trajectories),
+    history.csv/json (per generation: objective means, pc1, pc2, feasible share,
+    hypervolume), summary.json/txt and pictures. The same seed gives the same files, bit
+    for bit.
 
     Exit codes: 0 done, 2 bad input, 130 interrupted (results so far are written).
     """

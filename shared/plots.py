@@ -5,7 +5,7 @@ Matplotlib with the Agg backend and fixed metadata, so the same data give the sa
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -198,5 +198,30 @@ def plot_parallel(
         title=title or "final front (green: feasible, red: infeasible)",
     )
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_hypervolume(
+    islands: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+    merged: tuple[Sequence[float], Sequence[float]],
+    path: Path,
+    title: str = "",
+    xlabel: str = "time (s)",
+) -> None:
+    """Hypervolume over time of each island's own front (thin lines) and of the merged
+    archive (thick black steps): island runs are asynchronous, so the clock is shared time,
+    not generations."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for c, (name, (t, hv)) in enumerate(islands.items()):
+        if len(t):
+            ax.plot(t, hv, color=COLOURS[c % 10], lw=1.0, alpha=0.8, label=f"island {name}")
+    t, hv = merged
+    if len(t):
+        ax.step(t, hv, where="post", color="black", lw=2.0, label="merged archive")
+    ax.set(xlabel=xlabel, ylabel="hypervolume (normalised)", title=title or "hypervolume")
+    ax.grid(alpha=0.3)
+    if islands or len(t):
+        ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     _save(fig, path)

@@ -211,7 +211,8 @@ class DSNSGA3(NSGA3):
         if not hasattr(p, "threat_mask"):  # no segments: each pair crossed with pc2
             active = pair_mask(P1.shape[0], p.n_var, pc[1], rng)
             return sbx(P1, P2, p.xl, p.xu, eta, rng, active=active)
-        t1, t2 = p.threat_mask(P1), p.threat_mask(P2)
+        T = p.threat_mask(X)  # once for the population, then per parent
+        t1, t2 = T[parents[:, 0]], T[parents[:, 1]]
         active = segmented_mask(p.blocks, t1, t2, pc[0], pc[1], rng)
         if self.settings.segment_sbx == "variable":
             return sbx(P1, P2, p.xl, p.xu, eta, rng, active=active)

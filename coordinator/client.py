@@ -1,0 +1,84 @@
+"""A short-lived bus client for the CLI: ask a run's coordinator for status, config or a
+command, retrying until a timeout (routes to a queryable take a moment to appear after a
+session opens)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from typing import Any
+
+import zenoh
+
+from shared.bus import codec
+from shared.bus import keys as bus_keys
+from shared.bus.session import close_session, make_config, open_session, query
+
+__all__ = ["NoAnswer", "RunClient"]
+
+
+class NoAnswer(RuntimeError):
+    """Nothing answered within the timeout."""
+
+
+class RunClient:
+    """Queries on one run's coordinator over one session (a context manager)."""
+
+    def __init__(self, connect: list[str], run: str, mode: str = "peer", timeout: float = 5.0):
+        self.connect = connect
+        self.run = bus_keys.check_name(run, "run name")
+        self.mode = mode
+        self.timeout = timeout
+        self.session: zenoh.Session | None = None
+        self._seq = 0
+
+    def __enter__(self) -> RunClient:
+        self.session = open_session(make_config(self.mode, connect=self.connect))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.session is not None:
+            close_session(self.session)
+            self.session = None
+
+    def _ask(self, key: str, expect: str | tuple[str, ...], request: bytes | None = None):
+        assert self.session is not None
+        deadline = time.monotonic() + self.timeout
+        while True:
+            left = deadline - time.monotonic()
+            replies = query(
+                self.session, key, request=request, expect=expect, timeout=max(0.2, min(1.0, left))
+            )
+            if replies:
+                return replies
+            if time.monotonic() >= deadline:
+                raise NoAnswer(
+                    f"no coordinator answered on {', '.join(self.connect)} for run {self.run!r} "
+                    f"within {self.timeout:g} s"
+                )
+            time.sleep(0.1)
+
+    def status(self) -> dict[str, Any]:
+        """The coordinator's status map."""
+        return self._ask(bus_keys.coordinator_status(self.run), "status")[0].body["status"]
+
+    def config(self) -> dict[str, Any]:
+        """The run configuration map."""
+        return self._ask(bus_keys.config(self.run), ("config", "checkpoint"))[0].body["config"]
+
+    def command(
+        self, command: str, args: dict[str, Any] | None = None, target: list[str] | None = None
+    ) -> dict[str, Any]:
+        """Send a command; returns the reply body (ok, message, seq)."""
+        body: dict[str, Any] = {"command": command, "args": args or {}}
+        if target:
+            body["target"] = target
+        sender = _safe(f"ctl-{socket.gethostname()}-{os.getpid()}")[:64]
+        request = codec.encode("command", sender, self._seq, body)
+        self._seq += 1
+        return self._ask(bus_keys.coordinator_command(self.run), "command_reply", request)[0].body
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "_.-" else "-" for c in name) or "ctl"

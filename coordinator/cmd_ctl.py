@@ -1,0 +1,273 @@
+"""`archipel ctl`: look at and steer a running run through its coordinator."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from typing import Any, NoReturn
+
+import click
+
+from coordinator.client import NoAnswer, RunClient
+from coordinator.errors import InputError
+
+EXIT_NO_ANSWER = 3
+
+
+def _fmt(v: Any, spec: str = "") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return format(v, spec) if spec else str(v)
+
+
+def _drops(d: dict[str, int]) -> str:
+    return " ".join(f"{k}={v}" for k, v in sorted(d.items())) if d else "-"
+
+
+def status_table(st: dict[str, Any], run: str) -> str:
+    """The status as text: one row per island, then archive, topology, drops, termination."""
+    lines = [
+        f"run {run}: {st.get('state')}, {st.get('elapsed_s', 0):.1f} s, "
+        f"{st.get('algorithm')} on {st.get('problem')}, "
+        f"{len(st.get('islands', []))} islands, {st.get('generations')} generations each"
+    ]
+    head = [
+        "island",
+        "state",
+        "alive",
+        "gen",
+        "evals/s",
+        "front",
+        "pc1",
+        "pc2",
+        "hv",
+        "last migration",
+        "in/out",
+        "dropped",
+    ]
+    rows = [head]
+    for i in st.get("islands", []):
+        lm = i.get("last_migration")
+        mig = f"gen {lm['gen']} <- {lm['src']}#{lm['batch']}" if lm else "-"
+        rows.append(
+            [
+                i["id"],
+                i["state"] + (" (paused)" if i.get("paused") and i["alive"] else ""),
+                _fmt(i["alive"]),
+                _fmt(i["gen"]),
+                _fmt(i["evals_per_s"], ".0f"),
+                _fmt(i["front_size"]),
+                _fmt(i["pc1"], ".3f"),
+                _fmt(i["pc2"], ".3f"),
+                _fmt(i["hv"], ".4f"),
+                mig,
+                f"{i['batches_in']}/{i['batches_out']}",
+                _drops(i.get("dropped") or {}),
+            ]
+        )
+    widths = [max(len(r[c]) for r in rows) for c in range(len(head))]
+    lines += ["  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)) for r in rows]
+    a = st.get("archive", {})
+    contrib = " ".join(f"{k}:{v}" for k, v in sorted((a.get("contributors") or {}).items()))
+    lines.append(
+        f"merged archive: {a.get('size', 0)} solutions (version {a.get('version', 0)}), "
+        f"hv {a.get('hv', 0.0):.6f}, from {contrib or '-'}"
+    )
+    t, m = st.get("topology", {}), st.get("migration", {})
+    edges = " ".join(f"{s}->{d}" for s, d in t.get("edges", [])) or "none"
+    lines.append(
+        f"topology: {t.get('kind')} v{t.get('version')}: {edges}; migration every "
+        f"{m.get('interval')} generations, {m.get('size')} per batch"
+    )
+    d = st.get("dropped", {})
+    lines.append(f"dropped by the coordinator: {_drops(d.get('coordinator') or {})}")
+    reason = (st.get("termination") or {}).get("reason")
+    lines.append(f"termination: {reason or '-'}")
+    return "\n".join(lines)
+
+
+def _parse_assignments(items: tuple[str, ...]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for it in items:
+        if "=" not in it:
+            raise InputError(f"set: expected KEY=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        k, v = k.strip(), v.strip()
+        if not k:
+            raise InputError(f"set: empty key in {it!r}")
+        out[k] = int(v) if v.lstrip("-").isdigit() else v
+    return out
+
+
+class Ctl:
+    """The group's options, handed to each subcommand."""
+
+    def __init__(self, connect: list[str], run: str, mode: str, timeout: float, as_json: bool):
+        self.connect, self.run, self.mode = connect, run, mode
+        self.timeout, self.as_json = timeout, as_json
+
+    def client(self) -> RunClient:
+        try:
+            return RunClient(self.connect, self.run, self.mode, self.timeout)
+        except ValueError as e:
+            raise InputError(str(e)) from None
+
+
+def _no_answer(e: NoAnswer) -> NoReturn:
+    click.echo(f"error: {e}", err=True)
+    sys.exit(EXIT_NO_ANSWER)
+
+
+@click.group(short_help="Status of a running run, and commands to it.")
+@click.option(
+    "--connect",
+    "connect",
+    metavar="ENDPOINT",
+    multiple=True,
+    required=True,
+    help="The coordinator's (or a router's) endpoint, e.g. tcp/127.0.0.1:7447.",
+)
+@click.option("--run", "run_name", metavar="NAME", required=True, help="The run's name.")
+@click.option("--mode", type=click.Choice(["peer", "client"]), default="peer", show_default=True)
+@click.option(
+    "--timeout",
+    type=click.FloatRange(0.1, 600),
+    default=5.0,
+    show_default=True,
+    help="Seconds to wait for an answer.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print JSON (for scripts).")
+@click.pass_context
+def ctl(
+    ctx: click.Context,
+    connect: tuple[str, ...],
+    run_name: str,
+    mode: str,
+    timeout: float,
+    as_json: bool,
+) -> None:
+    """Look at and steer a running run: status, watch, pause, resume, stop, set, checkpoint.
+
+    Exit codes: 0 done, 2 bad input or a refused command, 3 nothing answered in --timeout.
+    """
+    for e in connect:
+        if "/" not in e:
+            raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
+    ctx.obj = Ctl(list(connect), run_name, mode, timeout, as_json)
+
+
+_json_opt = click.option("--json", "as_json", is_flag=True, help="Print JSON (for scripts).")
+
+
+@ctl.command()
+@_json_opt
+@click.pass_obj
+def status(c: Ctl, as_json: bool) -> None:
+    """Per island: generation, evaluations/s, front size, pc1/pc2, last migration, alive;
+    and the merged archive."""
+    try:
+        with c.client() as cl:
+            st = cl.status()
+    except NoAnswer as e:
+        _no_answer(e)
+    if as_json or c.as_json:
+        click.echo(json.dumps(st, indent=2))
+    else:
+        click.echo(status_table(st, c.run))
+
+
+@ctl.command()
+@_json_opt
+@click.option("--interval", type=click.FloatRange(0.1, 3600), default=1.0, show_default=True)
+@click.pass_obj
+def watch(c: Ctl, as_json: bool, interval: float) -> None:
+    """The status, refreshed every --interval seconds until Ctrl-C (or the run ends)."""
+    tty = sys.stdout.isatty()
+    try:
+        with c.client() as cl:
+            while True:
+                st = cl.status()
+                if as_json or c.as_json:
+                    click.echo(json.dumps(st))
+                else:
+                    text = status_table(st, c.run)
+                    click.echo(("\x1b[H\x1b[2J" + text) if tty else text + "\n")
+                if st.get("state") == "finished":
+                    return
+                time.sleep(interval)
+    except NoAnswer as e:
+        _no_answer(e)
+    except KeyboardInterrupt:
+        return
+
+
+def _command(c: Ctl, command: str, args: dict[str, Any], target: tuple[str, ...]) -> None:
+    try:
+        with c.client() as cl:
+            reply = cl.command(command, args, list(target) or None)
+    except NoAnswer as e:
+        _no_answer(e)
+    if c.as_json:
+        click.echo(json.dumps(reply))
+    if not reply["ok"]:
+        if not c.as_json:
+            click.echo(f"error: {command} refused: {reply['message']}", err=True)
+        sys.exit(2)
+    if not c.as_json:
+        click.echo(f"ok: {reply['message']} (control seq {reply.get('seq')})")
+
+
+_target = click.option(
+    "--island",
+    "target",
+    multiple=True,
+    metavar="ID",
+    help="Only these islands (repeatable) [default: all].",
+)
+
+
+@ctl.command()
+@_target
+@click.pass_obj
+def pause(c: Ctl, target: tuple[str, ...]) -> None:
+    """Pause the islands (they keep draining the bus and send a heartbeat)."""
+    _command(c, "pause", {}, target)
+
+
+@ctl.command()
+@_target
+@click.pass_obj
+def resume(c: Ctl, target: tuple[str, ...]) -> None:
+    """Resume paused islands."""
+    _command(c, "resume", {}, target)
+
+
+@ctl.command()
+@click.option("--reason", default="stop: requested by ctl", show_default=True)
+@click.pass_obj
+def stop(c: Ctl, reason: str) -> None:
+    """Stop the run: islands send their final fronts and the coordinator writes results."""
+    if not reason.startswith("stop"):
+        reason = f"stop: {reason}"
+    _command(c, "stop", {"reason": reason}, ())
+
+
+@ctl.command(name="set")
+@click.argument("assignments", nargs=-1, required=True, metavar="KEY=VALUE...")
+@_target
+@click.pass_obj
+def set_(c: Ctl, assignments: tuple[str, ...], target: tuple[str, ...]) -> None:
+    """Change settings while running: migration_interval, migration_size, topology
+    (ring|full|random|none), k, checkpoint_every, front_every."""
+    _command(c, "set", _parse_assignments(assignments), target)
+
+
+@ctl.command()
+@_target
+@click.pass_obj
+def checkpoint(c: Ctl, target: tuple[str, ...]) -> None:
+    """Ask the islands for a checkpoint now."""
+    _command(c, "checkpoint", {}, target)

@@ -1,0 +1,115 @@
+"""`archipel island`: island processes for a run whose coordinator runs elsewhere."""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from coordinator.client import NoAnswer, RunClient
+from coordinator.errors import InputError
+from coordinator.launcher import Launcher
+from coordinator.run_options import Interrupts
+
+EXIT_NO_COORDINATOR = 3
+
+
+@click.command(short_help="Island processes for a run coordinated elsewhere.")
+@click.option(
+    "--connect",
+    metavar="ENDPOINT",
+    required=True,
+    help="The coordinator's endpoint (peer mode) or a zenoh router's (client mode).",
+)
+@click.option("--run", "run_name", metavar="NAME", required=True, help="The run to join.")
+@click.option(
+    "--count",
+    type=click.IntRange(1, 1024),
+    default=1,
+    show_default=True,
+    help="Island processes to start.",
+)
+@click.option(
+    "--id",
+    "island_id",
+    metavar="ID",
+    default=None,
+    help="Join as this island id (one island; it resumes from the coordinator's "
+    "checkpoint for that id if there is one) instead of asking for a new one.",
+)
+@click.option(
+    "--mode",
+    type=click.Choice(["peer", "client"]),
+    default="peer",
+    show_default=True,
+    help="Zenoh session mode (client: through a router).",
+)
+@click.option(
+    "--timeout",
+    type=click.FloatRange(0.1, 3600),
+    default=10.0,
+    show_default=True,
+    help="Seconds to wait for the coordinator to answer.",
+)
+@click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+def island(
+    connect: str,
+    run_name: str,
+    count: int,
+    island_id: str | None,
+    mode: str,
+    timeout: float,
+    verbose: int,
+) -> None:
+    """Run --count island processes for run --run NAME: each joins (gets an id from the
+    coordinator), fetches the run configuration and evolves until the run stops it or it
+    reaches the generation limit. Ctrl-C stops them cleanly (final fronts are sent).
+
+    Exit codes: 0 done, 2 bad input or configuration, 3 no coordinator answered within
+    --timeout.
+    """
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(name)s: %(levelname)s %(message)s")
+    if "/" not in connect:
+        raise InputError(f"--connect: {connect!r} is not of the form tcp/HOST:PORT")
+    if island_id is not None and count != 1:
+        raise InputError("--id names one island; it cannot be used with --count > 1")
+    try:
+        with RunClient([connect], run_name, mode, timeout) as cl:
+            cl.config()  # a coordinator is there, and serves this run
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    except NoAnswer as e:
+        click.echo(f"error: {e}", err=True)
+        sys.exit(EXIT_NO_COORDINATOR)
+    if count == 1:
+        _one(connect, run_name, island_id, mode, timeout)
+        return
+    codes: dict[str, int | None] = {}
+    with Interrupts() as ints, Launcher(connect, run_name, mode=mode, join_timeout=timeout) as la:
+        la.start_many([None] * count)
+        try:
+            while la.running() and not ints.event.wait(0.2):
+                pass
+        except KeyboardInterrupt:
+            pass
+        codes = la.stop_all(wait=0.0 if ints.requested else 10.0)
+    bad = [c for c in codes.values() if c]
+    if bad:
+        sys.exit(max(bad) if all(c > 0 for c in bad) else 1)
+
+
+def _one(connect: str, run: str, island_id: str | None, mode: str, timeout: float) -> None:
+    """One island in this process; SIGINT/SIGTERM stop it cleanly."""
+    from island.process import IslandError, run_island
+
+    with Interrupts() as ints:
+        try:
+            res = run_island(
+                connect, run, island_id, mode, join_timeout=timeout, stop_event=ints.event
+            )
+        except IslandError as e:
+            click.echo(f"error: {e}", err=True)
+            sys.exit(e.exit_code)
+    click.echo(f"island {res.island}: {res.reason} at generation {res.gen}", err=True)

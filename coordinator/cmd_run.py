@@ -1,0 +1,137 @@
+"""`archipel run`: the embedded default -- a coordinator and N island processes here."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from typing import Any
+
+import click
+
+from coordinator.errors import InputError
+from coordinator.launcher import Launcher
+from coordinator.run_folder import write_run_folder
+from coordinator.run_options import (
+    Interrupts,
+    Progress,
+    build_run,
+    coordinator_options,
+    run_options,
+    run_summary,
+)
+from coordinator.service import Coordinator
+from shared.bus.session import free_tcp_port, local_endpoint
+
+log = logging.getLogger("archipel.run")
+
+
+@click.command(short_help="Run N island processes and a coordinator on this machine.")
+@run_options
+@click.option(
+    "--islands",
+    type=click.IntRange(1, 256),
+    default=2,
+    show_default=True,
+    help="Island processes to start on this machine.",
+)
+@click.option(
+    "--respawn", is_flag=True, help="Restart a dead island from its last checkpoint (<= 3 times)."
+)
+@click.option(
+    "--listen",
+    metavar="ENDPOINT",
+    default=None,
+    help="The coordinator's zenoh listener [default: tcp/127.0.0.1:<free port>].",
+)
+@click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any) -> None:
+    """Optimise SCENARIO (or a built-in --problem) on N island processes of this machine.
+
+    A coordinator (this process) listens on loopback (zenoh peer mode, no multicast
+    scouting) and starts N island processes with `spawn`. Each island evolves its own
+    population (--population, --generations each), sends elites to its neighbours every
+    --migration-interval generations and its front to the coordinator, which merges them
+    into one archive and stops the run on the first rule that fires (generations per
+    island, --max-evaluations, --wall-time, --hv-window).
+
+    Writes to --out the files `solve` writes, for the merged front (front.csv/json,
+    best.json, history.csv/json, summary.json/txt, pictures), plus islands/<id>/history.*
+    and front.*, archive.csv/json, events.json and hypervolume.png.
+
+    Exit codes: 0 done, 1 the islands could not run, 2 bad input, 130 interrupted (the
+    results gathered so far are written).
+    """
+    logging.basicConfig(
+        level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],
+        format="%(name)s: %(levelname)s %(message)s",
+    )
+    setup = build_run(islands, kw)
+    if listen is None:
+        listen = local_endpoint(free_tcp_port())
+    elif "/" not in listen:
+        raise InputError(f"--listen: {listen!r} is not of the form tcp/HOST:PORT")
+    ids = tuple(str(i) for i in range(islands))
+    launcher = Launcher(listen, setup.run, log_level=logging.WARNING - 10 * min(verbose, 1))
+
+    def respawn_island(island: str) -> bool:
+        return respawn and launcher.respawn(island)
+
+    opts = coordinator_options(setup, listen=[listen], expected=islands, reserved_ids=ids)
+    try:
+        coord = Coordinator(opts, on_failed=respawn_island)
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    progress = Progress(kw["quiet"])
+    ints = Interrupts()
+    interrupted = False
+    failed_to_start: dict[str, int | None] = {}
+
+    def on_tick(c: Coordinator) -> None:
+        nonlocal interrupted
+        if ints.requested and c.stop_reason is None:
+            interrupted = True
+            c.stop(f"interrupted: {ints.requested}")
+        if c.stop_reason is None and not launcher.running():
+            if not any(r.joined_at for r in c.islands.values()):
+                failed_to_start.update(launcher.exited())
+            c.stop("islands: every island process exited")
+        progress(c)
+
+    try:
+        with ints:
+            try:
+                coord.open()
+                launcher.start_many(ids)
+                for i in ids:
+                    coord.record(i).pid = launcher.pid(i)
+                try:
+                    coord.serve(on_tick)
+                except KeyboardInterrupt:  # a second Ctrl-C: stop waiting for final fronts
+                    interrupted = True
+            finally:
+                codes = launcher.stop_all(wait=0.0 if interrupted else 10.0)
+            coord.tick()
+            progress(coord, force=True)
+            progress.close()
+            if failed_to_start:
+                raise click.ClickException(
+                    "the island processes exited before joining (exit codes "
+                    f"{sorted(set(failed_to_start.values()), key=str)}); see the messages above"
+                )
+            summary = run_summary("run", setup, coord, islands)
+            summary["interrupted"] = interrupted
+            summary["exit_codes"] = dict(codes)
+            summary = write_run_folder(setup.out, coord, summary, title=setup.title)
+    except KeyboardInterrupt:  # a third Ctrl-C while writing: the folder may be partial
+        sys.exit(130)
+    finally:
+        coord.close()
+    click.echo((setup.out / "summary.txt").read_text())
+    click.echo(
+        f"{len(ids)} islands, {summary['generations_done']} generations, "
+        f"{summary['evaluations']} evaluations in {coord.now_s():.1f} s; "
+        f"stopped by {coord.stop_reason}; results in {setup.out}/"
+    )
+    if interrupted:
+        click.echo("interrupted: the results above are those gathered so far", err=True)
+        sys.exit(130)

@@ -1,0 +1,820 @@
+"""The coordinator: membership, topology, the merged archive, termination and commands.
+
+One :class:`Coordinator` per run. It opens a zenoh session (the embedded default: peer mode,
+listening on ``tcp/127.0.0.1:<port>``, multicast off), serves ``config`` (with a checkpoint to
+resume from when the query names an island that has one), ``coordinator/join``,
+``coordinator/status`` and ``coordinator/command``, watches ``alive/island/*``, publishes the
+topology on every membership change, merges island fronts into the :class:`Archive`, publishes
+``coordinator/front`` (throttled) and ``events``, and decides when to stop.
+
+Threading: zenoh callbacks only enqueue (inboxes) or answer from a snapshot (queryables); all
+state changes happen in :meth:`Coordinator.tick`, on the caller's thread. The caller drives
+it (``archipel run`` / ``archipel coordinator``) with :meth:`serve` or its own loop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from coordinator.archive import Archive
+from coordinator.termination import Termination, TerminationRules
+from coordinator.topology import KINDS, Topology, build_topology, natural_key
+from island.evolve import hv_box
+from shared.bus import codec
+from shared.bus import keys as bus_keys
+from shared.bus.session import (
+    MSGPACK,
+    AliveWatch,
+    BusWriter,
+    Inbox,
+    close_session,
+    make_config,
+    open_session,
+)
+from shared.moea.population import Population
+from shared.runconfig import RunConfig
+
+__all__ = ["Coordinator", "CoordinatorOptions", "IslandRecord", "parse_set"]
+
+log = logging.getLogger("archipel.coordinator")
+
+TICK_S = 0.02
+RECONCILE_S = 2.0  # re-send pause/resume to an island whose stats disagree, at most this often
+RATE_WINDOW_S = 3.0  # evaluations per second over this window
+MAX_RESPAWNS = 3
+
+# `set KEY=VALUE`: canonical name, (minimum or allowed values); aliases map to the canonical
+SET_KEYS: dict[str, tuple[str, Any]] = {
+    "migration_interval": ("migration_interval", 1),
+    "interval": ("migration_interval", 1),
+    "migration.interval": ("migration_interval", 1),
+    "migration_size": ("migration_size", 0),
+    "size": ("migration_size", 0),
+    "migration.size": ("migration_size", 0),
+    "topology": ("topology", KINDS),
+    "migration.topology": ("topology", KINDS),
+    "k": ("k", 1),
+    "migration.k": ("k", 1),
+    "checkpoint_every": ("checkpoint_every", 0),
+    "front_every": ("front_every", 1),
+}
+
+
+def parse_set(args: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate ``set`` arguments into canonical names; ValueError names the bad one."""
+    if not args:
+        raise ValueError("set needs at least one KEY=VALUE")
+    out: dict[str, Any] = {}
+    for k, v in args.items():
+        if k not in SET_KEYS:
+            known = sorted({c for c, _ in SET_KEYS.values()})
+            raise ValueError(f"set: unknown key {k!r}; settable: {', '.join(known)}")
+        name, rule = SET_KEYS[k]
+        if isinstance(rule, tuple):
+            if v not in rule:
+                raise ValueError(f"set {k}: must be one of {', '.join(rule)}, got {v!r}")
+        else:
+            if isinstance(v, str) and v.strip().lstrip("-").isdigit():
+                v = int(v)
+            if isinstance(v, bool) or not isinstance(v, int) or v < rule:
+                raise ValueError(f"set {k}: must be an integer >= {rule}, got {v!r}")
+        out[name] = v
+    return out
+
+
+@dataclass
+class CoordinatorOptions:
+    """How a coordinator runs (the run configuration itself is a :class:`RunConfig`)."""
+
+    run: str
+    config: RunConfig
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    mode: str = "peer"
+    scenario_text: str | None = None
+    expected: int | None = None  # wait for this many islands before starting the clock
+    reserved_ids: tuple[str, ...] = ()  # ids the local launcher hands out itself
+    archive_capacity: int = 1000
+    rules: TerminationRules = field(default_factory=TerminationRules)
+    front_throttle: float = 1.0  # seconds between coordinator/front publications
+    final_wait: float = 15.0  # seconds to wait for final fronts after stop
+    fail_grace: float = 1.0  # seconds a vanished island has to show its final checkpoint
+    stop_when_empty: bool = True  # stop once every island that joined has gone
+
+
+@dataclass
+class IslandRecord:
+    """What the coordinator knows about one island."""
+
+    id: str
+    host: str = ""
+    pid: int | None = None
+    alive: bool = False
+    state: str = "expected"  # expected, running, finished, left, failed
+    joined_at: float | None = None
+    gone_at: float | None = None  # liveliness DELETE time, awaiting the verdict
+    history: list[dict[str, Any]] = field(default_factory=list)
+    last: dict[str, Any] | None = None  # latest stats body
+    rates: deque = field(default_factory=lambda: deque(maxlen=256))
+    last_consumed: dict[str, Any] | None = None
+    batches_in: int = 0
+    batches_out: int = 0
+    last_sent: dict[str, Any] | None = None
+    max_batch: int = -1
+    final: bool = False
+    last_front: Population | None = None
+    front_gen: int = -1
+    checkpoint: dict[str, Any] | None = None  # latest checkpoint body
+    respawns: int = 0
+    paused_sent_at: float = 0.0
+    want_paused: bool | None = None  # a targeted pause/resume; None: follow the run
+
+    @property
+    def gen(self) -> int:
+        return int(self.last["gen"]) if self.last else 0
+
+    @property
+    def evaluations(self) -> int:
+        return int(self.last["evaluations"]) if self.last else 0
+
+    def rate(self) -> float:
+        """Evaluations per second over the last few seconds of statistics."""
+        if len(self.rates) < 2:
+            return 0.0
+        t1, e1 = self.rates[-1]
+        t0, e0 = next((t, e) for t, e in self.rates if t1 - t <= RATE_WINDOW_S)
+        return (e1 - e0) / (t1 - t0) if t1 > t0 else 0.0
+
+
+class Coordinator:
+    """The coordinator of one run; see the module docstring."""
+
+    def __init__(
+        self,
+        options: CoordinatorOptions,
+        *,
+        on_failed: Callable[[str], bool] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.opt = options
+        self.run = bus_keys.check_name(options.run, "run name")
+        self.config = options.config
+        self.clock = clock
+        self.on_failed = on_failed
+        built = options.config.build()
+        self.problem, self.scenario, self.algorithm = built.problem, built.scenario, built.algorithm
+        p = self.problem
+        self.n_con = len(p.constraint_names)
+        self.limits = codec.Limits(n_var=p.n_var, n_obj=p.n_obj, n_con=self.n_con)
+        self.archive = Archive(
+            options.archive_capacity, self.algorithm.ref_dirs, p.n_var, p.n_obj, self.n_con
+        )
+        self.hv_ideal, self.hv_reference = hv_box(p)
+        self._hv_version, self._hv = -1, 0.0
+        self.termination = Termination(options.rules)
+        self.islands: dict[str, IslandRecord] = {}
+        for i in options.reserved_ids:
+            self.islands[i] = IslandRecord(bus_keys.check_name(i, "island id"))
+        self.migration = dict(options.config.migration)
+        self.topology = Topology(0, (), ())
+        self.events: list[dict[str, Any]] = []
+        self.archive_history: list[dict[str, Any]] = []
+        self.archive_at_gen: dict[int, tuple[int, float]] = {}
+        self.t0 = clock()
+        self.started = not options.expected
+        self.started_at: float | None = self.t0 if self.started else None
+        self.paused = False
+        self.stop_reason: str | None = None
+        self.stop_deadline: float | None = None
+        self.done = False
+        self._lock = threading.Lock()  # guards the fields queryables read or write
+        self._commands: deque[tuple[int, str, dict[str, Any], list[str] | None]] = deque()
+        self._control_seq = 0
+        self._status: dict[str, Any] = {}
+        self._front_published = (-1, 0.0)
+        self._join_log: deque[tuple[str, str, int]] = deque()
+        self.session: zenoh.Session | None = None
+        self.writer: BusWriter | None = None
+        self._entities: list[Any] = []
+        self.inboxes: dict[str, Inbox] = {}
+        self.alive_watch: AliveWatch | None = None
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the session, subscribe, declare the queryables and the coordinator token."""
+        o = self.opt
+        cfg = make_config(o.mode, listen=o.listen, connect=o.connect)
+        self.session = s = open_session(cfg)
+        run = self.run
+        self.writer = BusWriter(s, "coordinator", limits=self.limits)
+        subs = {
+            "stats": (bus_keys.all_stats(run), "stats"),
+            "fronts": (bus_keys.all_fronts(run), "front"),
+            "checkpoints": (bus_keys.all_checkpoints(run), "checkpoint"),
+            "migrants": (bus_keys.all_migrants(run), "migrants"),
+        }
+        for name, (key, kind) in subs.items():
+            box = Inbox(f"coordinator {name}", expect=kind, limits=self.limits, maxsize=50_000)
+            self.inboxes[name] = box.subscribe(s, key)
+        self.alive_watch = AliveWatch(s, run)
+        self._entities.append(s.declare_queryable(bus_keys.config(run), self._on_config))
+        self.writer.serve(bus_keys.coordinator_join(run), self._on_join, expect="join")
+        self.writer.serve(bus_keys.coordinator_status(run), self._on_status, expect=())
+        self.writer.serve(bus_keys.coordinator_command(run), self._on_command, expect="command")
+        self._entities.append(s.liveliness().declare_token(bus_keys.alive_coordinator(run)))
+        self._refresh_status(self.clock())
+
+    def close(self) -> None:
+        """Undeclare everything and close the session; never raises."""
+        for box in self.inboxes.values():
+            box.close()
+        if self.alive_watch is not None:
+            self.alive_watch.close()
+        for e in self._entities:
+            try:
+                e.undeclare()
+            except Exception as exc:
+                log.debug("undeclare failed: %s", exc)
+        self._entities.clear()
+        if self.writer is not None:
+            self.writer.close()
+        if self.session is not None:
+            close_session(self.session)
+            self.session = None
+
+    def __enter__(self) -> Coordinator:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- queryables (zenoh threads: quick, snapshot-based) -------------------------------
+    def _on_config(self, q: zenoh.Query) -> None:
+        try:
+            assert self.writer is not None
+            island = q.parameters.get("island")
+            with self._lock:
+                cfg = self.config.to_dict()
+                cfg["start_paused"] = (not self.started) or self.paused
+                rec = self.islands.get(island) if island else None
+                ckpt = rec.checkpoint if rec is not None else None
+                if rec is not None:
+                    cfg["batch_start"] = rec.max_batch + 1
+            body: dict[str, Any] = {"run": self.run, "config": cfg}
+            if self.opt.scenario_text is not None:
+                body["scenario"] = self.opt.scenario_text
+            key = bus_keys.config(self.run)
+            q.reply(key, self.writer.encode("config", body), encoding=MSGPACK)
+            if ckpt is not None:
+                q.reply(key, self.writer.encode("checkpoint", ckpt), encoding=MSGPACK)
+        except Exception as e:  # never raise into zenoh
+            log.exception("config query failed")
+            with contextlib.suppress(Exception):
+                q.reply_err(f"{type(e).__name__}: {e}".encode())
+
+    def _on_join(self, req: codec.Message | None) -> tuple[str, dict[str, Any]]:
+        if req is None:
+            raise ValueError("join needs a join request (host, pid, count)")
+        b = req.body
+        with self._lock:
+            if self.stop_reason is not None:
+                raise ValueError(f"the run is stopping ({self.stop_reason})")
+            ids = []
+            taken = set(self.islands) | {j[0] for j in self._join_log}
+            i = 0
+            while len(ids) < b["count"]:
+                if str(i) not in taken:
+                    ids.append(str(i))
+                    taken.add(str(i))
+                i += 1
+            for x in ids:
+                self._join_log.append((x, b["host"], b["pid"]))
+        return "join_reply", {"run": self.run, "ids": ids}
+
+    def _on_status(self, req: codec.Message | None) -> tuple[str, dict[str, Any]]:
+        with self._lock:
+            status = self._status
+        return "status", {"run": self.run, "status": status}
+
+    def _on_command(self, req: codec.Message | None) -> tuple[str, dict[str, Any]]:
+        if req is None:
+            raise ValueError("command needs a command request")
+        b = req.body
+        cmd, args, target = b["command"], dict(b["args"]), b.get("target")
+        try:
+            if cmd == "set":
+                args = parse_set(args)
+        except ValueError as e:
+            return "command_reply", {"ok": False, "message": str(e), "seq": None}
+        with self._lock:
+            if self.stop_reason is not None and cmd != "stop":
+                return "command_reply", {
+                    "ok": False,
+                    "message": f"the run is stopping ({self.stop_reason})",
+                    "seq": None,
+                }
+            seq = self._control_seq
+            self._control_seq += 1
+            self._commands.append((seq, cmd, args, target))
+        shown = " ".join(f"{k}={v}" for k, v in args.items())
+        return "command_reply", {"ok": True, "message": f"{cmd} {shown}".strip(), "seq": seq}
+
+    # -- publishing ----------------------------------------------------------------------
+    def _put(self, key: str, kind: str, body: Mapping[str, Any]) -> None:
+        assert self.writer is not None
+        try:
+            self.writer.put(key, kind, body)
+        except Exception as e:
+            log.warning("coordinator: could not publish %s: %s", kind, e)
+
+    def now_s(self) -> float:
+        """Seconds since the coordinator started."""
+        return self.clock() - self.t0
+
+    def event(self, event: str, island: str | None, reason: str, **details: Any) -> None:
+        """Record and publish a run event."""
+        e = {"time_s": round(self.now_s(), 3), "event": event, "island": island, "reason": reason}
+        e["details"] = details
+        self.events.append(e)
+        log.info("event %s %s: %s", event, island or "", reason)
+        self._put(
+            bus_keys.events(self.run),
+            "events",
+            {"event": event, "island": island, "reason": reason, "details": details},
+        )
+
+    def control(self, command: str, args: dict[str, Any] | None = None, target=None) -> int:
+        """Publish a control command with the next command seq; returns the seq."""
+        with self._lock:
+            seq = self._control_seq
+            self._control_seq += 1
+        self._send_control(seq, command, args or {}, target)
+        return seq
+
+    def _send_control(self, seq: int, command: str, args: dict[str, Any], target) -> None:
+        body: dict[str, Any] = {"seq": seq, "command": command, "args": args}
+        if target is not None:
+            body["target"] = list(target)
+        self._put(bus_keys.control(self.run), "control", body)
+
+    def members(self) -> list[str]:
+        """Islands holding a liveliness token now, in natural id order."""
+        return sorted((i for i, r in self.islands.items() if r.alive), key=natural_key)
+
+    def publish_topology(self, rebuild: bool = True) -> None:
+        """Recompute the topology over the current members (new version) and publish it."""
+        if rebuild:
+            m = self.migration
+            self.topology = build_topology(
+                m["topology"], self.members(), self.topology.version + 1, m["k"], self.config.seed
+            )
+        body = self.topology.to_body()
+        body["migration"] = {
+            "interval": self.migration["interval"],
+            "size": self.migration["size"],
+            "mode": self.migration["mode"],
+            "policy": "niche-elites",
+        }
+        self._put(bus_keys.topology(self.run), "topology", body)
+
+    def hv(self) -> float:
+        """The merged archive's normalised hypervolume (cached per archive version)."""
+        if self._hv_version != self.archive.version:
+            self._hv = float(self.archive.hv(self.hv_ideal, self.hv_reference))
+            self._hv_version = self.archive.version
+        return self._hv
+
+    def publish_front(self, now: float, force: bool = False) -> None:
+        """coordinator/front when the archive changed, at most once per front_throttle."""
+        version, last = self._front_published
+        if self.archive.version == version:
+            return
+        if not force and now - last < self.opt.front_throttle:
+            return
+        a = self.archive.population
+        body = {
+            "version": self.archive.version,
+            "X": np.asarray(a.X),
+            "F": np.asarray(a.F),
+            "V": np.asarray(a.V),
+            "CV": np.asarray(a.CV),
+            "contributors": sorted(self.archive.contributors, key=natural_key),
+        }
+        self._put(bus_keys.coordinator_front(self.run), "coordinator_front", body)
+        self._front_published = (self.archive.version, now)
+
+    # -- the tick ------------------------------------------------------------------------
+    def record(self, island: str) -> IslandRecord:
+        rec = self.islands.get(island)
+        if rec is None:
+            rec = self.islands[island] = IslandRecord(island)
+        return rec
+
+    def tick(self) -> None:
+        """Process everything that arrived, then decide: topology, start, failures,
+        commands, termination, publications and the status snapshot."""
+        now = self.clock()
+        changed = self._liveliness(now)
+        self._checkpoints()
+        self._stats(now)
+        self._fronts(now)
+        self._migrants()
+        changed |= self._verdicts(now)
+        if changed:
+            self.publish_topology()
+        self._joins()
+        self._start_barrier(now)
+        self._run_commands(now)
+        self._reconcile(now)
+        self.publish_front(now)
+        self._terminate(now)
+        self._refresh_status(now)
+
+    def _joins(self) -> None:
+        with self._lock:
+            joins = list(self._join_log)
+            self._join_log.clear()
+            for island, host, pid in joins:
+                rec = self.record(island)
+                rec.host, rec.pid = host, pid
+
+    def _liveliness(self, now: float) -> bool:
+        assert self.alive_watch is not None
+        changed = False
+        for ch in self.alive_watch.drain():
+            if ch.kind != "alive_island":
+                continue
+            island = ch.fields["island"]
+            with self._lock:
+                rec = self.record(island)
+            if ch.alive and not rec.alive:
+                rec.alive, rec.gone_at, rec.final = True, None, False
+                again = rec.joined_at is not None
+                rec.joined_at = now
+                rec.state = "running"
+                changed = True
+                self.event(
+                    "joined",
+                    island,
+                    "rejoined" if again else "joined",
+                    host=rec.host,
+                    pid=rec.pid,
+                    generation=rec.gen,
+                )
+            elif not ch.alive and rec.alive:
+                rec.alive, rec.gone_at = False, now
+                changed = True
+        return changed
+
+    def _verdicts(self, now: float) -> bool:
+        """Decide about islands whose token went away: left (final checkpoint seen) or
+        failed (none within fail_grace); a failed island may be respawned."""
+        changed = False
+        for rec in list(self.islands.values()):
+            if rec.alive or rec.gone_at is None:
+                continue
+            if rec.final:
+                rec.state, rec.gone_at = "finished", None
+                self.event("left", rec.id, f"finished at generation {rec.gen}", generation=rec.gen)
+            elif now - rec.gone_at >= self.opt.fail_grace:
+                rec.state, rec.gone_at = "failed", None
+                self.event(
+                    "failed",
+                    rec.id,
+                    f"liveliness lost without a final checkpoint at generation {rec.gen}",
+                    generation=rec.gen,
+                    checkpoint_generation=rec.checkpoint["gen"] if rec.checkpoint else None,
+                )
+                if (
+                    self.on_failed is not None
+                    and self.stop_reason is None
+                    and rec.respawns < MAX_RESPAWNS
+                ):
+                    try:
+                        ok = self.on_failed(rec.id)
+                    except Exception as e:
+                        log.warning("respawn of island %s failed: %s", rec.id, e)
+                        ok = False
+                    if ok:
+                        rec.respawns += 1
+                        gen = rec.checkpoint["gen"] if rec.checkpoint else 0
+                        self.event("respawned", rec.id, f"restarted from generation {gen}")
+        return changed
+
+    def _checkpoints(self) -> None:
+        for msg in self.inboxes["checkpoints"].drain():
+            b = msg.body
+            rec = self.record(b["island"])
+            with self._lock:
+                rec.checkpoint = b
+            if b["reason"] == "final":
+                rec.final = True
+                if rec.state == "running":
+                    rec.state = "finished"
+
+    def _stats(self, now: float) -> None:
+        names = self.problem.objective_names
+        for msg in self.inboxes["stats"].drain():
+            b = msg.body
+            rec = self.record(b["island"])
+            gen = b["gen"]
+            prev_gen = rec.last["gen"] if rec.last else -1
+            rec.last = b
+            rec.rates.append((now, b["evaluations"]))
+            if gen < prev_gen:  # restarted from a checkpoint: history goes back with it
+                rec.history = [r for r in rec.history if r["gen"] < gen]
+                rec.rates.clear()
+            if gen == prev_gen and rec.history:
+                continue  # a heartbeat or the final repeat
+            consumed = b["consumed"]
+            if consumed:
+                src, batch = consumed[-1]
+                rec.batches_in += len(consumed)
+                rec.last_consumed = {"src": src, "batch": batch, "gen": gen}
+            row: dict[str, Any] = {"gen": gen, "evaluations": b["evaluations"]}
+            row.update({f"mean_{n}": float(m) for n, m in zip(names, b["means"], strict=True)})
+            row.update(
+                pc1=b["pc1"],
+                pc2=b["pc2"],
+                feasible_share=b["feasible_share"],
+                front_size=b["front_size"],
+                hv=b["hv"],
+                immigrants=b["immigrants"],
+                population=b["population"],
+                consumed=" ".join(f"{s}:{k}" for s, k in consumed),
+                time_s=round(now - self.t0, 4),
+            )
+            rec.history.append(row)
+            self.archive_at_gen[gen] = (len(self.archive), self.hv())
+
+    def _fronts(self, now: float) -> None:
+        by_island: dict[str, list[dict[str, Any]]] = {}
+        for msg in self.inboxes["fronts"].drain():
+            by_island.setdefault(msg.body["island"], []).append(msg.body)
+        for island, bodies in by_island.items():
+            pop = Population.concat(*(Population(b["X"], b["F"], b["V"], b["CV"]) for b in bodies))
+            rec = self.record(island)
+            last = bodies[-1]  # the latest sent (a respawned island may go back in gen)
+            rec.last_front = Population(last["X"], last["F"], last["V"], last["CV"])
+            rec.front_gen = last["gen"]
+            try:
+                changed = self.archive.add(pop, source=island)
+            except ValueError as e:  # shapes were validated; be safe anyway
+                self.inboxes["fronts"].drop("archive", str(e))
+                continue
+            if changed:
+                self.archive_history.append(
+                    {
+                        "time_s": round(now - self.t0, 4),
+                        "version": self.archive.version,
+                        "size": len(self.archive),
+                        "hv": self.hv(),
+                        "source": island,
+                    }
+                )
+
+    def _migrants(self) -> None:
+        for msg in self.inboxes["migrants"].drain():
+            b = msg.body
+            rec = self.record(b["src"])
+            rec.batches_out += 1
+            rec.max_batch = max(rec.max_batch, b["batch"])
+            rec.last_sent = {"dst": b["dst"], "batch": b["batch"], "gen": b["gen"]}
+
+    def _start_barrier(self, now: float) -> None:
+        if self.started or self.stop_reason is not None:
+            return
+        if len(self.members()) >= (self.opt.expected or 0):
+            self.started, self.started_at = True, now
+            self.termination.start = now
+            self.event("note", None, f"started with {len(self.members())} islands")
+            if not self.paused:
+                self.control("resume")
+
+    def _run_commands(self, now: float) -> None:
+        with self._lock:
+            commands = list(self._commands)
+            self._commands.clear()
+        for seq, cmd, args, target in commands:
+            if cmd == "stop":
+                self.stop(str(args.get("reason") or "stop: requested by a command"), seq=seq)
+                continue
+            if cmd in ("pause", "resume"):
+                want = cmd == "pause"
+                if target is None:
+                    self.paused = want
+                    for rec in self.islands.values():
+                        rec.want_paused = None
+                else:
+                    for i in target:
+                        self.record(i).want_paused = want
+                if cmd == "resume" and target is None and not self.started:
+                    self.started, self.started_at = True, now  # an explicit resume starts
+                    self.termination.start = now
+            if cmd == "set":
+                topo = False
+                for k, v in args.items():
+                    if k == "migration_interval":
+                        self.migration["interval"] = v
+                    elif k == "migration_size":
+                        self.migration["size"] = v
+                    elif k in ("topology", "k"):
+                        self.migration[k] = v
+                    topo = True
+                self._send_control(seq, "set", args, target)
+                if topo:
+                    self.publish_topology()
+                self.event("note", None, "set " + " ".join(f"{k}={v}" for k, v in args.items()))
+                continue
+            self._send_control(seq, cmd, args, target)
+            self.event("note", None, f"command {cmd}", target=target)
+
+    def _reconcile(self, now: float) -> None:
+        """Islands that joined around a pause/resume may have missed it: re-send."""
+        if not self.started or self.stop_reason is not None:
+            return
+        for rec in self.islands.values():
+            if not rec.alive or rec.last is None or rec.final:
+                continue
+            want = self.paused if rec.want_paused is None else rec.want_paused
+            if bool(rec.last["paused"]) != want and now - rec.paused_sent_at > RECONCILE_S:
+                rec.paused_sent_at = now
+                self.control("pause" if want else "resume", target=[rec.id])
+
+    def stop(self, reason: str, seq: int | None = None) -> None:
+        """Stop the run: control stop, a 'terminated' event, then wait for final fronts."""
+        if self.stop_reason is not None:
+            return
+        self.stop_reason = reason
+        self.stop_deadline = self.clock() + self.opt.final_wait
+        if seq is None:
+            self.control("stop", {"reason": reason})
+        else:
+            self._send_control(seq, "stop", {"reason": reason}, None)
+        rule = reason.split(":", 1)[0]
+        self.event("terminated", None, reason, rule=rule)
+
+    def _terminate(self, now: float) -> None:
+        if self.stop_reason is None and self.started:
+            gens = {i: r.gen for i, r in self.islands.items() if r.alive or r.final}
+            evals = sum(r.evaluations for r in self.islands.values())
+            reason = self.termination.update(now, gens, evals, self.hv())
+            if reason is None and self.opt.stop_when_empty:
+                ever = [r for r in self.islands.values() if r.joined_at is not None]
+                pending = any(r.gone_at is not None for r in self.islands.values())
+                if ever and not self.members() and not pending:
+                    reason = "islands: no island left running"
+            if reason is not None:
+                self.stop(reason)
+        if self.stop_reason is not None and not self.done:
+            waiting = [r for r in self.islands.values() if r.alive and not r.final]
+            if not waiting or (self.stop_deadline is not None and now >= self.stop_deadline):
+                if waiting:
+                    log.warning("stopped waiting for final fronts of %s", [r.id for r in waiting])
+                self.publish_front(now, force=True)
+                self.done = True
+
+    # -- status --------------------------------------------------------------------------
+    def island_status(self, rec: IslandRecord) -> dict[str, Any]:
+        last = rec.last or {}
+        return {
+            "id": rec.id,
+            "alive": rec.alive,
+            "state": rec.state,
+            "host": rec.host,
+            "pid": rec.pid,
+            "gen": rec.gen,
+            "evaluations": rec.evaluations,
+            "evals_per_s": round(rec.rate(), 1),
+            "front_size": last.get("front_size"),
+            "hv": last.get("hv"),
+            "pc1": last.get("pc1"),
+            "pc2": last.get("pc2"),
+            "feasible_share": last.get("feasible_share"),
+            "paused": last.get("paused"),
+            "last_migration": rec.last_consumed,
+            "last_sent": rec.last_sent,
+            "batches_in": rec.batches_in,
+            "batches_out": rec.batches_out,
+            "respawns": rec.respawns,
+            "dropped": dict(last.get("dropped") or {}),
+        }
+
+    def state_name(self) -> str:
+        if self.done:
+            return "finished"
+        if self.stop_reason is not None:
+            return "stopping"
+        if not self.started:
+            return "waiting"
+        return "paused" if self.paused else "running"
+
+    def coordinator_drops(self) -> dict[str, int]:
+        total: Counter[str] = Counter()
+        for box in self.inboxes.values():
+            total.update(box.dropped)
+        return {k: int(v) for k, v in sorted(total.items())}
+
+    def _refresh_status(self, now: float) -> None:
+        islands = [
+            self.island_status(r)
+            for _, r in sorted(self.islands.items(), key=lambda kv: natural_key(kv[0]))
+            if r.joined_at is not None or r.last is not None
+        ]
+        status = {
+            "state": self.state_name(),
+            "elapsed_s": round(now - self.t0, 2),
+            "expected": self.opt.expected,
+            "problem": self.problem.name,
+            "algorithm": self.config.algorithm,
+            "generations": self.config.generations,
+            "islands": islands,
+            "archive": {
+                "size": len(self.archive),
+                "version": self.archive.version,
+                "hv": self.hv(),
+                "contributors": self.archive.contributors,
+            },
+            "topology": {
+                "version": self.topology.version,
+                "kind": self.migration["topology"],
+                "members": list(self.topology.members),
+                "edges": [list(e) for e in self.topology.edges],
+            },
+            "migration": dict(self.migration),
+            "termination": {"reason": self.stop_reason},
+            "dropped": {
+                "coordinator": self.coordinator_drops(),
+                "islands": {i["id"]: i["dropped"] for i in islands if i["dropped"]},
+            },
+            "events": self.events[-10:],
+        }
+        with self._lock:
+            self._status = status
+
+    @property
+    def status(self) -> dict[str, Any]:
+        """The latest status snapshot (what ``coordinator/status`` answers)."""
+        with self._lock:
+            return self._status
+
+    # -- driving ---------------------------------------------------------------------------
+    def serve(
+        self,
+        on_tick: Callable[[Coordinator], None] | None = None,
+        tick_s: float = TICK_S,
+    ) -> None:
+        """Tick until the run is done; ``on_tick`` runs after each tick (progress, the
+        launcher's bookkeeping). KeyboardInterrupt propagates to the caller."""
+        while not self.done:
+            self.tick()
+            if on_tick is not None:
+                on_tick(self)
+            time.sleep(tick_s)
+
+    # -- results ---------------------------------------------------------------------------
+    def merged_history(self) -> list[dict[str, Any]]:
+        """One row per generation over the islands that reported it: summed evaluations,
+        population-weighted means and feasible share, mean pc, and the merged archive's
+        size and hypervolume when that generation was last reported."""
+        names = self.problem.objective_names
+        by_gen: dict[int, list[dict[str, Any]]] = {}
+        for rec in self.islands.values():
+            for row in rec.history:
+                by_gen.setdefault(row["gen"], []).append(row)
+        rows = []
+        hv_so_far, size_so_far = 0.0, 0
+        for g in sorted(by_gen):
+            rs = by_gen[g]
+            w = np.array([r["population"] for r in rs], dtype=float)
+            w = w / w.sum() if w.sum() > 0 else np.full(len(rs), 1 / len(rs))
+            size, hv = self.archive_at_gen.get(g, (size_so_far, hv_so_far))
+            size_so_far, hv_so_far = size, hv
+            row: dict[str, Any] = {
+                "gen": g,
+                "islands": len(rs),
+                "evaluations": int(sum(r["evaluations"] for r in rs)),
+            }
+            for n in names:
+                row[f"mean_{n}"] = float(np.dot(w, [r[f"mean_{n}"] for r in rs]))
+            row.update(
+                pc1=float(np.mean([r["pc1"] for r in rs])),
+                pc2=float(np.mean([r["pc2"] for r in rs])),
+                feasible_share=float(np.dot(w, [r["feasible_share"] for r in rs])),
+                front_size=int(size),
+                hv=float(hv),
+                immigrants=int(sum(r["immigrants"] for r in rs)),
+            )
+            rows.append(row)
+        return rows
