@@ -1,0 +1,589 @@
+"""The island process: one DSNSGA-III (or NSGA-III) population on the bus.
+
+An island joins a run (asks the coordinator for an id unless given one), fetches the run
+configuration, rebuilds problem and algorithm from it, and evolves. Between generations it
+drains its inboxes -- control first, then topology, then migrant batches -- and never waits
+for anything: migrants that have arrived join the next survival pool, in (src, batch) order,
+and the batches consumed are reported in the generation's statistics, so an island's
+evolution is a pure function of its configuration, its seed and those batches (with
+``pc_scope = global`` also of the other islands' statistics). Everything it receives is
+validated; a bad message is dropped and counted (reported in ``stats.dropped``), never raised.
+
+Entry points: :func:`run_island` (in-process, e.g. from ``archipel island``) and
+:func:`island_main` (the target of a ``spawn`` process started by the launcher).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+import zlib
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from island.evolve import front_mask, generation_stats
+from island.migration import immigrant_population, select_emigrants
+from shared.bus import codec
+from shared.bus import keys as bus_keys
+from shared.bus.session import BusWriter, Inbox, close_session, make_config, open_session, query
+from shared.moea.nsga3 import State
+from shared.moea.population import Population
+from shared.runconfig import RunConfig
+
+__all__ = [
+    "EXIT_BAD_CONFIG",
+    "EXIT_NO_COORDINATOR",
+    "IslandError",
+    "IslandResult",
+    "island_index",
+    "island_main",
+    "run_island",
+]
+
+log = logging.getLogger("archipel.island")
+
+EXIT_BAD_CONFIG = 2
+EXIT_NO_COORDINATOR = 3
+HEARTBEAT_S = 1.0  # stats heartbeat while paused
+PAUSED_SLEEP_S = 0.02
+SETTABLE = {  # control `set` keys an island applies (the coordinator handles topology and k)
+    "migration_interval": ("interval", 1),
+    "interval": ("interval", 1),
+    "migration.interval": ("interval", 1),
+    "migration_size": ("size", 0),
+    "size": ("size", 0),
+    "migration.size": ("size", 0),
+    "checkpoint_every": ("checkpoint_every", 0),
+    "front_every": ("front_every", 1),
+}
+COORDINATOR_KEYS = {"topology", "migration_topology", "migration.topology", "k", "migration.k"}
+
+
+class IslandError(RuntimeError):
+    """The island cannot start: no coordinator answered, or the configuration is bad.
+    ``exit_code`` is what the process should exit with."""
+
+    def __init__(self, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+@dataclass(frozen=True)
+class IslandResult:
+    """How an island ended: its id, last generation, evaluations and why it stopped."""
+
+    island: str
+    gen: int
+    evaluations: int
+    reason: str
+
+
+def island_index(island: str) -> int:
+    """The seed index of an island: its id as an integer, or (for a non-numeric id) a
+    stable 31-bit hash of it, so every id gets its own reproducible stream."""
+    try:
+        i = int(island)
+        if i >= 0:
+            return i
+    except ValueError:
+        pass
+    return zlib.crc32(island.encode()) & 0x7FFFFFFF
+
+
+def island_rng_for(seed: int, index: int, stream: int = 0) -> np.random.Generator:
+    """Stream 0 is :func:`island.solve.island_rng` (evolution); stream 1 picks emigrants, so
+    who emigrates (which depends on the topology) never perturbs the evolution stream."""
+    key = (index,) if stream == 0 else (index, stream)
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+class Island:
+    """One island on the bus; :meth:`run` does join, configure, evolve and leave."""
+
+    def __init__(
+        self,
+        endpoint: str | list[str],
+        run: str,
+        island_id: str | None = None,
+        mode: str = "peer",
+        *,
+        listen: list[str] | None = None,
+        join_timeout: float = 10.0,
+        parent_pid: int | None = None,
+        stop_event: threading.Event | None = None,
+    ) -> None:
+        self.endpoints = [endpoint] if isinstance(endpoint, str) else list(endpoint)
+        self.run_name = bus_keys.check_name(run, "run name")
+        self.id = None if island_id is None else bus_keys.check_name(island_id, "island id")
+        self.mode = mode
+        self.listen = listen
+        self.join_timeout = join_timeout
+        self.parent_pid = parent_pid
+        self.stop_event = stop_event or threading.Event()
+        self.session: zenoh.Session | None = None
+        self.writer: BusWriter | None = None
+        self.token: Any = None
+        self.inboxes: list[Inbox] = []
+        self.dropped: Counter[str] = Counter()  # island-level rejections (beyond the codec)
+        # run state
+        self.paused = False
+        self.stop_reason: str | None = None
+        self.want_checkpoint = False
+        self.pending: list[dict[str, Any]] = []  # migrant batch bodies not yet consumed
+        self.topology_version = -1
+        self.out_neighbours: tuple[str, ...] = ()
+        self.members: tuple[str, ...] = ()
+        self.others: dict[str, tuple[int, int, np.ndarray, np.ndarray | None]] = {}
+        self.batch = 0
+        self.last_heartbeat = 0.0
+
+    # -- bus plumbing --------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the session and subscribe to control and topology (before joining, so no
+        command published after our config query is missed)."""
+        listen = self.listen
+        if listen is None and self.mode == "peer":
+            # peers find each other by gossip; on loopback, listen on loopback only
+            loop = all("127.0.0.1" in e or "localhost" in e for e in self.endpoints)
+            listen = ["tcp/127.0.0.1:0"] if loop else []
+        cfg = make_config(self.mode, listen=listen or (), connect=self.endpoints)
+        self.session = open_session(cfg)
+        run = self.run_name
+        self.control = self._inbox("control", expect="control").subscribe(
+            self.session, bus_keys.control(run)
+        )
+        self.topo = self._inbox("topology", expect="topology").subscribe(
+            self.session, bus_keys.topology(run)
+        )
+
+    def _inbox(self, what: str, **kw: Any) -> Inbox:
+        box = Inbox(f"island {self.id or '?'} {what}", **kw)
+        self.inboxes.append(box)
+        return box
+
+    def join(self) -> None:
+        """Ask the coordinator for an id (unless given one), retrying until join_timeout."""
+        if self.id is not None:
+            return
+        assert self.session is not None
+        body = {"host": socket.gethostname()[:255], "pid": os.getpid(), "count": 1}
+        request = codec.encode("join", "island", 0, body)
+        key = bus_keys.coordinator_join(self.run_name)
+        deadline = time.monotonic() + self.join_timeout
+        last_error = "no coordinator answered"
+        while time.monotonic() < deadline and not self.stop_event.is_set():
+            try:
+                replies = query(self.session, key, request=request, expect="join_reply", timeout=1)
+            except (ValueError, codec.DecodeError) as e:
+                raise IslandError(f"join refused: {e}", EXIT_NO_COORDINATOR) from None
+            if replies:
+                ids = replies[0].body["ids"]
+                if len(ids) != 1:
+                    raise IslandError(f"join: asked for 1 id, got {ids}", EXIT_NO_COORDINATOR)
+                self.id = ids[0]
+                return
+            time.sleep(0.2)
+        raise IslandError(
+            f"{last_error} on {self.endpoints} for run {self.run_name!r} within "
+            f"{self.join_timeout:g} s",
+            EXIT_NO_COORDINATOR,
+        )
+
+    def fetch_config(self) -> tuple[RunConfig, dict[str, Any], codec.Message | None]:
+        """The run configuration and, if the coordinator holds one for this id, the
+        checkpoint to resume from (a second reply on the same query)."""
+        assert self.session is not None and self.id is not None
+        key = f"{bus_keys.config(self.run_name)}?island={self.id}"
+        deadline = time.monotonic() + self.join_timeout
+        while True:
+            try:
+                replies = query(self.session, key, expect=("config", "checkpoint"), timeout=2)
+            except (ValueError, codec.DecodeError) as e:
+                raise IslandError(f"config query failed: {e}", EXIT_BAD_CONFIG) from None
+            configs = [r for r in replies if r.kind == "config"]
+            if configs:
+                break
+            if time.monotonic() > deadline or self.stop_event.is_set():
+                raise IslandError(
+                    f"no coordinator answered the config query on {self.endpoints} for run "
+                    f"{self.run_name!r} within {self.join_timeout:g} s",
+                    EXIT_NO_COORDINATOR,
+                )
+            time.sleep(0.2)
+        raw = configs[0].body["config"]
+        try:
+            rc = RunConfig.from_dict(raw)
+        except ValueError as e:
+            raise IslandError(f"bad run configuration: {e}", EXIT_BAD_CONFIG) from None
+        ckpts = [r for r in replies if r.kind == "checkpoint" and r.body["island"] == self.id]
+        return rc, dict(raw), (ckpts[0] if ckpts else None)
+
+    # -- helpers -------------------------------------------------------------------------
+    def drops(self) -> dict[str, int]:
+        """All messages this island dropped, by reason."""
+        total: Counter[str] = Counter(self.dropped)
+        for box in self.inboxes:
+            total.update(box.dropped)
+        return {k: int(v) for k, v in sorted(total.items())}
+
+    def _put(self, key: str, kind: str, body: Mapping[str, Any]) -> None:
+        assert self.writer is not None
+        try:
+            self.writer.put(key, kind, body)
+        except Exception as e:  # encoding or zenoh failure: log, never stop evolving
+            self.dropped[f"send_{kind}"] += 1
+            log.warning("island %s: could not publish %s: %s", self.id, kind, e)
+
+    def publish_stats(self, state: State, consumed: list[list[Any]], paused: bool) -> None:
+        s = generation_stats(self.problem, state)
+        body = {
+            "island": self.id,
+            "gen": s.gen,
+            "evaluations": s.evaluations,
+            "means": np.asarray(s.means, dtype=np.float64),
+            "pc1": s.pc1,
+            "pc2": s.pc2,
+            "feasible_share": s.feasible_share,
+            "front_size": s.front_size,
+            "hv": s.hv,
+            "population": len(state.pop),
+            "immigrants": s.immigrants,
+            "consumed": consumed,
+            "paused": paused,
+            "dropped": self.drops(),
+        }
+        self._put(bus_keys.stats(self.run_name, self.id), "stats", body)
+        self.last_heartbeat = time.monotonic()
+
+    def publish_front(self, state: State) -> None:
+        front = state.pop.take(np.flatnonzero(front_mask(state)))
+        body = {"island": self.id, "gen": state.gen, **_arrays(front)}
+        self._put(bus_keys.front(self.run_name, self.id), "front", body)
+
+    def publish_checkpoint(self, state: State, reason: str) -> None:
+        body = {
+            "island": self.id,
+            "gen": state.gen,
+            "reason": reason,
+            "state": codec.state_to_body(state),
+        }
+        self._put(bus_keys.checkpoint(self.run_name, self.id), "checkpoint", body)
+
+    def emigrate(self, state: State) -> None:
+        size = self.settings["size"]
+        if size <= 0 or not self.out_neighbours:
+            return
+        idx = select_emigrants(state.pop, size, self.algo.ref_dirs, state.memory, self.mig_rng)
+        if len(idx) == 0:
+            return
+        elites = _arrays(state.pop.take(np.asarray(idx)))
+        for dst in self.out_neighbours:
+            body = {"src": self.id, "dst": dst, "batch": self.batch, "gen": state.gen, **elites}
+            self._put(bus_keys.migrants(self.run_name, self.id, dst), "migrants", body)
+            self.batch += 1
+
+    # -- inbox handling ------------------------------------------------------------------
+    def handle_control(self, msg: codec.Message) -> None:
+        b = msg.body
+        target = b.get("target")
+        if target is not None and self.id not in target:
+            return
+        cmd = b["command"]
+        if cmd == "pause":
+            self.paused = True
+        elif cmd == "resume":
+            self.paused = False
+        elif cmd == "stop":
+            self.stop_reason = str(b["args"].get("reason") or "stop command")
+        elif cmd == "checkpoint":
+            self.want_checkpoint = True
+        elif cmd == "set":
+            for k, v in b["args"].items():
+                if k in COORDINATOR_KEYS:
+                    continue  # the coordinator republishes the topology
+                if k not in SETTABLE:
+                    self.dropped["bad_control"] += 1
+                    log.warning("island %s: set %s: unknown setting", self.id, k)
+                    continue
+                name, low = SETTABLE[k]
+                if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                    self.dropped["bad_control"] += 1
+                    log.warning("island %s: set %s=%r: needs an integer >= %d", self.id, k, v, low)
+                    continue
+                self.settings[name] = v
+        log.debug("island %s: control %s %s", self.id, cmd, b["args"])
+
+    def handle_topology(self, msg: codec.Message) -> None:
+        b = msg.body
+        if b["version"] <= self.topology_version:
+            return
+        members = tuple(b["members"])
+        edges = [(s, d) for s, d in b["edges"]]
+        if any(s not in members or d not in members or s == d for s, d in edges):
+            self.dropped["bad_topology"] += 1
+            return
+        self.topology_version = b["version"]
+        self.members = members
+        self.out_neighbours = tuple(d for s, d in edges if s == self.id)
+        m = b["migration"]
+        self.settings["interval"] = m["interval"]
+        self.settings["size"] = m["size"]
+
+    def handle_stats(self, msg: codec.Message) -> None:
+        """Remember other islands' latest and previous means (for pc_scope = global)."""
+        b = msg.body
+        src = b["island"]
+        if src == self.id:
+            return
+        means = np.array(b["means"], dtype=np.float64)
+        old = self.others.get(src)
+        if old is None or b["gen"] < old[0]:  # new, or restarted from a checkpoint
+            self.others[src] = (b["gen"], b["population"], means, None)
+        elif b["gen"] > old[0]:
+            self.others[src] = (b["gen"], b["population"], means, old[2])
+
+    def poll(self) -> None:
+        """Drain every inbox: control first, then topology, migrants, other islands' stats."""
+        for msg in self.control.drain():
+            self.handle_control(msg)
+        for msg in self.topo.drain():
+            self.handle_topology(msg)
+        for msg in self.migrants.drain():
+            self.pending.append(msg.body)
+        if self.stats_in is not None:
+            for msg in self.stats_in.drain():
+                self.handle_stats(msg)
+
+    def global_pc_means(self, state: State) -> tuple[np.ndarray, np.ndarray] | None:
+        """Population-weighted means of every member island's latest statistics (own
+        included), and the same for each island's previous generation."""
+        if state.prev_means is None:
+            return None
+        w = float(len(state.pop))
+        cur, prev, wc, wp = w * state.means, w * state.prev_means, w, w
+        members = set(self.members)
+        for src, (_, n, latest, before) in self.others.items():
+            if members and src not in members:
+                continue
+            cur, wc = cur + n * latest, wc + n
+            if before is not None:
+                prev, wp = prev + n * before, wp + n
+        return cur / wc, prev / wp
+
+    # -- the run -------------------------------------------------------------------------
+    def setup(self) -> State:
+        """Join, fetch the configuration, build problem and algorithm, subscribe to this
+        island's migrants, declare the liveliness token and publish generation 0."""
+        self.join()
+        rc, raw, ckpt = self.fetch_config()
+        try:
+            built = rc.build()
+        except (ValueError, TypeError) as e:
+            raise IslandError(f"bad problem in the run configuration: {e}", EXIT_BAD_CONFIG) from e
+        self.config = rc
+        self.problem = built.problem
+        self.algo = built.algorithm
+        self.index = island_index(self.id)
+        self.settings = {
+            "interval": rc.migration["interval"],
+            "size": rc.migration["size"],
+            "checkpoint_every": rc.checkpoint_every,
+            "front_every": rc.front_every,
+        }
+        self.paused = bool(raw.get("start_paused", False))
+        n_con = len(self.problem.constraint_names)
+        limits = codec.Limits(n_var=self.problem.n_var, n_obj=self.problem.n_obj, n_con=n_con)
+        self.limits = limits
+        for box in self.inboxes:
+            box.name = box.name.replace("island ?", f"island {self.id}")
+        run, session = self.run_name, self.session
+        assert session is not None
+        self.migrants = self._inbox("migrants", expect="migrants", limits=limits).subscribe(
+            session, bus_keys.migrants_to(run, self.id)
+        )
+        self.stats_in = None
+        if rc.pc_scope == "global":
+            self.stats_in = self._inbox("stats", expect="stats", limits=limits).subscribe(
+                session, bus_keys.all_stats(run)
+            )
+        self.writer = BusWriter(session, self.id, limits=limits)
+        self.mig_rng = island_rng_for(rc.seed, self.index, stream=1)
+        if ckpt is not None:
+            try:
+                state = codec.state_from_body(ckpt, self.problem.signs)
+                if state.pop.X.shape[1:] != (self.problem.n_var,) or len(state.pop) != self.algo.n:
+                    raise ValueError("population shape differs from the configuration")
+            except ValueError as e:
+                raise IslandError(f"cannot resume from the checkpoint: {e}", EXIT_BAD_CONFIG) from e
+            self.batch = int(raw.get("batch_start", 0) or 0)
+            log.info("island %s: resuming from generation %d", self.id, state.gen)
+        else:
+            state = self.algo.init(island_rng_for(rc.seed, self.index))
+        self.token = session.liveliness().declare_token(bus_keys.alive_island(run, self.id))
+        self.publish_stats(state, [], self.paused)
+        self.publish_front(state)
+        return state
+
+    def evolve(self, state: State) -> State:
+        """The loop: drain, step, publish; paused islands keep draining and heartbeat."""
+        limit = self.config.generations
+        while True:
+            self.poll()
+            if self.stop_event.is_set() and self.stop_reason is None:
+                self.stop_reason = "signal"
+            if self.parent_pid is not None and os.getppid() != self.parent_pid:
+                self.stop_reason = self.stop_reason or "parent process gone"
+            if self.want_checkpoint:
+                self.want_checkpoint = False
+                self.publish_checkpoint(state, "request")
+            if self.stop_reason is not None:
+                return state
+            if self.paused:
+                if time.monotonic() - self.last_heartbeat >= HEARTBEAT_S:
+                    self.publish_stats(state, [], True)
+                self.stop_event.wait(PAUSED_SLEEP_S)
+                continue
+            if state.gen >= limit:
+                self.stop_reason = f"generation limit {limit}"
+                return state
+            state = self.generation(state)
+
+    def generation(self, state: State) -> State:
+        batches = sorted(self.pending, key=lambda b: (b["src"], b["batch"]))
+        self.pending = []
+        immigrants = None
+        if batches:
+            pops = [Population(b["X"], b["F"], b["V"], b["CV"]) for b in batches]
+            p = self.problem
+            immigrants, bad = immigrant_population(
+                pops, p.n_var, p.n_obj, self.limits.n_con, p.xl, p.xu
+            )
+            if bad:
+                self.dropped["immigrant_rows"] += bad
+        pc_means = self.global_pc_means(state) if self.stats_in is not None else None
+        state = self.algo.step(state, immigrants, pc_means)
+        g = state.gen
+        self.publish_stats(state, [[b["src"], b["batch"]] for b in batches], False)
+        if g % self.settings["front_every"] == 0:
+            self.publish_front(state)
+        if g % self.settings["interval"] == 0:
+            self.emigrate(state)
+        every = self.settings["checkpoint_every"]
+        if every and g % every == 0:
+            self.publish_checkpoint(state, "periodic")
+        return state
+
+    def finish(self, state: State) -> None:
+        """Final front, statistics and checkpoint (the 'final' checkpoint tells the
+        coordinator this island left on purpose)."""
+        self.publish_front(state)
+        self.publish_stats(state, [], self.paused)
+        self.publish_checkpoint(state, "final")
+        time.sleep(0.2)  # let the BLOCK publications drain before the token goes
+
+    def close(self) -> None:
+        """Undeclare everything and close the session; never raises."""
+        for box in self.inboxes:
+            box.close()
+        if self.token is not None:
+            try:
+                self.token.undeclare()
+            except Exception as e:
+                log.debug("token undeclare failed: %s", e)
+            self.token = None
+        if self.writer is not None:
+            self.writer.close()
+        if self.session is not None:
+            close_session(self.session)
+            self.session = None
+
+    def run(self) -> IslandResult:
+        try:
+            self.open()
+            state = self.setup()
+            state = self.evolve(state)
+            self.finish(state)
+            return IslandResult(self.id, state.gen, state.n_eval, self.stop_reason or "done")
+        finally:
+            self.close()
+
+
+def _arrays(p: Population) -> dict[str, np.ndarray]:
+    return {
+        "X": np.ascontiguousarray(p.X, dtype=np.float64),
+        "F": np.ascontiguousarray(p.F, dtype=np.float64),
+        "V": np.ascontiguousarray(p.V, dtype=np.float64),
+        "CV": np.ascontiguousarray(p.CV, dtype=np.float64),
+    }
+
+
+def run_island(
+    endpoint: str | list[str],
+    run: str,
+    island_id: str | None = None,
+    mode: str = "peer",
+    *,
+    listen: list[str] | None = None,
+    join_timeout: float = 10.0,
+    parent_pid: int | None = None,
+    stop_event: threading.Event | None = None,
+) -> IslandResult:
+    """Run one island until its generation limit, a stop command, ``stop_event`` or the
+    death of ``parent_pid``; raises :class:`IslandError` when it cannot start."""
+    island = Island(
+        endpoint,
+        run,
+        island_id,
+        mode,
+        listen=listen,
+        join_timeout=join_timeout,
+        parent_pid=parent_pid,
+        stop_event=stop_event,
+    )
+    return island.run()
+
+
+def island_main(
+    endpoint: str | list[str],
+    run: str,
+    island_id: str | None = None,
+    mode: str = "peer",
+    parent_pid: int | None = None,
+    join_timeout: float = 10.0,
+    log_level: int = logging.WARNING,
+) -> None:
+    """The target of a spawned island process: SIGTERM stops it cleanly (final front and
+    checkpoint), SIGINT is left to the parent (which stops the run through the coordinator),
+    and it stops by itself if the parent dies. Exits with 0, 2 (bad configuration) or 3 (no
+    coordinator)."""
+    logging.basicConfig(
+        level=log_level, stream=sys.stderr, format="island %(process)d: %(levelname)s %(message)s"
+    )
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        res = run_island(
+            endpoint,
+            run,
+            island_id,
+            mode,
+            join_timeout=join_timeout,
+            parent_pid=parent_pid,
+            stop_event=stop,
+        )
+        log.info("island %s: %s at generation %d", res.island, res.reason, res.gen)
+    except IslandError as e:
+        who = f"island {island_id}" if island_id else "island"
+        print(f"error: {who}: {e}", file=sys.stderr)
+        sys.exit(e.exit_code)

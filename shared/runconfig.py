@@ -1,0 +1,148 @@
+"""The run configuration: what every island of a run must agree on, as plain data.
+
+The coordinator builds it from the CLI options and serves it on ``archipel/<run>/config``; each
+island rebuilds the same problem and algorithm from it (``shared.problems.registry``
+describes the problem), so nothing but data crosses process boundaries.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from shared.moea.nsga3 import ALGORITHMS, NSGA3, make_algorithm
+from shared.problems.base import Problem
+from shared.problems.registry import problem_from_config
+from shared.scenario.model import AlgorithmSettings, Scenario
+
+__all__ = [
+    "MIGRATION_DEFAULTS",
+    "PC_SCOPES",
+    "Built",
+    "RunConfig",
+    "settings_from_dict",
+]
+
+PC_SCOPES = ("local", "global")
+TOPOLOGIES = ("ring", "full", "random", "none")
+MIGRATION_DEFAULTS: Mapping[str, Any] = {
+    "interval": 10,
+    "size": 5,
+    "topology": "ring",
+    "k": 2,
+    "mode": "async",
+}
+
+
+def settings_from_dict(d: Mapping[str, Any]) -> AlgorithmSettings:
+    """AlgorithmSettings from its ``asdict`` form (lists back to tuples); unknown or
+    ill-typed fields raise ValueError naming the field."""
+    known = {f.name: f for f in dataclasses.fields(AlgorithmSettings)}
+    kwargs: dict[str, Any] = {}
+    for k, v in d.items():
+        if k not in known:
+            raise ValueError(f"settings.{k}: unknown algorithm setting")
+        default = getattr(AlgorithmSettings, k, None)
+        if isinstance(default, tuple):
+            if not isinstance(v, list | tuple):
+                raise ValueError(f"settings.{k}: expected a list, got {type(v).__name__}")
+            v = tuple(v)
+        elif isinstance(default, bool):
+            if not isinstance(v, bool):
+                raise ValueError(f"settings.{k}: expected a bool, got {v!r}")
+        elif isinstance(default, int | float) and (
+            isinstance(v, bool) or not isinstance(v, int | float)
+        ):
+            raise ValueError(f"settings.{k}: expected a number, got {v!r}")
+        elif isinstance(default, str) and not isinstance(v, str):
+            raise ValueError(f"settings.{k}: expected a string, got {v!r}")
+        kwargs[k] = v
+    return AlgorithmSettings(**kwargs)
+
+
+def _int(d: Mapping[str, Any], name: str, low: int, where: str = "") -> int:
+    v = d.get(name)
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise ValueError(f"{where}{name}: must be an integer >= {low}, got {v!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Built:
+    """What an island process needs, rebuilt from a :class:`RunConfig`."""
+
+    problem: Problem
+    scenario: Scenario | None
+    settings: AlgorithmSettings
+    algorithm: NSGA3
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One run: problem, algorithm and its settings, per-island population and generation
+    limit, root seed, migration settings and the bus cadence (fronts, checkpoints)."""
+
+    problem: dict[str, Any]
+    algorithm: str = "dsnsga3"
+    settings: dict[str, Any] = field(
+        default_factory=lambda: dataclasses.asdict(AlgorithmSettings())
+    )
+    population: int = 100
+    generations: int = 1100  # per island
+    seed: int = 1
+    migration: dict[str, Any] = field(default_factory=lambda: dict(MIGRATION_DEFAULTS))
+    pc_scope: str = "local"
+    front_every: int = 10  # generations between island front publications
+    checkpoint_every: int = 50  # generations between periodic checkpoints (0: only on request)
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm: {self.algorithm!r} is not one of {sorted(ALGORITHMS)}")
+        if self.pc_scope not in PC_SCOPES:
+            raise ValueError(f"pc_scope: must be one of {PC_SCOPES}, got {self.pc_scope!r}")
+        d = dataclasses.asdict(self)
+        _int(d, "population", 4)
+        _int(d, "generations", 0)
+        _int(d, "seed", 0)
+        _int(d, "front_every", 1)
+        _int(d, "checkpoint_every", 0)
+        m = {**MIGRATION_DEFAULTS, **self.migration}
+        unknown = set(m) - set(MIGRATION_DEFAULTS)
+        if unknown:
+            raise ValueError(f"migration: unknown setting(s) {sorted(unknown)}")
+        _int(m, "interval", 1, "migration.")
+        _int(m, "size", 0, "migration.")
+        _int(m, "k", 1, "migration.")
+        if m["topology"] not in TOPOLOGIES:
+            raise ValueError(f"migration.topology: must be one of {TOPOLOGIES}")
+        if m["mode"] != "async":
+            raise ValueError("migration.mode: only 'async' is implemented")
+        object.__setattr__(self, "migration", m)
+        # validated, and normalised to the asdict form (tuples), so equal configs compare equal
+        object.__setattr__(self, "settings", dataclasses.asdict(settings_from_dict(self.settings)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for the bus (the ``config`` message's ``config`` map)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RunConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are ignored (a newer coordinator may add
+        some), bad values raise ValueError naming the field."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        if not isinstance(d, Mapping) or not isinstance(d.get("problem"), Mapping):
+            raise ValueError("config: missing problem description")
+        try:
+            return cls(**{k: v for k, v in d.items() if k in names})
+        except TypeError as e:
+            raise ValueError(f"config: {e}") from None
+
+    def build(self) -> Built:
+        """Rebuild the problem and the algorithm (ValueError if the problem is bad)."""
+        problem, scenario = problem_from_config(dict(self.problem))
+        settings = settings_from_dict(self.settings)
+        algo = make_algorithm(self.algorithm, problem, settings, self.population)
+        return Built(problem, scenario, settings, algo)
