@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from shared.moea import operators as op
 from shared.moea.operators import (
     binary_tournament,
+    block_sbx,
     pair_mask,
     polynomial_mutation,
     sbx,
@@ -450,3 +451,29 @@ def test_same_seed_same_bits() -> None:
     assert s1 == s2
     Q3, _ = variation(43)
     assert Q3.tobytes() != Q1.tobytes()
+
+
+def test_block_sbx_blends_whole_segments():
+    rng = np.random.default_rng(4)
+    P1 = rng.uniform(0.2, 0.8, (20, 8))
+    P2 = rng.uniform(0.2, 0.8, (20, 8))
+    segment = np.tile([0, 0, 0, 1, 1, 2, 2, 2], (20, 1))
+    active = np.tile([True, True, True, False, False, True, True, True], (20, 1))
+    C1, C2 = block_sbx(P1, P2, 0.0, 1.0, 30.0, np.random.default_rng(9), active, segment)
+    assert np.array_equal(C1[:, 3:5], P1[:, 3:5]) and np.array_equal(C2[:, 3:5], P2[:, 3:5])
+    # inside an opened segment every variable moves by the same fraction towards the mate
+    t = (C1 - P1) / (P2 - P1)
+    for cols in ([0, 1, 2], [5, 6, 7]):
+        assert np.allclose(t[:, cols], t[:, cols[:1]], atol=1e-9)
+    inside = (C1 > 0) & (C1 < 1) & (C2 > 0) & (C2 < 1)
+    assert np.allclose((C1 + C2)[inside], (P1 + P2)[inside])  # the mean is kept
+    again = block_sbx(P1, P2, 0.0, 1.0, 30.0, np.random.default_rng(9), active, segment)
+    assert np.array_equal(again[0], C1) and np.array_equal(again[1], C2)
+
+
+def test_block_sbx_stays_in_bounds():
+    rng = np.random.default_rng(1)
+    P1, P2 = rng.random((50, 6)), rng.random((50, 6))
+    segment = np.zeros((50, 6), dtype=np.intp)
+    C1, C2 = block_sbx(P1, P2, 0.0, 1.0, 2.0, rng, np.ones((50, 6), bool), segment)
+    assert (C1 >= 0).all() and (C1 <= 1).all() and (C2 >= 0).all() and (C2 <= 1).all()

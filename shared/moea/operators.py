@@ -297,10 +297,12 @@ def block_sbx(
     """SBX applied to whole segments: DSNSGA-III's "SBX on each segment, as one block".
 
     ``segment`` (n_pairs, n_var) int gives each variable's segment id within its pair (ids
-    0..S-1); ``active`` marks the opened segments. Every variable of an opened segment is
-    crossed with one uniform shared by the segment, through the bounded SBX formulas, and each
-    child keeps its own parent's side (no per-variable exchange), so two smooth parent paths
-    give two smooth children. Draws: n_pairs * S uniforms (pair-major), nothing else.
+    0..S-1); ``active`` marks the opened segments. Each opened segment draws one uniform u
+    and one spread factor beta_q (Deb's SBX, unbounded form); its children are
+    c1 = ((1 + beta_q) x1 + (1 - beta_q) x2) / 2 and c2 = ((1 - beta_q) x1 + (1 + beta_q) x2)
+    / 2, clipped to the bounds. Every child segment is one blend of its parents' segments, on
+    its own parent's side, so two smooth parent paths give two smooth children.
+    Draws: n_pairs * S uniforms (pair-major), nothing else.
     """
     P1 = np.ascontiguousarray(P1, dtype=np.float64)
     P2 = np.ascontiguousarray(P2, dtype=np.float64)
@@ -308,21 +310,15 @@ def block_sbx(
     lo, hi = _bounds(xl, xu, n_var)
     segment = np.asarray(segment, dtype=np.intp)
     n_seg = int(segment.max()) + 1 if segment.size else 0
-    u_seg = rng.random((n_pairs, n_seg))
-    cross = np.asarray(active, dtype=bool) & (np.abs(P1 - P2) > SBX_EPS)
-    fixed = lo == hi
-    if fixed.any():
-        cross[:, fixed] = False
-    idx = np.flatnonzero(cross)
-    u = np.take_along_axis(u_seg, segment, axis=1).reshape(-1).take(idx)
-    col = np.tile(np.arange(n_var, dtype=np.intp), n_pairs).take(idx)
-    f1 = P1.reshape(-1).take(idx)
-    f2 = P2.reshape(-1).take(idx)
-    v1, v2 = _sbx_values(f1, f2, lo.take(col), hi.take(col), float(eta), u, f1 > f2)
-    C1 = P1.copy()
-    C2 = P2.copy()
-    C1.reshape(-1)[idx] = v1
-    C2.reshape(-1)[idx] = v2
+    u = rng.random((n_pairs, n_seg))
+    e = 1.0 / (float(eta) + 1.0)
+    beta = np.where(u <= 0.5, 2.0 * u, 0.5 / (1.0 - u)) ** e  # (n_pairs, n_seg)
+    b = np.take_along_axis(beta, segment, axis=1)
+    mean = 0.5 * (P1 + P2)
+    half = 0.5 * b * (P1 - P2)
+    active = np.asarray(active, dtype=bool)  # variables outside it are copied exactly
+    C1 = np.where(active, np.clip(mean + half, lo, hi), P1)
+    C2 = np.where(active, np.clip(mean - half, lo, hi), P2)
     return C1, C2
 
 

@@ -135,3 +135,37 @@ class TerrainModel:
             np.intp
         )
         return np.array([column[a : b + 1].max() for a, b in zip(jlo, jhi, strict=True)])
+
+
+class SliceTerrain:
+    """H at points whose x never changes (the UAV slices): the x factor of every peak and the
+    x part of the plane are computed once, so a query costs one exp per point and peak."""
+
+    def __init__(self, model: TerrainModel, x: np.ndarray) -> None:
+        self.model = model
+        self.x = np.asarray(x, dtype=np.float64)
+        self.lin_x = model.base + model.slope_x * self.x
+        self.x_part = [
+            h * np.exp(-(((self.x - xi) * inv) ** 2))
+            for xi, h, inv in zip(model.peak_x, model.peak_h, model.peak_inv_s, strict=True)
+        ]
+
+    def __call__(self, y: np.ndarray) -> np.ndarray:
+        """H(x, y) for y broadcasting against x (e.g. (N, *x.shape))."""
+        m = self.model
+        y = np.asarray(y, dtype=np.float64)
+        h = np.broadcast_to(self.lin_x, y.shape).copy()
+        if m.slope_y:
+            h += m.slope_y * y
+        d = np.empty_like(h)
+        for yi, inv, xp in zip(m.peak_y, m.peak_inv_s, self.x_part, strict=True):
+            np.subtract(y, yi, out=d)
+            d *= inv
+            np.square(d, out=d)
+            np.negative(d, out=d)
+            np.exp(d, out=d)
+            d *= xp
+            h += d
+        if m.raster is not None:
+            h += m.raster_height(np.broadcast_to(self.x, y.shape), y)
+        return h

@@ -42,7 +42,7 @@ from collections import OrderedDict
 import numpy as np
 
 from shared.problems.base import Evaluation
-from shared.problems.terrain import TerrainModel
+from shared.problems.terrain import SliceTerrain, TerrainModel
 from shared.problems.uav_sampling import smooth_paths
 from shared.scenario.model import Scenario
 
@@ -140,6 +140,7 @@ class UAVProblem:
         self.slice_x = xs + (self.target[0] - xs) * j / n
         self.slice_x[:, 0] = self.starts[:, 0]
         self.slice_x[:, n] = self.target[0]
+        self.waypoint_terrain = SliceTerrain(self.terrain, self.slice_x[:, 1:n])
         # Segment geometry in the internal layout (segment, UAV): start x and x step, grid.
         self.X0 = np.ascontiguousarray(self.slice_x[:, :-1].T)  # (n, q)
         self.DXg = np.ascontiguousarray(np.diff(self.slice_x, axis=1).T)  # (n, q)
@@ -747,7 +748,7 @@ class UAVProblem:
         Xn = self._check(X).copy()
         W = Xn[:, : self.n_waypoint_vars].reshape(Xn.shape[0], self.q, self.n - 1, 2)
         zlo, zhi = map(float, self.scenario.uavs.altitude)
-        floor = self.terrain(self.slice_x[:, 1 : self.n], W[..., 0]) + self.clearance
+        floor = self.waypoint_terrain(W[..., 0]) + self.clearance
         low = W[..., 1] < floor
         lo = np.clip(floor, zlo, zhi)
         u = rng.random(W.shape[:-1])
