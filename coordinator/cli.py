@@ -1,29 +1,43 @@
-"""The `archipel` command line: one click group, one module per command."""
+"""The `archipel` command line: one click group, one module per command.
+
+Commands are imported when used, so `archipel ctl` (often run next to busy islands) does not
+pay for matplotlib and the optimiser core.
+"""
 
 from __future__ import annotations
 
+import importlib
+
 import click
 
-from coordinator.cmd_coordinator import coordinator
-from coordinator.cmd_ctl import ctl
-from coordinator.cmd_evaluate import evaluate
-from coordinator.cmd_island import island
-from coordinator.cmd_run import run
-from coordinator.cmd_solve import solve
+COMMANDS: dict[str, str] = {
+    "solve": "coordinator.cmd_solve:solve",
+    "evaluate": "coordinator.cmd_evaluate:evaluate",
+    "run": "coordinator.cmd_run:run",
+    "coordinator": "coordinator.cmd_coordinator:coordinator",
+    "island": "coordinator.cmd_island:island",
+    "ctl": "coordinator.cmd_ctl:ctl",
+}
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class LazyGroup(click.Group):
+    """A click group whose subcommands live in modules imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*super().list_commands(ctx), *COMMANDS})
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in COMMANDS and cmd_name not in self.commands:
+            module, attr = COMMANDS[cmd_name].split(":")
+            self.add_command(getattr(importlib.import_module(module), attr), cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="archipel")
 def main() -> None:
     """archipel: a distributed island-model many-objective optimiser."""
 
-
-main.add_command(evaluate)
-main.add_command(solve)
-main.add_command(run)
-main.add_command(coordinator)
-main.add_command(island)
-main.add_command(ctl)
 
 if __name__ == "__main__":
     main()

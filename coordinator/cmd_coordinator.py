@@ -111,6 +111,7 @@ def coordinator(
                 coord.serve(on_tick)
             except KeyboardInterrupt:
                 interrupted = True
+            coord.linger(timeout=0.5 if interrupted else 3.0)
             progress(coord, force=True)
             progress.close()
             n = len([r for r in coord.islands.values() if r.joined_at is not None])

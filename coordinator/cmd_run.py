@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import socket
 import sys
 from typing import Any
 
@@ -103,14 +104,15 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
                 coord.open()
                 launcher.start_many(ids)
                 for i in ids:
-                    coord.record(i).pid = launcher.pid(i)
+                    rec = coord.record(i)
+                    rec.host, rec.pid = socket.gethostname(), launcher.pid(i)
                 try:
                     coord.serve(on_tick)
                 except KeyboardInterrupt:  # a second Ctrl-C: stop waiting for final fronts
                     interrupted = True
             finally:
                 codes = launcher.stop_all(wait=0.0 if interrupted else 10.0)
-            coord.tick()
+            coord.linger(timeout=0.5 if interrupted else 2.0)
             progress(coord, force=True)
             progress.close()
             if failed_to_start:

@@ -28,6 +28,7 @@ def write_run_folder(
 ) -> dict[str, Any]:
     """Write everything the run gathered (also after an interrupt); returns the summary."""
     out.mkdir(parents=True, exist_ok=True)
+    coord.finalise()
     problem = coord.problem
     islands = sorted(coord.islands.values(), key=lambda r: natural_key(r.id))
     islands = [r for r in islands if r.history or r.last_front is not None]

@@ -49,9 +49,12 @@ __all__ = ["Coordinator", "CoordinatorOptions", "IslandRecord", "parse_set"]
 log = logging.getLogger("archipel.coordinator")
 
 TICK_S = 0.02
+HV_MIN_S = 0.1  # recompute the merged hypervolume at most this often
+MERGE_MIN_S = 0.05  # merge island fronts into the archive at most this often
 RECONCILE_S = 2.0  # re-send pause/resume to an island whose stats disagree, at most this often
 RATE_WINDOW_S = 3.0  # evaluations per second over this window
 MAX_RESPAWNS = 3
+RESPAWN_JOIN_S = 30.0  # a respawned island that has not joined by then has failed
 
 # `set KEY=VALUE`: canonical name, (minimum or allowed values); aliases map to the canonical
 SET_KEYS: dict[str, tuple[str, Any]] = {
@@ -138,6 +141,7 @@ class IslandRecord:
     respawns: int = 0
     paused_sent_at: float = 0.0
     want_paused: bool | None = None  # a targeted pause/resume; None: follow the run
+    respawned_at: float = 0.0
 
     @property
     def gen(self) -> int:
@@ -180,7 +184,9 @@ class Coordinator:
             options.archive_capacity, self.algorithm.ref_dirs, p.n_var, p.n_obj, self.n_con
         )
         self.hv_ideal, self.hv_reference = hv_box(p)
-        self._hv_version, self._hv = -1, 0.0
+        self._hv_version, self._hv, self._hv_at, self._hv_cost = -1, 0.0, -1e9, 0.0
+        self._pending_fronts: dict[str, list[dict[str, Any]]] = {}
+        self._merged_at, self._merge_cost = -1e9, 0.0
         self.termination = Termination(options.rules)
         self.islands: dict[str, IslandRecord] = {}
         for i in options.reserved_ids:
@@ -327,7 +333,7 @@ class Coordinator:
             seq = self._control_seq
             self._control_seq += 1
             self._commands.append((seq, cmd, args, target))
-        shown = " ".join(f"{k}={v}" for k, v in args.items())
+        shown = " ".join(f"{k}={v}" for k, v in args.items()) if cmd == "set" else ""
         return "command_reply", {"ok": True, "message": f"{cmd} {shown}".strip(), "seq": seq}
 
     # -- publishing ----------------------------------------------------------------------
@@ -388,11 +394,17 @@ class Coordinator:
         }
         self._put(bus_keys.topology(self.run), "topology", body)
 
-    def hv(self) -> float:
-        """The merged archive's normalised hypervolume (cached per archive version)."""
+    def hv(self, force: bool = False) -> float:
+        """The merged archive's normalised hypervolume. Cached per archive version, and
+        recomputed at most every ten times its own cost (a large 4-objective archive takes
+        tens of ms), so the coordinator spends at most ~10% of its time on it."""
         if self._hv_version != self.archive.version:
-            self._hv = float(self.archive.hv(self.hv_ideal, self.hv_reference))
-            self._hv_version = self.archive.version
+            now = time.perf_counter()
+            if force or now - self._hv_at >= max(HV_MIN_S, 10 * self._hv_cost):
+                self._hv = float(self.archive.hv(self.hv_ideal, self.hv_reference))
+                self._hv_version = self.archive.version
+                self._hv_at = time.perf_counter()
+                self._hv_cost = self._hv_at - now
         return self._hv
 
     def publish_front(self, now: float, force: bool = False) -> None:
@@ -508,8 +520,19 @@ class Coordinator:
                         ok = False
                     if ok:
                         rec.respawns += 1
+                        rec.state, rec.respawned_at = "respawning", now
                         gen = rec.checkpoint["gen"] if rec.checkpoint else 0
                         self.event("respawned", rec.id, f"restarted from generation {gen}")
+        for rec in self.islands.values():
+            if (
+                rec.state == "respawning"
+                and not rec.alive
+                and now - rec.respawned_at > RESPAWN_JOIN_S
+            ):
+                rec.state = "failed"
+                self.event(
+                    "failed", rec.id, f"the respawned island did not join in {RESPAWN_JOIN_S:g} s"
+                )
         return changed
 
     def _checkpoints(self) -> None:
@@ -558,31 +581,52 @@ class Coordinator:
             rec.history.append(row)
             self.archive_at_gen[gen] = (len(self.archive), self.hv())
 
-    def _fronts(self, now: float) -> None:
-        by_island: dict[str, list[dict[str, Any]]] = {}
+    def _fronts(self, now: float, force: bool = False) -> None:
+        """Merge the island fronts that arrived into the archive: one merge per island,
+        at most every five times the last merge's cost (merging into a large archive is
+        the coordinator's main work), always when ``force``."""
         for msg in self.inboxes["fronts"].drain():
-            by_island.setdefault(msg.body["island"], []).append(msg.body)
-        for island, bodies in by_island.items():
+            b = msg.body
+            rec = self.record(b["island"])
+            rec.last_front = Population(b["X"], b["F"], b["V"], b["CV"])  # the latest sent
+            rec.front_gen = b["gen"]
+            self._pending_fronts.setdefault(b["island"], []).append(b)
+        t = time.perf_counter()
+        if not self._pending_fronts or (
+            not force and t - self._merged_at < max(MERGE_MIN_S, 5 * self._merge_cost)
+        ):
+            return
+        changed = False
+        pending, self._pending_fronts = self._pending_fronts, {}
+        for island, bodies in pending.items():
             pop = Population.concat(*(Population(b["X"], b["F"], b["V"], b["CV"]) for b in bodies))
-            rec = self.record(island)
-            last = bodies[-1]  # the latest sent (a respawned island may go back in gen)
-            rec.last_front = Population(last["X"], last["F"], last["V"], last["CV"])
-            rec.front_gen = last["gen"]
             try:
-                changed = self.archive.add(pop, source=island)
+                changed |= self.archive.add(pop, source=island)
             except ValueError as e:  # shapes were validated; be safe anyway
                 self.inboxes["fronts"].drop("archive", str(e))
-                continue
-            if changed:
-                self.archive_history.append(
-                    {
-                        "time_s": round(now - self.t0, 4),
-                        "version": self.archive.version,
-                        "size": len(self.archive),
-                        "hv": self.hv(),
-                        "source": island,
-                    }
-                )
+        self._merged_at = time.perf_counter()
+        self._merge_cost = self._merged_at - t
+        if changed or force:
+            self._sample_archive(now, force)
+
+    def _sample_archive(self, now: float, force: bool = False) -> None:
+        """A row of archive.csv: time, version, size and hypervolume (when computed)."""
+        hv = self.hv(force)
+        if self._hv_version != self.archive.version:
+            return  # hypervolume not recomputed yet: sample at a later merge
+        if self.archive_history and self.archive_history[-1]["version"] == self.archive.version:
+            return
+        self.archive_history.append(
+            {
+                "time_s": round(now - self.t0, 4),
+                "version": self.archive.version,
+                "size": len(self.archive),
+                "hv": hv,
+                "contributors": " ".join(
+                    f"{k}:{v}" for k, v in sorted(self.archive.contributors.items())
+                ),
+            }
+        )
 
     def _migrants(self) -> None:
         for msg in self.inboxes["migrants"].drain():
@@ -667,21 +711,30 @@ class Coordinator:
 
     def _terminate(self, now: float) -> None:
         if self.stop_reason is None and self.started:
-            gens = {i: r.gen for i, r in self.islands.items() if r.alive or r.final}
+            # islands being respawned count with the generation they resume from
+            gens = {
+                i: (r.checkpoint["gen"] if r.checkpoint and not r.alive else r.gen)
+                for i, r in self.islands.items()
+                if r.alive or r.final or r.state == "respawning"
+            }
             evals = sum(r.evaluations for r in self.islands.values())
             reason = self.termination.update(now, gens, evals, self.hv())
             if reason is None and self.opt.stop_when_empty:
                 ever = [r for r in self.islands.values() if r.joined_at is not None]
-                pending = any(r.gone_at is not None for r in self.islands.values())
+                pending = any(
+                    r.gone_at is not None or r.state == "respawning" for r in self.islands.values()
+                )
                 if ever and not self.members() and not pending:
                     reason = "islands: no island left running"
             if reason is not None:
                 self.stop(reason)
         if self.stop_reason is not None and not self.done:
-            waiting = [r for r in self.islands.values() if r.alive and not r.final]
+            # wait for the final fronts, and for the verdict on islands that just vanished
+            waiting = [r for r in self.islands.values() if (r.alive and not r.final) or r.gone_at]
             if not waiting or (self.stop_deadline is not None and now >= self.stop_deadline):
                 if waiting:
                     log.warning("stopped waiting for final fronts of %s", [r.id for r in waiting])
+                self._fronts(now, force=True)
                 self.publish_front(now, force=True)
                 self.done = True
 
@@ -783,7 +836,24 @@ class Coordinator:
                 on_tick(self)
             time.sleep(tick_s)
 
+    def linger(self, timeout: float = 2.0, tick_s: float = TICK_S) -> None:
+        """After the run is done, keep ticking (at most ``timeout`` s) until the islands that
+        sent their final checkpoint have withdrawn their tokens, so 'left' is recorded."""
+        deadline = self.clock() + timeout
+        while self.clock() < deadline:
+            self.tick()
+            if not any(r.alive or r.gone_at is not None for r in self.islands.values()):
+                return
+            time.sleep(tick_s)
+
     # -- results ---------------------------------------------------------------------------
+    def finalise(self) -> None:
+        """Merge every front still pending and sample the final archive (before results
+        are written, also after an interrupt)."""
+        now = self.clock()
+        self._fronts(now, force=True)
+        self._sample_archive(now, force=True)
+
     def merged_history(self) -> list[dict[str, Any]]:
         """One row per generation over the islands that reported it: summed evaluations,
         population-weighted means and feasible share, mean pc, and the merged archive's
@@ -817,4 +887,6 @@ class Coordinator:
                 immigrants=int(sum(r["immigrants"] for r in rs)),
             )
             rows.append(row)
+        if rows:  # the last row shows the final archive (final fronts arrive after stats)
+            rows[-1].update(front_size=len(self.archive), hv=self.hv(force=True))
         return rows

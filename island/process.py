@@ -207,7 +207,9 @@ class Island:
         deadline = time.monotonic() + self.join_timeout
         while True:
             try:
-                replies = query(self.session, key, expect=("config", "checkpoint"), timeout=2)
+                replies = query(
+                    self.session, key, expect=("config", "checkpoint"), timeout=2, all_replies=True
+                )
             except (ValueError, codec.DecodeError) as e:
                 raise IslandError(f"config query failed: {e}", EXIT_BAD_CONFIG) from None
             configs = [r for r in replies if r.kind == "config"]

@@ -372,15 +372,20 @@ def query(
     expect: str | Iterable[str] | None = None,
     limits: codec.Limits | None = None,
     timeout: float = 2.0,
+    all_replies: bool = False,
 ) -> list[codec.Message]:
     """Query ``key`` and decode the replies (blocking, so never from a callback).
-    Error replies and undecodable replies raise ValueError / DecodeError."""
+    Error replies and undecodable replies raise ValueError / DecodeError. zenoh keeps only
+    the latest reply per key by default; ``all_replies`` turns that consolidation off (for a
+    queryable that answers with several messages on one key)."""
+    kw = {"consolidation": zenoh.ConsolidationMode.NONE} if all_replies else {}
     replies = session.get(
         key,
         payload=request,
         encoding=MSGPACK if request is not None else None,
         timeout=timeout,
         target=zenoh.QueryTarget.ALL,
+        **kw,
     )
     out = []
     for r in replies:
