@@ -17,6 +17,8 @@ COMMANDS: dict[str, str] = {
     "coordinator": "coordinator.cmd_coordinator:coordinator",
     "island": "coordinator.cmd_island:island",
     "ctl": "coordinator.cmd_ctl:ctl",
+    "record": "coordinator.cmd_record:record",
+    "replay": "coordinator.cmd_replay:replay",
 }
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import time
 
 import click
 
@@ -13,6 +14,7 @@ from coordinator.launcher import Launcher
 from coordinator.run_options import Interrupts
 
 EXIT_NO_COORDINATOR = 3
+log = logging.getLogger("archipel.island")
 
 
 @click.command(short_help="Island processes for a run coordinated elsewhere.")
@@ -75,9 +77,11 @@ def island(
         raise InputError(f"--connect: {connect!r} is not of the form tcp/HOST:PORT")
     if island_id is not None and count != 1:
         raise InputError("--id names one island; it cannot be used with --count > 1")
+    t0 = time.monotonic()
     try:
         with RunClient([connect], run_name, mode, timeout) as cl:
             cl.config()  # a coordinator is there, and serves this run
+        log.debug("the coordinator answered in %.2f s", time.monotonic() - t0)
     except ValueError as e:
         raise InputError(str(e)) from None
     except NoAnswer as e:

@@ -75,7 +75,10 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
     launcher = Launcher(listen, setup.run, log_level=logging.WARNING - 10 * min(verbose, 1))
 
     def respawn_island(island: str) -> bool:
-        return respawn and launcher.respawn(island)
+        if not (respawn and launcher.respawn(island)):
+            return False
+        coord.record(island).pid = launcher.pid(island)
+        return True
 
     opts = coordinator_options(setup, listen=[listen], expected=islands, reserved_ids=ids)
     try:

@@ -121,7 +121,9 @@ class Launcher:
             alive = [p for p in procs if p.is_alive()]
             if not alive:
                 break
-            log.warning("%s %d island process(es)", action, len(alive))
+            (log.warning if action == "kill" else log.info)(
+                "%s %d island process(es)", action, len(alive)
+            )
             for p in alive:
                 try:
                     getattr(p, action)()

@@ -157,7 +157,9 @@ class Island:
             loop = all("127.0.0.1" in e or "localhost" in e for e in self.endpoints)
             listen = ["tcp/127.0.0.1:0"] if loop else []
         cfg = make_config(self.mode, listen=listen or (), connect=self.endpoints)
+        t0 = time.monotonic()
         self.session = open_session(cfg)
+        log.debug("island %s: session open in %.2f s", self.id or "?", time.monotonic() - t0)
         run = self.run_name
         self.control = self._inbox("control", expect="control").subscribe(
             self.session, bus_keys.control(run)
@@ -386,8 +388,11 @@ class Island:
     def setup(self) -> State:
         """Join, fetch the configuration, build problem and algorithm, subscribe to this
         island's migrants, declare the liveliness token and publish generation 0."""
+        t0 = time.monotonic()
         self.join()
+        log.debug("island %s: joined in %.2f s", self.id, time.monotonic() - t0)
         rc, raw, ckpt = self.fetch_config()
+        log.debug("island %s: configuration in %.2f s", self.id, time.monotonic() - t0)
         try:
             built = rc.build()
         except (ValueError, TypeError) as e:
@@ -434,6 +439,7 @@ class Island:
         self.token = session.liveliness().declare_token(bus_keys.alive_island(run, self.id))
         self.publish_stats(state, [], self.paused)
         self.publish_front(state)
+        log.debug("island %s: set up in %.2f s", self.id, time.monotonic() - t0)
         return state
 
     def evolve(self, state: State) -> State:

@@ -1,0 +1,1428 @@
+"""Benchmark: the island model on this machine -- throughput scaling, the bus's share of an
+island's time, migration latency, quality at equal evaluations and memory.
+
+Five measurements, one subcommand each (``all`` runs them in turn with their defaults):
+
+* ``throughput``: evaluations per second of ``archipel run --islands 1`` and ``--islands 2``
+  (N per island), from the run folder: the evaluations made after the coordinator's start
+  (``events.json`` "started with N islands") over the time from that start to the last
+  island's last statistics (``islands/<id>/history.json`` ``time_s``, the coordinator's
+  receive clock). Process start-up, generation 0 and the writing of the folder are outside.
+* ``bus``: an instrumented :class:`island.process.Island` in this process, next to an
+  ``archipel coordinator --islands 2`` and an ``archipel island`` subprocess, at the default
+  migration (every 10 generations, 5 migrants, ring), front (10) and checkpoint (50) rates
+  and a stats message every generation. Timers (wall and this thread's CPU) wrap the bus
+  calls (``BusWriter.put`` per kind: encode + publish; ``Island.poll``: drain + decode of
+  every inbox; ``immigrant_population``: the migrant rows' checks) and the computations
+  around them; the window runs from the first generation after the start to the end of the
+  loop. Cross-check: ``island.solve.solve`` with the same configuration in this process
+  right after (``--pin``: this process on core 0, the others on the remaining cores).
+* ``latency``: two spawned processes with their own zenoh sessions on loopback; one
+  publishes migrant batches (5 emigrants of the paper scenario, 294 variables) with
+  :class:`BusWriter`, the other receives them with an :class:`Inbox`. Latency = arrival in
+  the receiver's subscriber callback minus the envelope's sender clock ``t`` (stamped at
+  encode; one machine, one clock); ``drained`` = when the receiver's main thread decoded
+  it. Receiver ``idle`` (drains every ms) or ``busy`` (evolves the paper scenario, N = 100,
+  and drains between generations, as an island does).
+* ``quality``: ``archipel run`` with 1 x 100, 2 x 50 and 4 x 25 islands x population (equal
+  evaluations per generation), G generations, several seeds (interleaved): the merged
+  archive's final hypervolume (median, min, max, IQR) and the time from the start to the
+  first archive sample at or above a target (default: the median final HV of 1 x 100).
+* ``memory``: ``archipel run`` with 16 islands (small population), sampling
+  ``/proc/<pid>/status`` (VmHWM, VmRSS) and ``smaps_rollup`` (Pss) of the coordinator (the
+  ``archipel run`` process) and of each of its children while it runs; then a longer run
+  whose coordinator RSS is sampled over time (growth per minute and per island-generation).
+
+Every process started here runs in its own session and is killed (group SIGTERM, then
+SIGKILL) and waited for in ``finally`` blocks.
+
+Example: ``python bench/bench_islands.py all --json results/bench/islands.json``;
+quick check: ``python bench/bench_islands.py all --quick``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core per process (inherited by the children)
+
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import shutil  # noqa: E402
+import signal  # noqa: E402
+import socket  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from collections import defaultdict, deque  # noqa: E402
+from collections.abc import Callable, Iterator, Sequence  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+from _common import PAPER, ROOT, Machine, Summary, rotated, table, write_json  # noqa: E402
+
+MIB = 1024.0  # kB per MiB (/proc reports kB)
+
+
+# -- statistics -------------------------------------------------------------------------------
+def spread(values: Sequence[float]) -> dict[str, float | int]:
+    """Median, min, max, first and third quartile (NaNs left out)."""
+    v = np.array([x for x in values if not math.isnan(x)], dtype=np.float64)
+    if v.size == 0:
+        return {
+            "median": math.nan,
+            "min": math.nan,
+            "max": math.nan,
+            "q1": math.nan,
+            "q3": math.nan,
+            "iqr": math.nan,
+            "n": 0,
+        }
+    q1, med, q3 = (float(x) for x in np.percentile(v, [25, 50, 75]))
+    return {
+        "median": med,
+        "min": float(v.min()),
+        "max": float(v.max()),
+        "q1": q1,
+        "q3": q3,
+        "iqr": q3 - q1,
+        "n": int(v.size),
+    }
+
+
+def percentile(values: Sequence[float], q: float) -> float:
+    """The q-th percentile (NaN for no values)."""
+    return float(np.percentile(values, q)) if len(values) else math.nan
+
+
+# -- child processes --------------------------------------------------------------------------
+def archipel(*args: str) -> list[str]:
+    """The argv of an ``archipel`` command run by this interpreter."""
+    return [sys.executable, "-m", "coordinator.cli", *args]
+
+
+class Child:
+    """A command in its own session (process group), output to a log file. :meth:`close`
+    ends the whole group -- SIGTERM, then SIGKILL -- and waits for the leader; use it in a
+    ``finally`` (or as a context manager)."""
+
+    def __init__(self, argv: list[str], log: Path, cpus: set[int] | None = None) -> None:
+        self.argv = argv
+        self.log_path = log
+        self._log = open(log, "wb")  # noqa: SIM115 - closed in close()
+        self.t0 = time.perf_counter()
+        self.proc = subprocess.Popen(
+            argv, cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        if cpus:
+            with contextlib.suppress(OSError):  # its children inherit the affinity
+                os.sched_setaffinity(self.proc.pid, cpus)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def wait(self, timeout: float) -> int:
+        """The exit code; TimeoutError after ``timeout`` seconds."""
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            msg = f"{' '.join(self.argv[2:5])}: still running after {timeout:g} s"
+            raise TimeoutError(msg) from None
+
+    def tail(self, n: int = 15) -> str:
+        """The last lines of the log."""
+        with contextlib.suppress(OSError):
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        return ""
+
+    def _group_alive(self) -> bool:
+        try:
+            os.killpg(self.proc.pid, 0)
+        except (ProcessLookupError, PermissionError):
+            return False
+        return True
+
+    def close(self) -> None:
+        """End the process group (leader and any child left) and wait for the leader."""
+        for sig, grace in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
+            if self.proc.poll() is not None and not self._group_alive():
+                break
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.proc.pid, sig)
+            deadline = time.monotonic() + grace
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(grace)
+            while self._group_alive() and time.monotonic() < deadline:
+                time.sleep(0.05)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(5.0)
+        self._log.close()
+
+    def __enter__(self) -> Child:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def wait_listening(port: int, timeout: float = 30.0, proc: Child | None = None) -> None:
+    """Wait until something accepts TCP connections on 127.0.0.1:port."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"exited with {proc.poll()} before listening:\n{proc.tail()}")
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on port {port} after {timeout:g} s")
+
+
+# -- run folders ------------------------------------------------------------------------------
+@dataclass
+class RunFolder:
+    """What an ``archipel run`` left in its folder, and the figures derived from it.
+    Times are the coordinator's seconds since its start (``time_s``)."""
+
+    out: Path
+    wall_s: float  # of the whole command, start-up and folder writing included
+    summary: dict[str, Any]
+    events: list[dict[str, Any]]
+    islands: dict[str, list[dict[str, Any]]]
+    merged: list[dict[str, Any]]
+    archive: list[dict[str, Any]]
+
+    @classmethod
+    def read(cls, out: Path, wall_s: float) -> RunFolder:
+        def load(p: Path) -> Any:
+            return json.loads(p.read_text())
+
+        islands = {
+            d.name: load(d / "history.json")
+            for d in sorted((out / "islands").iterdir())
+            if (d / "history.json").exists()
+        }
+        return cls(
+            out,
+            wall_s,
+            load(out / "summary.json"),
+            load(out / "events.json"),
+            islands,
+            load(out / "history.json"),
+            load(out / "archive.json"),
+        )
+
+    @property
+    def start_s(self) -> float:
+        """When the coordinator started the run (the islands were paused until then)."""
+        for e in self.events:
+            if e["event"] == "note" and str(e["reason"]).startswith("started"):
+                return float(e["time_s"])
+        return max(float(e["time_s"]) for e in self.events if e["event"] == "joined")
+
+    @property
+    def stop_s(self) -> float:
+        """When the coordinator decided to stop (then it waits for final fronts)."""
+        for e in self.events:
+            if e["event"] == "terminated":
+                return float(e["time_s"])
+        return self.end_s
+
+    @property
+    def end_s(self) -> float:
+        """The last island's last statistics."""
+        return max(rows[-1]["time_s"] for rows in self.islands.values())
+
+    def evolved(self, rows: list[dict[str, Any]]) -> int:
+        """Evaluations of one island after generation 0 (its last row minus its first)."""
+        return int(rows[-1]["evaluations"] - rows[0]["evaluations"])
+
+    @property
+    def evolve_s(self) -> float:
+        return self.end_s - self.start_s
+
+    @property
+    def evals_per_s(self) -> float:
+        """All islands' evaluations after generation 0 over start -> last statistics."""
+        return sum(self.evolved(r) for r in self.islands.values()) / self.evolve_s
+
+    def island_rates(self) -> dict[str, float]:
+        """Each island's evaluations per second over start -> its own last statistics."""
+        return {
+            i: self.evolved(r) / (r[-1]["time_s"] - self.start_s) for i, r in self.islands.items()
+        }
+
+    @property
+    def hv(self) -> float:
+        return float(self.summary["archive"]["hv"])
+
+    def time_to_hv(self, target: float) -> float:
+        """Seconds from the start to the first archive sample with hv >= target (NaN: never)."""
+        for row in self.archive:
+            if row["hv"] >= target:
+                return max(0.0, row["time_s"] - self.start_s)
+        return math.nan
+
+    def gen_to_hv(self, target: float) -> float:
+        """First merged-history generation whose archive hv >= target (NaN: never)."""
+        for row in self.merged:
+            if row["hv"] >= target:
+                return float(row["gen"])
+        return math.nan
+
+
+def run_archipel(
+    out: Path,
+    args: Sequence[str],
+    timeout: float,
+    sample: Callable[[Child], None] | None = None,
+    every: float = 0.5,
+) -> RunFolder:
+    """``archipel run ARGS --out OUT --quiet`` to completion (``sample(child)`` every
+    ``every`` seconds meanwhile); the folder it wrote."""
+    if out.exists():
+        shutil.rmtree(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    child = Child(archipel("run", *args, "--out", str(out), "--quiet"), out.with_suffix(".log"))
+    try:
+        deadline = time.monotonic() + timeout
+        while child.poll() is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"archipel run {' '.join(args)}: > {timeout:g} s")
+            if sample is not None:
+                sample(child)
+            time.sleep(every)
+        wall = time.perf_counter() - child.t0
+        if child.poll() != 0:
+            raise RuntimeError(f"archipel run exited with {child.poll()}:\n{child.tail()}")
+    finally:
+        child.close()
+    return RunFolder.read(out, wall)
+
+
+def scenario_args(scenario: str) -> list[str]:
+    """A scenario file, or ``dtlz2`` / ``dtlz2:M`` for a built-in problem."""
+    if scenario.startswith("dtlz"):
+        name, _, m = scenario.partition(":")
+        return ["--problem", name, "--objectives", m or "4"]
+    return [scenario]
+
+
+# -- 1. throughput ----------------------------------------------------------------------------
+def measure_throughput(a: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """Evaluations per second of 1 and 2 islands (N each), interleaved repeats."""
+    runs: list[dict[str, Any]] = []
+    for r in range(a.repeats):
+        for k in rotated(a.islands, r):
+            out = work / f"throughput-i{k}-r{r}"
+            args = [
+                *scenario_args(a.scenario),
+                "--islands",
+                str(k),
+                "--population",
+                str(a.population),
+                "--generations",
+                str(a.generations),
+                "--seed",
+                str(a.seed + r),
+            ]
+            f = run_archipel(out, args, a.timeout)
+            rates = f.island_rates()
+            row = {
+                "islands": k,
+                "repeat": r,
+                "evals_per_s": f.evals_per_s,
+                "island_evals_per_s": rates,
+                "evolve_s": f.evolve_s,
+                "start_s": f.start_s,
+                "wall_s": f.wall_s,
+                "evaluations": f.summary["evaluations"],
+                "ms_per_gen": {i: 1000 * a.population / v for i, v in rates.items()},
+            }
+            runs.append(row)
+            print(
+                f"  {k} island(s), repeat {r}: {row['evals_per_s']:.0f} evals/s over "
+                f"{row['evolve_s']:.2f} s (wall {f.wall_s:.1f} s)",
+                flush=True,
+            )
+    summary: dict[str, Any] = {}
+    for k in a.islands:
+        rs = [x for x in runs if x["islands"] == k]
+        summary[str(k)] = {
+            "evals_per_s": Summary.of(x["evals_per_s"] for x in rs).as_dict(),
+            "island_evals_per_s": Summary.of(
+                v for x in rs for v in x["island_evals_per_s"].values()
+            ).as_dict(),
+            "evolve_s": Summary.of(x["evolve_s"] for x in rs).as_dict(),
+            "wall_s": Summary.of(x["wall_s"] for x in rs).as_dict(),
+        }
+    res: dict[str, Any] = {"settings": vars_of(a), "runs": runs, "summary": summary}
+    lo, hi = str(min(a.islands)), str(max(a.islands))
+    if lo != hi:
+        s_lo, s_hi = summary[lo]["evals_per_s"], summary[hi]["evals_per_s"]
+        res["ratio_median"] = s_hi["median"] / s_lo["median"]
+        res["ratio_best"] = s_hi["max"] / s_lo["max"]
+    return res
+
+
+def print_throughput(res: dict[str, Any]) -> None:
+    rows = []
+    for k, s in res["summary"].items():
+        e, i = s["evals_per_s"], s["island_evals_per_s"]
+        rows.append(
+            [
+                k,
+                e["median"],
+                e["min"],
+                e["max"],
+                i["median"],
+                s["evolve_s"]["median"],
+                s["wall_s"]["median"],
+            ]
+        )
+    print(
+        table(
+            ["islands", "evals/s med", "min", "max", "per island med", "evolve s", "wall s"],
+            rows,
+            1,
+        )
+    )
+    if "ratio_median" in res:
+        print(
+            f"scaling: {res['ratio_median']:.2f}x from medians, {res['ratio_best']:.2f}x from "
+            "the best repeats (target >= 1.8x)"
+        )
+
+
+# -- 2. bus share -----------------------------------------------------------------------------
+@dataclass
+class Acc:
+    """Accumulated wall and thread-CPU seconds and call count of one timed region."""
+
+    wall: float = 0.0
+    cpu: float = 0.0
+    calls: int = 0
+
+
+@dataclass
+class BusTimers:
+    """The timers of an instrumented island (see :func:`timed_island_class`)."""
+
+    acc: dict[str, Acc] = field(default_factory=lambda: defaultdict(Acc))
+    running: bool = False
+    gen0: int = -1
+    gen1: int = -1
+    t0: tuple[float, float, float] = (0.0, 0.0, 0.0)  # wall, process CPU, thread CPU
+    t1: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @staticmethod
+    def now() -> tuple[float, float, float]:
+        return time.perf_counter(), time.process_time(), time.thread_time()
+
+    @contextlib.contextmanager
+    def timed(self, name: str) -> Iterator[None]:
+        w, c = time.perf_counter(), time.thread_time()
+        try:
+            yield
+        finally:
+            if self.running:
+                a = self.acc[name]
+                a.wall += time.perf_counter() - w
+                a.cpu += time.thread_time() - c
+                a.calls += 1
+
+    def wrap(self, name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed_fn(*args: Any, **kw: Any) -> Any:
+            with self.timed(name):
+                return fn(*args, **kw)
+
+        return timed_fn
+
+
+def timed_island_class() -> type:
+    """An :class:`island.process.Island` subclass whose bus calls and computations are timed
+    into ``self.timers`` from its first generation after the start to the end of its loop."""
+    from island.process import Island
+
+    class TimedIsland(Island):
+        def __init__(self, *args: Any, **kw: Any) -> None:
+            super().__init__(*args, **kw)
+            self.timers = BusTimers()
+
+        def setup(self) -> Any:
+            state = super().setup()
+            t = self.timers
+            assert self.writer is not None
+            put = self.writer.put
+
+            def timed_put(key: str, kind: str, body: Any) -> int:
+                with t.timed(f"put {kind}"):
+                    return put(key, kind, body)
+
+            self.writer.put = timed_put  # type: ignore[method-assign]
+            self.algo.step = t.wrap("step", self.algo.step)  # type: ignore[method-assign]
+            return state
+
+        def poll(self) -> None:
+            with self.timers.timed("poll"):
+                super().poll()
+
+        def publish_stats(self, *args: Any) -> None:
+            with self.timers.timed("publish_stats"):
+                super().publish_stats(*args)
+
+        def publish_front(self, state: Any) -> None:
+            with self.timers.timed("publish_front"):
+                super().publish_front(state)
+
+        def publish_checkpoint(self, state: Any, reason: str) -> None:
+            with self.timers.timed("publish_checkpoint"):
+                super().publish_checkpoint(state, reason)
+
+        def emigrate(self, state: Any) -> None:
+            with self.timers.timed("emigrate"):
+                super().emigrate(state)
+
+        def generation(self, state: Any) -> Any:
+            t = self.timers
+            if not t.running:
+                t.running, t.gen0, t.t0 = True, state.gen, t.now()
+            with t.timed("generation"):
+                return super().generation(state)
+
+        def evolve(self, state: Any) -> Any:
+            state = super().evolve(state)
+            t = self.timers
+            if t.running:
+                t.t1, t.gen1, t.running = t.now(), state.gen, False
+            return state
+
+    return TimedIsland
+
+
+@contextlib.contextmanager
+def patched_island_functions(timers: BusTimers) -> Iterator[None]:
+    """Time the module-level helpers island.process calls (restored on exit)."""
+    import island.process as ip
+
+    names = ("generation_stats", "select_emigrants", "immigrant_population", "front_mask")
+    saved = {n: getattr(ip, n) for n in names}
+    try:
+        for n, fn in saved.items():
+            setattr(ip, n, timers.wrap(n, fn))
+        yield
+    finally:
+        for n, fn in saved.items():
+            setattr(ip, n, fn)
+
+
+def bus_once(a: argparse.Namespace, work: Path, r: int) -> dict[str, Any]:
+    """One instrumented island next to a coordinator and a second island process."""
+    from shared.bus.session import free_tcp_port, local_endpoint
+
+    seed = a.seed + r
+    port = free_tcp_port()
+    endpoint, run = local_endpoint(port), f"bench-bus-{os.getpid()}-{r}"
+    ncpu = len(os.sched_getaffinity(0))
+    pin = a.pin and ncpu >= 2
+    others = set(sorted(os.sched_getaffinity(0))[1:]) if pin else None
+    saved_affinity = os.sched_getaffinity(0)
+    coord = other = None
+    TimedIsland = timed_island_class()
+    try:
+        if pin:
+            os.sched_setaffinity(0, {min(saved_affinity)})
+        coord = Child(
+            archipel(
+                "coordinator",
+                *scenario_args(a.scenario),
+                "--islands",
+                "2",
+                "--listen",
+                endpoint,
+                "--run",
+                run,
+                "--population",
+                str(a.population),
+                "--generations",
+                str(a.generations),
+                "--seed",
+                str(seed),
+                "--out",
+                str(work / f"bus-r{r}"),
+                "--quiet",
+            ),
+            work / f"bus-coordinator-r{r}.log",
+            others,
+        )
+        wait_listening(port, proc=coord)
+        other = Child(
+            archipel("island", "--connect", endpoint, "--run", run, "--timeout", "30"),
+            work / f"bus-island-r{r}.log",
+            others,
+        )
+        island = TimedIsland(endpoint, run, join_timeout=30.0)
+        watchdog = threading.Timer(a.timeout, island.stop_event.set)
+        watchdog.start()
+        try:
+            with patched_island_functions(island.timers):
+                result = island.run()
+        finally:
+            watchdog.cancel()
+        coord.wait(60.0)
+        # the cross-check: solve with the same configuration, same core, right after (it
+        # starts from island 0's stream, whichever id the instrumented island got)
+        from island.solve import solve
+
+        built = island.config.build()
+        marks: dict[int, float] = {}
+        res = solve(
+            built.algorithm,
+            a.generations,
+            seed,
+            progress=lambda s, el: marks.__setitem__(s.gen, el),
+        )
+    finally:
+        if pin:
+            os.sched_setaffinity(0, saved_affinity)
+        for c in (other, coord):
+            if c is not None:
+                c.close()
+    t = island.timers
+    if t.gen1 <= t.gen0:
+        raise RuntimeError(f"the instrumented island did not evolve ({result})")
+    gens = t.gen1 - t.gen0
+    wall = t.t1[0] - t.t0[0]
+    proc_cpu, main_cpu = t.t1[1] - t.t0[1], t.t1[2] - t.t0[2]
+    acc = {k: {"wall": v.wall, "cpu": v.cpu, "calls": v.calls} for k, v in t.acc.items()}
+
+    def w(name: str) -> float:
+        return acc.get(name, {}).get("wall", 0.0)
+
+    def c(name: str) -> float:
+        return acc.get(name, {}).get("cpu", 0.0)
+
+    puts = [k for k in acc if k.startswith("put ")]
+    bus_wall = w("poll") + sum(w(k) for k in puts) + w("immigrant_population")
+    bus_cpu = c("poll") + sum(c(k) for k in puts) + c("immigrant_population")
+    g1 = min(marks) if marks else 0
+    solve_ms = 1000 * (marks[max(marks)] - marks[g1]) / max(1, max(marks) - g1) if marks else 0
+    return {
+        "repeat": r,
+        "island": result.island,
+        "pinned": pin,
+        "generations": gens,
+        "window_s": wall,
+        "ms_per_gen": 1000 * wall / gens,
+        "step_ms_per_gen": 1000 * w("step") / gens,
+        "timers": acc,
+        "bus_share_wall": bus_wall / wall,
+        "bus_share_cpu_main": bus_cpu / main_cpu if main_cpu else math.nan,
+        "other_threads_cpu_share": (proc_cpu - main_cpu) / proc_cpu if proc_cpu else math.nan,
+        "bus_share_cpu_with_threads": (bus_cpu + proc_cpu - main_cpu) / proc_cpu
+        if proc_cpu
+        else math.nan,
+        "not_in_solve_share": 1 - (w("step") + w("generation_stats")) / wall,
+        "process_cpu_s": proc_cpu,
+        "main_thread_cpu_s": main_cpu,
+        "solve_ms_per_gen": solve_ms,
+        "solve_wall_s": res.wall_time,
+        "overhead_vs_solve": 1000 * wall / gens / solve_ms - 1 if solve_ms else math.nan,
+    }
+
+
+def measure_bus(a: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """Repeat :func:`bus_once`; medians over the repeats."""
+    runs = []
+    for r in range(a.repeats):
+        row = bus_once(a, work, r)
+        runs.append(row)
+        print(
+            f"  repeat {r}: island {row['island']}, {row['generations']} generations, "
+            f"{row['ms_per_gen']:.2f} ms/gen, bus {100 * row['bus_share_wall']:.2f}% of wall, "
+            f"solve {row['solve_ms_per_gen']:.2f} ms/gen",
+            flush=True,
+        )
+    keys = (
+        "ms_per_gen",
+        "step_ms_per_gen",
+        "bus_share_wall",
+        "bus_share_cpu_main",
+        "other_threads_cpu_share",
+        "bus_share_cpu_with_threads",
+        "not_in_solve_share",
+        "solve_ms_per_gen",
+        "overhead_vs_solve",
+    )
+    summary = {k: Summary.of(x[k] for x in runs).as_dict() for k in keys}
+    names = sorted({k for x in runs for k in x["timers"]})
+    per_gen = {
+        n: {
+            "ms_per_gen": Summary.of(
+                1000 * x["timers"].get(n, {}).get("wall", 0.0) / x["generations"] for x in runs
+            ).as_dict(),
+            "share": Summary.of(
+                x["timers"].get(n, {}).get("wall", 0.0) / x["window_s"] for x in runs
+            ).as_dict(),
+            "calls_per_gen": Summary.of(
+                x["timers"].get(n, {}).get("calls", 0) / x["generations"] for x in runs
+            ).as_dict(),
+        }
+        for n in names
+    }
+    return {"settings": vars_of(a), "runs": runs, "summary": summary, "regions": per_gen}
+
+
+BUS_REGIONS = {
+    "generation": "whole generation (step + publish + emigrate)",
+    "step": "algo.step: the evolution itself",
+    "poll": "bus: drain + decode all inboxes",
+    "put stats": "bus: encode + publish stats",
+    "put front": "bus: encode + publish front",
+    "put migrants": "bus: encode + publish migrants",
+    "put checkpoint": "bus: encode + publish checkpoint",
+    "immigrant_population": "bus: migrant rows checked into a Population",
+    "publish_stats": "publish_stats (generation_stats + put)",
+    "generation_stats": "  generation_stats (solve does it too)",
+    "publish_front": "publish_front (front_mask + put)",
+    "front_mask": "  front_mask",
+    "emigrate": "emigrate (select_emigrants + put)",
+    "select_emigrants": "  select_emigrants",
+    "publish_checkpoint": "publish_checkpoint (state_to_body + put)",
+}
+
+
+def print_bus(res: dict[str, Any]) -> None:
+    rows = []
+    for n, text in BUS_REGIONS.items():
+        if n in res["regions"]:
+            g = res["regions"][n]
+            rows.append(
+                [
+                    text,
+                    g["ms_per_gen"]["median"],
+                    100 * g["share"]["median"],
+                    g["calls_per_gen"]["median"],
+                ]
+            )
+    print(table(["region (medians over repeats)", "ms/gen", "% of window", "calls/gen"], rows))
+    s = res["summary"]
+
+    def pct(k: str) -> str:
+        v = s[k]
+        return f"{100 * v['median']:.2f}% (min {100 * v['min']:.2f}, max {100 * v['max']:.2f})"
+
+    print(f"bus share of the island's wall time: {pct('bus_share_wall')} (target < 5%)")
+    print(f"bus share of the main thread's CPU: {pct('bus_share_cpu_main')}")
+    print(f"CPU of zenoh's (and other) threads / process CPU: {pct('other_threads_cpu_share')}")
+    print(f"bus share of process CPU, zenoh threads included: {pct('bus_share_cpu_with_threads')}")
+    print(
+        f"share of the loop that solve does not do (1 - step - stats): {pct('not_in_solve_share')}"
+    )
+    print(
+        f"cross-check: island {s['ms_per_gen']['median']:.2f} ms/gen in the run vs solve "
+        f"{s['solve_ms_per_gen']['median']:.2f} ms/gen alone: "
+        f"{100 * s['overhead_vs_solve']['median']:+.1f}% (includes the other processes' "
+        "competition and the immigrants' effect on the population)"
+    )
+
+
+# -- 3. migration latency ---------------------------------------------------------------------
+def _latency_receiver(
+    endpoint: str,
+    run: str,
+    dims: tuple[int, int, int],
+    mode: str,
+    scenario: str,
+    expected: int,
+    ready: Any,
+    results: Any,
+    timeout: float,
+) -> None:
+    """Spawned: subscribe to migrants for island 1, record (t, arrival, drained, batch)."""
+    from shared.bus import codec
+    from shared.bus import keys as bus_keys
+    from shared.bus.session import Inbox, close_session, make_config, open_session
+
+    session = open_session(make_config("peer", listen=[endpoint]))
+    try:
+        n_var, n_obj, n_con = dims
+        inbox = Inbox(
+            "bench receiver",
+            expect="migrants",
+            limits=codec.Limits(n_var=n_var, n_obj=n_obj, n_con=n_con),
+        )
+        arrivals: deque[int] = deque()
+
+        def callback(sample: Any) -> None:
+            arrivals.append(time.time_ns())  # before the inbox queues it: same order
+            inbox.callback(sample)
+
+        sub = session.declare_subscriber(bus_keys.migrants_to(run, "1"), callback)
+        step = None
+        if mode == "busy":
+            from island.solve import island_rng
+            from shared.moea.nsga3 import make_algorithm
+            from shared.problems.uav import UAVProblem
+            from shared.scenario import load_scenario
+
+            sc = load_scenario(scenario)
+            algo = make_algorithm("dsnsga3", UAVProblem(sc), sc.algorithm, 100)
+            state = algo.init(island_rng(1))
+            for _ in range(20):  # a realistic population
+                state = algo.step(state)
+
+            def step() -> None:
+                nonlocal state
+                state = algo.step(state)
+
+        ready.put("ready")
+        records: list[tuple[int, int, int, int, float]] = []
+        gen_s: list[float] = []
+        deadline = time.monotonic() + timeout
+        while len(records) < expected and time.monotonic() < deadline:
+            if step is not None:
+                t = time.perf_counter()
+                step()
+                gen_s.append(time.perf_counter() - t)
+            else:
+                time.sleep(0.001)
+            t0 = time.perf_counter()
+            msgs = inbox.drain()
+            drained = time.time_ns()
+            dt = (time.perf_counter() - t0) / max(1, len(msgs))
+            for m in msgs:
+                records.append((m.t, arrivals.popleft(), drained, int(m.body["batch"]), dt))
+        sub.undeclare()
+        results.put({"records": records, "dropped": dict(inbox.dropped), "gen_s": gen_s})
+    finally:
+        close_session(session)
+
+
+def _latency_sender(
+    endpoint: str,
+    run: str,
+    dims: tuple[int, int, int],
+    arrays: dict[str, np.ndarray],
+    count: int,
+    period: float,
+    done: Any,
+) -> None:
+    """Spawned: publish ``count`` migrant batches, one every ``period`` seconds."""
+    from shared.bus import codec
+    from shared.bus import keys as bus_keys
+    from shared.bus.session import BusWriter, close_session, make_config, open_session
+
+    session = open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[endpoint]))
+    try:
+        n_var, n_obj, n_con = dims
+        writer = BusWriter(session, "0", limits=codec.Limits(n_var=n_var, n_obj=n_obj, n_con=n_con))
+        key = bus_keys.migrants(run, "0", "1")
+        if not writer.wait_matching(key, 20.0):
+            done.put("no subscriber")
+            return
+        time.sleep(0.2)
+        nxt = time.perf_counter()
+        for b in range(count):
+            writer.put(key, "migrants", {"src": "0", "dst": "1", "batch": b, "gen": b, **arrays})
+            nxt += period
+            time.sleep(max(0.0, nxt - time.perf_counter()))
+        time.sleep(0.5)  # let the last ones go out before the session closes
+        writer.close()
+        done.put("done")
+    finally:
+        close_session(session)
+
+
+def emigrant_arrays(scenario: str, size: int) -> tuple[dict[str, np.ndarray], tuple[int, ...]]:
+    """``size`` emigrants of a scenario's population after 20 generations (as an island
+    selects them), and the problem's (n_var, n_obj, n_con)."""
+    from island.migration import select_emigrants
+    from island.solve import island_rng
+    from shared.moea.nsga3 import make_algorithm
+    from shared.problems.uav import UAVProblem
+    from shared.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    problem = UAVProblem(sc)
+    algo = make_algorithm("dsnsga3", problem, sc.algorithm, 100)
+    state = algo.init(island_rng(1))
+    for _ in range(20):
+        state = algo.step(state)
+    idx = select_emigrants(state.pop, size, algo.ref_dirs, state.memory, island_rng(1, 1))
+    p = state.pop.take(np.asarray(idx))
+    arrays = {k: np.ascontiguousarray(getattr(p, k), dtype=np.float64) for k in "XFV"}
+    arrays["CV"] = np.ascontiguousarray(p.CV, dtype=np.float64)
+    dims = (problem.n_var, problem.n_obj, len(problem.constraint_names))
+    return arrays, dims
+
+
+def latency_once(
+    a: argparse.Namespace, mode: str, arrays: dict[str, np.ndarray], dims: tuple[int, ...]
+) -> dict[str, Any]:
+    """One sender and one receiver process; latencies of the batches after the warm-up."""
+    from shared.bus.session import free_tcp_port, local_endpoint, mp_context
+
+    ctx = mp_context()
+    endpoint, run = local_endpoint(free_tcp_port()), f"bench-latency-{os.getpid()}-{mode}"
+    total = a.warmup + a.batches
+    ready, results, done = ctx.Queue(), ctx.Queue(), ctx.Queue()
+    budget = 60.0 + total * a.period * 2
+    recv = ctx.Process(
+        target=_latency_receiver,
+        args=(endpoint, run, dims, mode, a.scenario, total, ready, results, budget),
+    )
+    send = None
+    try:
+        recv.start()
+        ready.get(timeout=120)
+        send = ctx.Process(
+            target=_latency_sender, args=(endpoint, run, dims, arrays, total, a.period, done)
+        )
+        send.start()
+        out = results.get(timeout=budget + 30)
+        status = done.get(timeout=30)
+    finally:
+        for p in (send, recv):
+            if p is None:
+                continue
+            p.join(5.0)
+            if p.is_alive():
+                p.terminate()
+                p.join(5.0)
+            if p.is_alive():
+                p.kill()
+                p.join(5.0)
+    recs = [r for r in out["records"] if r[3] >= a.warmup]
+    arrive_ms = [(r[1] - r[0]) / 1e6 for r in recs]
+    drained_ms = [(r[2] - r[0]) / 1e6 for r in recs]
+    decode_ms = [1000 * r[4] for r in recs]
+    return {
+        "mode": mode,
+        "sender": status,
+        "received": len(recs),
+        "dropped": out["dropped"],
+        "arrival_ms": arrive_ms,
+        "drained_ms": drained_ms,
+        "decode_ms_per_batch": decode_ms,
+        "receiver_gen_ms": Summary.of(1000 * g for g in out["gen_s"]).as_dict(),
+    }
+
+
+def measure_latency(a: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """Migrant batch latency between two processes for each receiver mode."""
+    from shared.bus import codec
+
+    arrays, dims = emigrant_arrays(a.scenario, a.size)
+    payload = codec.encode(
+        "migrants", "0", 0, {"src": "0", "dst": "1", "batch": 0, "gen": 0, **arrays}
+    )
+    res: dict[str, Any] = {
+        "settings": vars_of(a),
+        "payload_bytes": len(payload),
+        "batch_shape": {k: list(v.shape) for k, v in arrays.items()},
+        "modes": {},
+    }
+    for mode in a.modes:
+        r = latency_once(a, mode, arrays, dims)
+        for k in ("arrival_ms", "drained_ms", "decode_ms_per_batch"):
+            v = r[k]
+            r[k + "_stats"] = {
+                "median": percentile(v, 50),
+                "p95": percentile(v, 95),
+                "min": min(v) if v else math.nan,
+                "max": max(v) if v else math.nan,
+            }
+        res["modes"][mode] = r
+        print(
+            f"  {mode}: {r['received']} batches, arrival median "
+            f"{r['arrival_ms_stats']['median']:.3f} ms",
+            flush=True,
+        )
+    return res
+
+
+def print_latency(res: dict[str, Any]) -> None:
+    rows = []
+    for mode, r in res["modes"].items():
+        a, d, c = r["arrival_ms_stats"], r["drained_ms_stats"], r["decode_ms_per_batch_stats"]
+        rows.append(
+            [
+                mode,
+                r["received"],
+                a["median"],
+                a["p95"],
+                a["max"],
+                d["median"],
+                d["p95"],
+                c["median"],
+                r["receiver_gen_ms"]["median"],
+            ]
+        )
+    print(f"batch: {res['batch_shape']}, {res['payload_bytes']} bytes on the wire")
+    print(
+        table(
+            [
+                "receiver",
+                "batches",
+                "arrive med ms",
+                "p95",
+                "max",
+                "drained med",
+                "p95",
+                "decode ms",
+                "recv gen ms",
+            ],
+            rows,
+        )
+    )
+
+
+# -- 4. quality at equal evaluations ----------------------------------------------------------
+def parse_config(text: str) -> tuple[int, int]:
+    """``KxN`` -> (islands, population)."""
+    k, sep, n = text.lower().partition("x")
+    if not sep or not k.isdigit() or not n.isdigit():
+        raise argparse.ArgumentTypeError(f"expected ISLANDSxPOPULATION, got {text!r}")
+    return int(k), int(n)
+
+
+def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """Final merged hypervolume and time to a target, per configuration over the seeds."""
+    configs = [parse_config(c) for c in a.configs]
+    folders: dict[tuple[int, int], list[tuple[int, RunFolder]]] = defaultdict(list)
+    for r, seed in enumerate(a.seeds):
+        for k, n in rotated(configs, r):
+            out = work / f"quality-{k}x{n}-s{seed}"
+            args = [
+                *scenario_args(a.scenario),
+                "--islands",
+                str(k),
+                "--population",
+                str(n),
+                "--generations",
+                str(a.generations),
+                "--seed",
+                str(seed),
+            ]
+            f = run_archipel(out, args, a.timeout)
+            folders[(k, n)].append((seed, f))
+            print(
+                f"  {k}x{n} seed {seed}: hv {f.hv:.4f}, evolve {f.evolve_s:.2f} s, "
+                f"{f.summary['evaluations']} evaluations",
+                flush=True,
+            )
+    base = configs[0]
+    target = a.target
+    if target is None:
+        target = float(np.median([f.hv for _, f in folders[base]]))
+    res: dict[str, Any] = {
+        "settings": vars_of(a),
+        "target_hv": target,
+        "target_from": "given"
+        if a.target is not None
+        else f"median final hv of {base[0]}x{base[1]}",
+        "configs": {},
+    }
+    for (k, n), fs in folders.items():
+        runs = [
+            {
+                "seed": s,
+                "hv": f.hv,
+                "evaluations": f.summary["evaluations"],
+                "evolve_s": f.evolve_s,
+                "wall_s": f.wall_s,
+                "time_to_target_s": f.time_to_hv(target),
+                "gen_to_target": f.gen_to_hv(target),
+                "archive_size": f.summary["archive"]["size"],
+            }
+            for s, f in fs
+        ]
+        res["configs"][f"{k}x{n}"] = {
+            "islands": k,
+            "population": n,
+            "runs": runs,
+            "hv": spread([x["hv"] for x in runs]),
+            "time_to_target_s": spread([x["time_to_target_s"] for x in runs]),
+            "gen_to_target": spread([x["gen_to_target"] for x in runs]),
+            "reached": sum(not math.isnan(x["time_to_target_s"]) for x in runs),
+            "evolve_s": spread([x["evolve_s"] for x in runs]),
+            "evaluations": spread([x["evaluations"] for x in runs]),
+        }
+    return res
+
+
+def print_quality(res: dict[str, Any]) -> None:
+    rows = []
+    for name, c in res["configs"].items():
+        h, t, g = c["hv"], c["time_to_target_s"], c["gen_to_target"]
+        rows.append(
+            [
+                name,
+                h["n"],
+                h["median"],
+                h["min"],
+                h["max"],
+                h["iqr"],
+                f"{c['reached']}/{h['n']}",
+                t["median"],
+                t["min"],
+                t["max"],
+                g["median"],
+                c["evolve_s"]["median"],
+            ]
+        )
+    print(f"target hv {res['target_hv']:.4f} ({res['target_from']})")
+    print(
+        table(
+            [
+                "islands x N",
+                "seeds",
+                "hv med",
+                "min",
+                "max",
+                "IQR",
+                "reached",
+                "t->target med s",
+                "min",
+                "max",
+                "gen->target",
+                "evolve s",
+            ],
+            rows,
+            4,
+        )
+    )
+
+
+# -- 5. memory --------------------------------------------------------------------------------
+def proc_kib(pid: int) -> dict[str, int]:
+    """VmHWM, VmRSS (kB) from /proc/<pid>/status and Pss from smaps_rollup ({} if gone)."""
+    out: dict[str, int] = {}
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith(("VmHWM:", "VmRSS:")):
+                    out[line[:5]] = int(line.split()[1])
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    out["Pss"] = int(line.split()[1])
+    except (OSError, ValueError):
+        return out
+    return out
+
+
+def children_of(pid: int) -> list[int]:
+    """Direct children of a process (every thread's children file)."""
+    kids: list[int] = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                kids += [int(x) for x in f.read().split()]
+    except OSError:
+        pass
+    return kids
+
+
+def kind_of(pid: int) -> str:
+    """``island`` for a multiprocessing spawn child, ``resource_tracker``, or ``other``."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return "gone"
+    if "spawn_main" in cmd:
+        return "island"
+    return "resource_tracker" if "resource_tracker" in cmd else "other"
+
+
+class MemorySampler:
+    """Peak figures per process of an ``archipel run`` tree, and a timeline of the leader's."""
+
+    def __init__(self) -> None:
+        self.peak: dict[int, dict[str, int]] = {}
+        self.kind: dict[int, str] = {}
+        self.timeline: list[tuple[float, int]] = []  # (seconds, coordinator VmRSS kB)
+        self.total_pss_peak = 0
+        self.t0 = time.perf_counter()
+        self.first_child_s: float | None = None  # ~ the coordinator's clock origin
+
+    def __call__(self, child: Child) -> None:
+        kids = children_of(child.pid)
+        if kids and self.first_child_s is None:
+            self.first_child_s = time.perf_counter() - self.t0
+        pids = [child.pid, *kids]
+        total = 0
+        for pid in pids:
+            m = proc_kib(pid)
+            if not m:
+                continue
+            if pid not in self.kind:
+                self.kind[pid] = "coordinator" if pid == child.pid else kind_of(pid)
+            p = self.peak.setdefault(pid, {})
+            for k, v in m.items():
+                p[k] = max(p.get(k, 0), v)
+            total += m.get("Pss", 0)
+            if pid == child.pid and "VmRSS" in m:
+                self.timeline.append((time.perf_counter() - self.t0, m["VmRSS"]))
+        self.total_pss_peak = max(self.total_pss_peak, total)
+
+    def of(self, kind: str, key: str) -> list[float]:
+        return [p[key] / MIB for pid, p in self.peak.items() if self.kind[pid] == kind and key in p]
+
+
+def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """Peak memory with many islands; coordinator RSS over a longer run."""
+    s = MemorySampler()
+    args = [
+        *scenario_args(a.scenario),
+        "--islands",
+        str(a.islands),
+        "--population",
+        str(a.population),
+        "--generations",
+        str(a.generations),
+    ]
+    f = run_archipel(work / "memory-many", args, a.timeout, s, every=0.1)
+    many = {
+        "islands_sampled": len(s.of("island", "VmHWM")),
+        "island_vmhwm_mib": Summary.of(s.of("island", "VmHWM")).as_dict(),
+        "island_pss_mib": Summary.of(s.of("island", "Pss")).as_dict(),
+        "coordinator_vmhwm_mib": Summary.of(s.of("coordinator", "VmHWM")).as_dict(),
+        "coordinator_pss_mib": Summary.of(s.of("coordinator", "Pss")).as_dict(),
+        "others": {
+            str(pid): {"kind": s.kind[pid], **p}
+            for pid, p in s.peak.items()
+            if s.kind[pid] not in ("island", "coordinator")
+        },
+        "total_pss_peak_mib": s.total_pss_peak / MIB,
+        "generations_done": f.summary["generations_done"],
+        "evolve_s": f.evolve_s,
+        "wall_s": f.wall_s,
+    }
+    print(f"  {a.islands} islands: done in {f.wall_s:.1f} s", flush=True)
+    long = MemorySampler()
+    largs = [
+        *scenario_args(a.long_scenario),
+        "--islands",
+        str(a.long_islands),
+        "--population",
+        str(a.long_population),
+        "--generations",
+        "10000000",
+        "--wall-time",
+        str(a.long_seconds),
+    ]
+    lf = run_archipel(work / "memory-long", largs, a.long_seconds + a.timeout, long, every=0.5)
+    tl = np.array(long.timeline, dtype=np.float64).reshape(-1, 2)
+    # the evolving part, in the sampler's clock: the coordinator's clock starts about when
+    # its island processes appear; from 5 s after the start to the stop (then the folder is
+    # written, which has its own peak)
+    offset = long.first_child_s or 0.0
+    t_start, t_stop = offset + lf.start_s + 5.0, offset + lf.stop_s
+    ev = tl[(tl[:, 0] >= t_start) & (tl[:, 0] <= t_stop)]
+    half = ev[ev[:, 0] >= ev[0, 0] + (ev[-1, 0] - ev[0, 0]) / 2] if len(ev) > 4 else ev
+    slope = float(np.polyfit(half[:, 0], half[:, 1], 1)[0]) if len(half) > 2 else math.nan
+    island_gens = sum(len(r) - 1 for r in lf.islands.values())
+    growth_kib = float(ev[-1, 1] - ev[0, 1]) if len(ev) > 1 else math.nan
+    longres = {
+        "evolve_s": lf.evolve_s,
+        "island_generations": island_gens,
+        "rss_start_evolve_mib": float(ev[0, 1]) / MIB if len(ev) else math.nan,
+        "rss_end_evolve_mib": float(ev[-1, 1]) / MIB if len(ev) else math.nan,
+        "rss_max_mib": float(tl[:, 1].max()) / MIB if len(tl) else math.nan,
+        "coordinator_vmhwm_mib": Summary.of(long.of("coordinator", "VmHWM")).as_dict()["max"],
+        "slope_mib_per_min_second_half": slope * 60 / MIB,
+        "growth_kib_per_1000_island_generations": 1000 * growth_kib / island_gens
+        if island_gens
+        else math.nan,
+        "timeline_s_kib": [[round(t, 2), int(v)] for t, v in long.timeline],
+        "wall_s": lf.wall_s,
+    }
+    return {"settings": vars_of(a), "many": many, "long": longres}
+
+
+def print_memory(res: dict[str, Any]) -> None:
+    m, st = res["many"], res["settings"]
+    iv, ip, cv = m["island_vmhwm_mib"], m["island_pss_mib"], m["coordinator_vmhwm_mib"]
+    print(
+        f"{st['islands']} islands x {st['population']} ({st['scenario']}, "
+        f"{st['generations']} generations):"
+    )
+    print(
+        table(
+            ["process", "n", "VmHWM med MiB", "max", "Pss med MiB", "target MiB"],
+            [
+                ["island", iv["n"], iv["median"], iv["max"], ip["median"], "250"],
+                [
+                    "coordinator",
+                    cv["n"],
+                    cv["median"],
+                    cv["max"],
+                    m["coordinator_pss_mib"]["median"],
+                    "400",
+                ],
+            ],
+            1,
+        )
+    )
+    print(f"peak total Pss of the tree: {m['total_pss_peak_mib']:.0f} MiB")
+    lg = res["long"]
+    print(
+        f"long run ({st['long_islands']} x {st['long_population']} {st['long_scenario']}, "
+        f"{lg['evolve_s']:.0f} s evolving, {lg['island_generations']} island-generations): "
+        f"coordinator RSS {lg['rss_start_evolve_mib']:.1f} -> {lg['rss_end_evolve_mib']:.1f} "
+        f"MiB while evolving, max {lg['rss_max_mib']:.1f} MiB (VmHWM "
+        f"{lg['coordinator_vmhwm_mib']:.1f}); second-half slope "
+        f"{lg['slope_mib_per_min_second_half']:.2f} MiB/min; "
+        f"{lg['growth_kib_per_1000_island_generations']:.0f} KiB per 1000 island-generations"
+    )
+
+
+# -- command line -----------------------------------------------------------------------------
+def vars_of(a: argparse.Namespace) -> dict[str, Any]:
+    """The settings of a measurement, for the JSON."""
+    return {k: v for k, v in vars(a).items() if k not in ("func", "printer", "json")}
+
+
+MEASUREMENTS: dict[str, tuple[Callable[..., dict[str, Any]], Callable[[dict[str, Any]], None]]]
+MEASUREMENTS = {
+    "throughput": (measure_throughput, print_throughput),
+    "bus": (measure_bus, print_bus),
+    "latency": (measure_latency, print_latency),
+    "quality": (measure_quality, print_quality),
+    "memory": (measure_memory, print_memory),
+}
+
+QUICK = {  # --quick: small sizes to check that everything works
+    "throughput": {"generations": 40, "repeats": 1},
+    "bus": {"generations": 60, "repeats": 1},
+    "latency": {"batches": 40, "warmup": 5},
+    "quality": {"generations": 40, "seeds": [1, 2]},
+    "memory": {"islands": 4, "generations": 30, "long_seconds": 15.0},
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", metavar="PATH", help="write figures and raw repeats here")
+    common.add_argument(
+        "--keep",
+        metavar="DIR",
+        type=Path,
+        help="keep run folders and logs here (default: a temporary folder)",
+    )
+    common.add_argument("--quick", action="store_true", help="small sizes, to check the script")
+    common.add_argument(
+        "--timeout", type=float, default=600.0, help="seconds one run may take [600]"
+    )
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Each subcommand has --help. Figures on a shared machine are indicative.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def add(name: str, help_: str) -> argparse.ArgumentParser:
+        q = sub.add_parser(name, parents=[common], help=help_, description=help_)
+        q.add_argument(
+            "--scenario",
+            default=str(PAPER),
+            help="scenario file, or dtlz2[:M] [scenarios/paper.toml]",
+        )
+        return q
+
+    q = add("throughput", "evaluations/s of 1 and 2 islands (start-up excluded)")
+    q.add_argument("--islands", type=int, nargs="+", default=[1, 2])
+    q.add_argument("-n", "--population", type=int, default=100)
+    q.add_argument("--generations", type=int, default=300)
+    q.add_argument("--repeats", type=int, default=3)
+    q.add_argument("--seed", type=int, default=1, help="repeat r uses seed + r [1]")
+    q = add("bus", "share of an island's time spent on the bus (in-process timers)")
+    q.add_argument("-n", "--population", type=int, default=100)
+    q.add_argument("--generations", type=int, default=300)
+    q.add_argument("--repeats", type=int, default=3)
+    q.add_argument("--seed", type=int, default=1)
+    q.add_argument(
+        "--no-pin",
+        dest="pin",
+        action="store_false",
+        help="do not pin this process to core 0 and the others to the rest",
+    )
+    q = add("latency", "migrant batch latency between two processes on loopback")
+    q.add_argument("--batches", type=int, default=300, help="timed batches per mode [300]")
+    q.add_argument("--warmup", type=int, default=20, help="untimed first batches [20]")
+    q.add_argument("--period", type=float, default=0.05, help="seconds between batches [0.05]")
+    q.add_argument("--size", type=int, default=5, help="emigrants per batch [5]")
+    q.add_argument("--modes", nargs="+", choices=("idle", "busy"), default=["idle", "busy"])
+    q = add("quality", "merged hypervolume at equal evaluations: 1x100, 2x50, 4x25")
+    q.add_argument(
+        "--configs",
+        nargs="+",
+        default=["1x100", "2x50", "4x25"],
+        help="ISLANDSxPOPULATION; the first is the baseline [1x100 2x50 4x25]",
+    )
+    q.add_argument("--generations", type=int, default=300)
+    q.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 11)))
+    q.add_argument(
+        "--target", type=float, default=None, help="target hv [median final hv of the first config]"
+    )
+    q = add("memory", "peak memory with 16 islands; coordinator RSS over a longer run")
+    q.add_argument("--islands", type=int, default=16)
+    q.add_argument("-n", "--population", type=int, default=24)
+    q.add_argument("--generations", type=int, default=200)
+    q.add_argument("--long-scenario", default="dtlz2:4", help="of the long run [dtlz2:4]")
+    q.add_argument("--long-islands", type=int, default=2)
+    q.add_argument("--long-population", type=int, default=100)
+    q.add_argument("--long-seconds", type=float, default=120.0)
+    sub.add_parser("all", parents=[common], help="every measurement with its defaults")
+    return p
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    names = list(MEASUREMENTS) if a.command == "all" else [a.command]
+    machine = Machine()
+    work = a.keep or Path(tempfile.mkdtemp(prefix="bench-islands-"))
+    work.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {"benchmark": "islands"}
+    try:
+        for name in names:
+            sa = a
+            if a.command == "all":
+                common = ["--timeout", str(a.timeout)] + (["--quick"] if a.quick else [])
+                sa = parser.parse_args([name, *common])
+            if sa.quick:
+                for k, v in QUICK[name].items():
+                    setattr(sa, k, v)
+            measure, show = MEASUREMENTS[name]
+            print(f"== {name}", flush=True)
+            t0 = time.perf_counter()
+            res = measure(sa, work)
+            res["seconds"] = time.perf_counter() - t0
+            show(res)
+            results[name] = res
+    finally:
+        if a.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+    results["machine"] = machine.report()
+    write_json(a.json, results)
+    print(machine.line())
+
+
+if __name__ == "__main__":
+    main()

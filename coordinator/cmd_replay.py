@@ -1,0 +1,281 @@
+"""`archipel replay`: summarise a recorded run (an MCAP file) and draw it.
+
+Reads the file with :func:`shared.log.reader.summarise` (a full read with CRC validation;
+an unfinished or damaged file is salvaged and the command says how much was read and where
+it stopped), prints the summary (or ``--json``), and writes three pictures:
+``migration_graph.png`` (islands on a circle, arrows labelled with batch counts),
+``hypervolume.png`` (per island and merged, over time) and ``front.png`` (the final merged
+front in parallel coordinates). ``--export-json`` writes a JSON-encoded MCAP mirror for
+viewers that cannot decode msgpack.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+from coordinator.errors import InputError
+
+PICTURES = ("migration_graph.png", "hypervolume.png", "front.png")
+
+
+def _human(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if abs(n) < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} GB"  # pragma: no cover
+
+
+def _table(head: list[str], rows: list[list[str]], right: set[int]) -> list[str]:
+    widths = [max(len(r[c]) for r in [head, *rows]) for c in range(len(head))]
+
+    def line(r: list[str]) -> str:
+        cells = [
+            c.rjust(w) if i in right else c.ljust(w)
+            for i, (c, w) in enumerate(zip(r, widths, strict=True))
+        ]
+        return "  " + "  ".join(cells).rstrip()
+
+    return [line(head), *(line(r) for r in rows)]
+
+
+def summary_text(s: dict[str, Any]) -> str:
+    """The summary as text for people."""
+    name = Path(s["file"]).name
+    lines = []
+    if s["complete"]:
+        checked = [k.replace("_", " ") for k, v in s["crc_checks"].items() if v]
+        state = f"complete (CRCs checked: {', '.join(checked) or 'none'})"
+    else:
+        state = "INCOMPLETE (salvaged)"
+    lines.append(f"{name}: run {s['run'] or '?'}, {state}")
+    if s["note"]:
+        lines.append(f"  {s['note']}")
+    dropped = s["recorder"].get("dropped")
+    islands = s["islands"]
+    lines.append(
+        f"  {s['duration_s']:.3f} s, {len(islands)} islands ({' '.join(islands) or '-'}), "
+        f"{s['messages']} messages, {_human(s['bytes'])} of payload in {s['chunks']} chunks"
+        + (f", recorder dropped {dropped}" if dropped is not None else "")
+    )
+    lines.append("messages by kind:")
+    lines += _table(
+        ["kind", "messages", "bytes"],
+        [[k, str(v["messages"]), str(v["bytes"])] for k, v in s["kinds"].items()],
+        {1, 2},
+    )
+    lines.append("messages by key:")
+    lines += _table(
+        ["key", "kind", "messages", "bytes", "undecodable"],
+        [
+            [k, v["kind"], str(v["messages"]), str(v["bytes"]), str(v["undecodable"] or "")]
+            for k, v in s["keys"].items()
+        ],
+        {2, 3, 4},
+    )
+    bad = s["undecodable"]
+    if bad["total"]:
+        reasons = ", ".join(f"{k} {v}" for k, v in bad["reasons"].items())
+        lines.append(f"undecodable: {bad['total']} ({reasons})")
+    if s["migrations"]:
+        lines.append("migrations (src -> dst):")
+        lines += _table(
+            ["src", "dst", "batches", "emigrants"],
+            [[m["src"], m["dst"], str(m["batches"]), str(m["rows"])] for m in s["migrations"]],
+            {2, 3},
+        )
+    else:
+        lines.append("migrations: none")
+    ev = ", ".join(f"{k} {v}" for k, v in s["events"].items()) or "none"
+    live = s["liveliness"]
+    lines.append(f"events: {ev}; liveliness: {live['joined']} joined, {live['left']} left")
+    t = s["termination"]
+    lines.append(
+        f"termination: {t['reason']} (at {t['t_s']:.3f} s)" if t else "termination: none recorded"
+    )
+    f = s["final_front"]
+    if f:
+        hv = "-" if f["hv"] is None else f"{f['hv']:.6f}"
+        box = s["hypervolume"]["box"]["source"]
+        ver = f", version {f['version']}" if f.get("version") is not None else ""
+        lines.append(
+            f"final front: {f['size']} solutions ({f['feasible']} feasible), hv {hv} "
+            f"(box from {box}){ver}, from {f['source']}"
+        )
+    else:
+        lines.append("final front: none recorded")
+    return "\n".join(lines)
+
+
+# -- pictures --------------------------------------------------------------------------------
+def plot_migration_graph(summary: dict[str, Any], path: Path) -> None:
+    """Islands as nodes on a circle, one arrow per src -> dst pair, labelled and thickened
+    by its batch count (pairs in both directions bend apart)."""
+    from matplotlib.patches import FancyArrowPatch
+
+    from shared.plots import COLOURS, PNG_META, plt
+
+    islands = list(summary["islands"])
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    n = len(islands)
+    pos = {
+        isl: (
+            math.cos(math.pi / 2 - 2 * math.pi * i / n),
+            math.sin(math.pi / 2 - 2 * math.pi * i / n),
+        )
+        for i, isl in enumerate(islands)
+    }
+    migs = summary["migrations"]
+    top = max((m["batches"] for m in migs), default=1)
+    for m in migs:
+        if m["src"] not in pos or m["dst"] not in pos or m["src"] == m["dst"]:
+            continue
+        (x0, y0), (x1, y1) = pos[m["src"]], pos[m["dst"]]
+        arrow = FancyArrowPatch(
+            (x0, y0),
+            (x1, y1),
+            connectionstyle="arc3,rad=0.15",
+            arrowstyle="-|>",
+            mutation_scale=14,
+            lw=0.8 + 3.0 * m["batches"] / top,
+            color="tab:blue",
+            alpha=0.7,
+            shrinkA=16,
+            shrinkB=16,
+        )
+        ax.add_patch(arrow)
+        # label at the bent midpoint: offset to the right of the src -> dst direction
+        mx, my, dx, dy = (x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0
+        ax.text(
+            mx + 0.075 * dy,
+            my - 0.075 * dx,
+            str(m["batches"]),
+            fontsize=8,
+            ha="center",
+            va="center",
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+        )
+    for i, isl in enumerate(islands):
+        x, y = pos[isl]
+        ax.scatter([x], [y], s=600, color=COLOURS[i % 10], zorder=3, edgecolors="black")
+        ax.text(x, y, isl, ha="center", va="center", fontsize=9, zorder=4, color="white")
+    if not islands:
+        ax.text(0, 0, "no islands in the log", ha="center", va="center")
+    elif not migs:
+        ax.text(0, 0, "no migrations recorded", ha="center", va="center")
+    total = sum(m["batches"] for m in migs)
+    ax.set(xlim=(-1.35, 1.35), ylim=(-1.35, 1.35), aspect="equal")
+    ax.axis("off")
+    ax.set_title(f"migrations: {total} batches (arrow labels: batches src -> dst)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata=PNG_META)
+    plt.close(fig)
+
+
+def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
+    """The three pictures of a summary, in ``out`` (created); returns their paths."""
+    import numpy as np
+
+    from shared.plots import plot_hypervolume, plot_parallel
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / p for p in PICTURES]
+    plot_migration_graph(summary, paths[0])
+    hv = summary["hypervolume"]
+    islands = {k: (v["t"], v["hv"]) for k, v in hv["islands"].items()}
+    merged = hv["merged"]
+    m = (merged["t"], merged["hv"]) if merged["source"] == "coordinator/front" else ([], [])
+    title = f"hypervolume (box from {hv['box']['source']}; merged from {merged['source']})"
+    plot_hypervolume(islands, m, paths[1], title=title, xlabel="time since the first message (s)")
+    f = summary["final_front"]
+    names = summary["objectives"]["names"]
+    if f and f["size"]:
+        F = np.asarray(f["F"], dtype=float)
+        signs = np.asarray(summary["objectives"]["signs"], dtype=float)
+        if signs.shape[0] != F.shape[1]:
+            signs = np.ones(F.shape[1])
+            names = [f"f{i + 1}" for i in range(F.shape[1])]
+        feasible = np.asarray(f["CV"], dtype=float) <= 0
+        title = f"final merged front: {f['size']} solutions (green feasible, red infeasible)"
+        plot_parallel(F * signs, feasible, names, paths[2], title=title)
+    else:
+        plot_parallel(np.zeros((0, len(names))), np.zeros(0, bool), names, paths[2],
+                      title="final merged front: none recorded")  # fmt: skip
+    return paths
+
+
+@click.command(short_help="Summarise and draw a recorded run (MCAP).")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Folder for the pictures (default: replay/ next to FILE).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.option(
+    "--export-json",
+    "export_to",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write a JSON-encoded MCAP mirror here (message_encoding json).",
+)
+@click.option("--no-plots", is_flag=True, help="Do not write the pictures.")
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Fail unless the file is complete and passes every CRC check.",
+)
+@click.option("--force", is_flag=True, help="Overwrite the --export-json file if it exists.")
+def replay(
+    file: Path,
+    out_dir: Path | None,
+    as_json: bool,
+    export_to: Path | None,
+    no_plots: bool,
+    strict: bool,
+    force: bool,
+) -> None:
+    """Summarise the recorded run FILE: islands, duration, messages and bytes per key,
+    migrations between each pair, termination reason; write the migration graph, the
+    hypervolume over time and the final front as pictures."""
+    from shared.log.reader import LogError, export_json, read_log, summarise
+
+    if not file.is_file():
+        raise InputError(f"{file}: no such file")
+    try:
+        lg = read_log(file, strict=strict)
+        summary = summarise(file, log=lg)
+    except LogError as e:
+        raise InputError(str(e)) from None
+    if lg.salvaged:
+        click.echo(f"warning: {lg.note}", err=True)
+    pictures: list[Path] = []
+    if not no_plots:
+        pictures = write_pictures(summary, out_dir or file.parent / "replay")
+    exported = None
+    if export_to is not None:
+        try:
+            exported = export_json(file, export_to, overwrite=force)
+        except LogError as e:
+            raise InputError(str(e)) from None
+    if as_json:
+        summary["pictures"] = [str(p) for p in pictures]
+        if exported is not None:
+            summary["export_json"] = {"path": str(export_to), **exported}
+        click.echo(json.dumps(summary, indent=1))
+        return
+    click.echo(summary_text(summary))
+    if pictures:
+        click.echo(f"pictures: {', '.join(str(p) for p in pictures)}")
+    if exported is not None:
+        click.echo(
+            f"JSON mirror: {export_to} ({exported['messages']} messages, "
+            f"{exported['channels']} channels, message_encoding json)"
+        )
