@@ -51,6 +51,7 @@ import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
+import resource  # noqa: E402
 import shutil  # noqa: E402
 import signal  # noqa: E402
 import socket  # noqa: E402
@@ -66,9 +67,19 @@ from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
-from _common import PAPER, ROOT, Machine, Summary, rotated, table, write_json  # noqa: E402
+from _common import (  # noqa: E402
+    PAPER,
+    ROOT,
+    Machine,
+    Summary,
+    _cpu_times,
+    rotated,
+    table,
+    write_json,
+)
 
 MIB = 1024.0  # kB per MiB (/proc reports kB)
+CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 # -- statistics -------------------------------------------------------------------------------
@@ -203,6 +214,8 @@ class RunFolder:
     islands: dict[str, list[dict[str, Any]]]
     merged: list[dict[str, Any]]
     archive: list[dict[str, Any]]
+    tree_cpu_s: float = math.nan  # CPU of the command and its islands (user + system)
+    others_cores: float = math.nan  # cores busy with other work meanwhile, on average
 
     @classmethod
     def read(cls, out: Path, wall_s: float) -> RunFolder:
@@ -295,6 +308,7 @@ def run_archipel(
     if out.exists():
         shutil.rmtree(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    ru0, cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN), _cpu_times()
     child = Child(archipel("run", *args, "--out", str(out), "--quiet"), out.with_suffix(".log"))
     try:
         deadline = time.monotonic() + timeout
@@ -309,7 +323,19 @@ def run_archipel(
             raise RuntimeError(f"archipel run exited with {child.poll()}:\n{child.tail()}")
     finally:
         child.close()
-    return RunFolder.read(out, wall)
+    folder = RunFolder.read(out, wall)
+    ru1, cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN), _cpu_times()
+    folder.tree_cpu_s = ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime
+    if cpu0 is not None and cpu1 is not None:  # user nice system idle iowait irq softirq
+        d = [b - a for a, b in zip(cpu0, cpu1, strict=False)]
+        busy = (sum(d[:8]) - d[3] - d[4]) / CLK_TCK
+        folder.others_cores = max(0.0, busy - folder.tree_cpu_s) / wall
+    return folder
+
+
+def flags(**options: Any) -> list[str]:
+    """``--name value`` pairs for a command line (``long_name`` -> ``--long-name``)."""
+    return [x for k, v in options.items() for x in (f"--{k.replace('_', '-')}", str(v))]
 
 
 def scenario_args(scenario: str) -> list[str]:
@@ -327,19 +353,17 @@ def measure_throughput(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     for r in range(a.repeats):
         for k in rotated(a.islands, r):
             out = work / f"throughput-i{k}-r{r}"
-            args = [
-                *scenario_args(a.scenario),
-                "--islands",
-                str(k),
-                "--population",
-                str(a.population),
-                "--generations",
-                str(a.generations),
-                "--seed",
-                str(a.seed + r),
-            ]
-            f = run_archipel(out, args, a.timeout)
+            opts = flags(islands=k, population=a.population, generations=a.generations)
+            args = [*scenario_args(a.scenario), *opts, "--seed", str(a.seed + r)]
+            ps = ProcSampler()
+            f = run_archipel(out, args, a.timeout, ps, every=0.1)
             rates = f.island_rates()
+            t0, t1 = ps.window(f)
+            island_cpu, coord_cpu = (
+                ps.cpu_between("island", t0, t1),
+                ps.cpu_between("coordinator", t0, t1),
+            )
+            evolved = sum(f.evolved(r) for r in f.islands.values())
             row = {
                 "islands": k,
                 "repeat": r,
@@ -350,6 +374,11 @@ def measure_throughput(a: argparse.Namespace, work: Path) -> dict[str, Any]:
                 "wall_s": f.wall_s,
                 "evaluations": f.summary["evaluations"],
                 "ms_per_gen": {i: 1000 * a.population / v for i, v in rates.items()},
+                "tree_cpu_s": f.tree_cpu_s,
+                "others_cores": f.others_cores,
+                "island_cpu_us_per_eval": 1e6 * island_cpu / evolved,
+                "island_cores": island_cpu / (t1 - t0),
+                "coordinator_cores": coord_cpu / (t1 - t0),
             }
             runs.append(row)
             print(
@@ -367,6 +396,10 @@ def measure_throughput(a: argparse.Namespace, work: Path) -> dict[str, Any]:
             ).as_dict(),
             "evolve_s": Summary.of(x["evolve_s"] for x in rs).as_dict(),
             "wall_s": Summary.of(x["wall_s"] for x in rs).as_dict(),
+            "others_cores": Summary.of(x["others_cores"] for x in rs).as_dict(),
+            "island_cpu_us_per_eval": Summary.of(x["island_cpu_us_per_eval"] for x in rs).as_dict(),
+            "island_cores": Summary.of(x["island_cores"] for x in rs).as_dict(),
+            "coordinator_cores": Summary.of(x["coordinator_cores"] for x in rs).as_dict(),
         }
     res: dict[str, Any] = {"settings": vars_of(a), "runs": runs, "summary": summary}
     lo, hi = str(min(a.islands)), str(max(a.islands))
@@ -374,6 +407,17 @@ def measure_throughput(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         s_lo, s_hi = summary[lo]["evals_per_s"], summary[hi]["evals_per_s"]
         res["ratio_median"] = s_hi["median"] / s_lo["median"]
         res["ratio_best"] = s_hi["max"] / s_lo["max"]
+        # from CPU costs, for an idle machine with len(affinity) cores: k islands get
+        # min(k, cores - the coordinator's cores) cores, each evaluation costs what it cost
+        cores = len(os.sched_getaffinity(0))
+
+        def estimate(k: str) -> float:
+            c = summary[k]
+            free = min(float(k), cores - c["coordinator_cores"]["median"])
+            return free * 1e6 / c["island_cpu_us_per_eval"]["median"]
+
+        res["cpu_estimate_evals_per_s"] = {k: estimate(k) for k in (lo, hi)}
+        res["ratio_cpu_estimate"] = estimate(hi) / estimate(lo)
     return res
 
 
@@ -381,28 +425,23 @@ def print_throughput(res: dict[str, Any]) -> None:
     rows = []
     for k, s in res["summary"].items():
         e, i = s["evals_per_s"], s["island_evals_per_s"]
-        rows.append(
-            [
-                k,
-                e["median"],
-                e["min"],
-                e["max"],
-                i["median"],
-                s["evolve_s"]["median"],
-                s["wall_s"]["median"],
-            ]
-        )
-    print(
-        table(
-            ["islands", "evals/s med", "min", "max", "per island med", "evolve s", "wall s"],
-            rows,
-            1,
-        )
-    )
+        rows.append([k, e["median"], e["min"], e["max"], i["median"]])
+        cols = ("evolve_s", "wall_s", "others_cores", "island_cpu_us_per_eval", "island_cores")
+        rows[-1] += [s[c]["median"] for c in (*cols, "coordinator_cores")]
+    head = ["islands", "evals/s med", "min", "max", "per island med", "evolve s", "wall s"]
+    head += ["other work cores", "island CPU us/eval", "island cores", "coord cores"]
+    print(table(head, rows, 2))
     if "ratio_median" in res:
         print(
             f"scaling: {res['ratio_median']:.2f}x from medians, {res['ratio_best']:.2f}x from "
             "the best repeats (target >= 1.8x)"
+        )
+        est = res["cpu_estimate_evals_per_s"]
+        print(
+            "estimate from CPU costs on an idle machine (k islands get min(k, cores - "
+            "coordinator cores) cores): "
+            + ", ".join(f"{k}: {v:.0f} evals/s" for k, v in est.items())
+            + f", ratio {res['ratio_cpu_estimate']:.2f}x"
         )
 
 
@@ -426,6 +465,7 @@ class BusTimers:
     gen1: int = -1
     t0: tuple[float, float, float] = (0.0, 0.0, 0.0)  # wall, process CPU, thread CPU
     t1: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    bodies: dict[str, Any] = field(default_factory=dict)  # the last body sent, per kind
 
     @staticmethod
     def now() -> tuple[float, float, float]:
@@ -468,6 +508,7 @@ def timed_island_class() -> type:
             put = self.writer.put
 
             def timed_put(key: str, kind: str, body: Any) -> int:
+                t.bodies[kind] = body
                 with t.timed(f"put {kind}"):
                     return put(key, kind, body)
 
@@ -548,20 +589,8 @@ def bus_once(a: argparse.Namespace, work: Path, r: int) -> dict[str, Any]:
             archipel(
                 "coordinator",
                 *scenario_args(a.scenario),
-                "--islands",
-                "2",
-                "--listen",
-                endpoint,
-                "--run",
-                run,
-                "--population",
-                str(a.population),
-                "--generations",
-                str(a.generations),
-                "--seed",
-                str(seed),
-                "--out",
-                str(work / f"bus-r{r}"),
+                *flags(islands=2, listen=endpoint, run=run, population=a.population),
+                *flags(generations=a.generations, seed=seed, out=work / f"bus-r{r}"),
                 "--quiet",
             ),
             work / f"bus-coordinator-r{r}.log",
@@ -587,13 +616,14 @@ def bus_once(a: argparse.Namespace, work: Path, r: int) -> dict[str, Any]:
         from island.solve import solve
 
         built = island.config.build()
-        marks: dict[int, float] = {}
+        marks: dict[int, tuple[float, float]] = {}
         res = solve(
             built.algorithm,
             a.generations,
             seed,
-            progress=lambda s, el: marks.__setitem__(s.gen, el),
+            progress=lambda s, el: marks.__setitem__(s.gen, (el, time.thread_time())),
         )
+        codec_costs = message_costs(island.timers.bodies, island.limits)
     finally:
         if pin:
             os.sched_setaffinity(0, saved_affinity)
@@ -617,8 +647,9 @@ def bus_once(a: argparse.Namespace, work: Path, r: int) -> dict[str, Any]:
     puts = [k for k in acc if k.startswith("put ")]
     bus_wall = w("poll") + sum(w(k) for k in puts) + w("immigrant_population")
     bus_cpu = c("poll") + sum(c(k) for k in puts) + c("immigrant_population")
-    g1 = min(marks) if marks else 0
-    solve_ms = 1000 * (marks[max(marks)] - marks[g1]) / max(1, max(marks) - g1) if marks else 0
+    g1, g2 = min(marks), max(marks)
+    solve_ms = 1000 * (marks[g2][0] - marks[g1][0]) / max(1, g2 - g1)
+    solve_cpu_ms = 1000 * (marks[g2][1] - marks[g1][1]) / max(1, g2 - g1)
     return {
         "repeat": r,
         "island": result.island,
@@ -640,7 +671,42 @@ def bus_once(a: argparse.Namespace, work: Path, r: int) -> dict[str, Any]:
         "solve_ms_per_gen": solve_ms,
         "solve_wall_s": res.wall_time,
         "overhead_vs_solve": 1000 * wall / gens / solve_ms - 1 if solve_ms else math.nan,
+        "island_cpu_ms_per_gen": 1000 * proc_cpu / gens,
+        "solve_cpu_ms_per_gen": solve_cpu_ms,
+        "cpu_overhead_vs_solve": proc_cpu / gens * 1000 / solve_cpu_ms - 1
+        if solve_cpu_ms
+        else math.nan,
+        "codec": codec_costs,
     }
+
+
+def message_costs(bodies: dict[str, Any], limits: Any, reps: int = 200) -> dict[str, Any]:
+    """Per message kind: payload bytes and the thread-CPU microseconds of ``codec.encode``
+    with and without validation (validation decodes the payload again) and of ``decode``
+    (median of 5 rounds of ``reps`` calls)."""
+    from shared.bus import codec
+
+    def cost(fn: Callable[[], Any]) -> float:
+        rounds = []
+        for _ in range(5):
+            c = time.thread_time()
+            for _ in range(reps):
+                fn()
+            rounds.append((time.thread_time() - c) / reps * 1e6)
+        return float(np.median(rounds))
+
+    out = {}
+    for kind, body in bodies.items():
+        payload = codec.encode(kind, "0", 1, body, limits=limits)
+        out[kind] = {
+            "bytes": len(payload),
+            "encode_us": cost(lambda k=kind, b=body: codec.encode(k, "0", 1, b, limits=limits)),
+            "encode_unvalidated_us": cost(
+                lambda k=kind, b=body: codec.encode(k, "0", 1, b, validate=False)
+            ),
+            "decode_us": cost(lambda p=payload: codec.decode(p, limits=limits)),
+        }
+    return out
 
 
 def measure_bus(a: argparse.Namespace, work: Path) -> dict[str, Any]:
@@ -665,6 +731,9 @@ def measure_bus(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         "not_in_solve_share",
         "solve_ms_per_gen",
         "overhead_vs_solve",
+        "island_cpu_ms_per_gen",
+        "solve_cpu_ms_per_gen",
+        "cpu_overhead_vs_solve",
     )
     summary = {k: Summary.of(x[k] for x in runs).as_dict() for k in keys}
     names = sorted({k for x in runs for k in x["timers"]})
@@ -724,6 +793,16 @@ def print_bus(res: dict[str, Any]) -> None:
         v = s[k]
         return f"{100 * v['median']:.2f}% (min {100 * v['min']:.2f}, max {100 * v['max']:.2f})"
 
+    codec_rows = []
+    for kind in ("stats", "front", "migrants", "checkpoint"):
+        costs = [x["codec"][kind] for x in res["runs"] if kind in x.get("codec", {})]
+        if costs:
+            codec_rows.append([kind, int(np.median([c["bytes"] for c in costs]))])
+            for k in ("encode_us", "encode_unvalidated_us", "decode_us"):
+                codec_rows[-1].append(float(np.median([c[k] for c in costs])))
+    if codec_rows:
+        head = ["message (thread CPU)", "bytes", "encode us", "unvalidated us", "decode us"]
+        print(table(head, codec_rows, 1))
     print(f"bus share of the island's wall time: {pct('bus_share_wall')} (target < 5%)")
     print(f"bus share of the main thread's CPU: {pct('bus_share_cpu_main')}")
     print(f"CPU of zenoh's (and other) threads / process CPU: {pct('other_threads_cpu_share')}")
@@ -732,10 +811,17 @@ def print_bus(res: dict[str, Any]) -> None:
         f"share of the loop that solve does not do (1 - step - stats): {pct('not_in_solve_share')}"
     )
     print(
-        f"cross-check: island {s['ms_per_gen']['median']:.2f} ms/gen in the run vs solve "
-        f"{s['solve_ms_per_gen']['median']:.2f} ms/gen alone: "
-        f"{100 * s['overhead_vs_solve']['median']:+.1f}% (includes the other processes' "
-        "competition and the immigrants' effect on the population)"
+        f"cross-check, wall: island {s['ms_per_gen']['median']:.2f} ms/gen in the run vs solve "
+        f"{s['solve_ms_per_gen']['median']:.2f} ms/gen right after on the same core: "
+        f"{100 * s['overhead_vs_solve']['median']:+.1f}%"
+    )
+    print(
+        f"cross-check, CPU: island process {s['island_cpu_ms_per_gen']['median']:.2f} ms/gen "
+        f"(all threads) vs solve {s['solve_cpu_ms_per_gen']['median']:.2f} ms/gen: "
+        f"{100 * s['cpu_overhead_vs_solve']['median']:+.1f}% (min "
+        f"{100 * s['cpu_overhead_vs_solve']['min']:+.1f}, max "
+        f"{100 * s['cpu_overhead_vs_solve']['max']:+.1f}; immigrants change the population, "
+        "so this is bus + coordination + a different trajectory)"
     )
 
 
@@ -1006,17 +1092,8 @@ def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     for r, seed in enumerate(a.seeds):
         for k, n in rotated(configs, r):
             out = work / f"quality-{k}x{n}-s{seed}"
-            args = [
-                *scenario_args(a.scenario),
-                "--islands",
-                str(k),
-                "--population",
-                str(n),
-                "--generations",
-                str(a.generations),
-                "--seed",
-                str(seed),
-            ]
+            opts = flags(islands=k, population=n, generations=a.generations, seed=seed)
+            args = [*scenario_args(a.scenario), *opts]
             f = run_archipel(out, args, a.timeout)
             folders[(k, n)].append((seed, f))
             print(
@@ -1149,27 +1226,43 @@ def kind_of(pid: int) -> str:
     return "resource_tracker" if "resource_tracker" in cmd else "other"
 
 
-class MemorySampler:
-    """Peak figures per process of an ``archipel run`` tree, and a timeline of the leader's."""
+def proc_cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of a process from /proc/<pid>/stat (None if gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            rest = f.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(rest[11]) + int(rest[12])) / CLK_TCK
+
+
+class ProcSampler:
+    """Samples an ``archipel run`` tree (leader = coordinator, and its children): peak
+    memory per process, a timeline of the leader's RSS and every process's CPU time.
+    Times are seconds since construction (just before the command starts)."""
 
     def __init__(self) -> None:
         self.peak: dict[int, dict[str, int]] = {}
         self.kind: dict[int, str] = {}
         self.timeline: list[tuple[float, int]] = []  # (seconds, coordinator VmRSS kB)
+        self.cpu: dict[int, list[tuple[float, float]]] = defaultdict(list)
         self.total_pss_peak = 0
         self.t0 = time.perf_counter()
         self.first_child_s: float | None = None  # ~ the coordinator's clock origin
 
     def __call__(self, child: Child) -> None:
         kids = children_of(child.pid)
+        now = time.perf_counter() - self.t0
         if kids and self.first_child_s is None:
-            self.first_child_s = time.perf_counter() - self.t0
+            self.first_child_s = now
         pids = [child.pid, *kids]
         total = 0
         for pid in pids:
+            c = proc_cpu_s(pid)
             m = proc_kib(pid)
-            if not m:
+            if c is None or not m:
                 continue
+            self.cpu[pid].append((now, c))
             if pid not in self.kind:
                 self.kind[pid] = "coordinator" if pid == child.pid else kind_of(pid)
             p = self.peak.setdefault(pid, {})
@@ -1181,21 +1274,31 @@ class MemorySampler:
         self.total_pss_peak = max(self.total_pss_peak, total)
 
     def of(self, kind: str, key: str) -> list[float]:
+        """A memory figure (MiB) of every process of a kind."""
         return [p[key] / MIB for pid, p in self.peak.items() if self.kind[pid] == kind and key in p]
+
+    def cpu_between(self, kind: str, start: float, end: float) -> float:
+        """CPU seconds the processes of a kind used between two sampler times (linear
+        interpolation between samples; a process that exited keeps its last value)."""
+        total = 0.0
+        for pid, samples in self.cpu.items():
+            if self.kind.get(pid) != kind or not samples:
+                continue
+            ts, cs = zip(*samples, strict=True)
+            total += float(np.interp(end, ts, cs) - np.interp(start, ts, cs))
+        return total
+
+    def window(self, f: RunFolder) -> tuple[float, float]:
+        """The run's evolve window (coordinator start -> last statistics) in sampler time."""
+        offset = self.first_child_s or 0.0
+        return offset + f.start_s, offset + f.end_s
 
 
 def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Peak memory with many islands; coordinator RSS over a longer run."""
-    s = MemorySampler()
-    args = [
-        *scenario_args(a.scenario),
-        "--islands",
-        str(a.islands),
-        "--population",
-        str(a.population),
-        "--generations",
-        str(a.generations),
-    ]
+    s = ProcSampler()
+    opts = flags(islands=a.islands, population=a.population, generations=a.generations)
+    args = [*scenario_args(a.scenario), *opts]
     f = run_archipel(work / "memory-many", args, a.timeout, s, every=0.1)
     many = {
         "islands_sampled": len(s.of("island", "VmHWM")),
@@ -1214,18 +1317,9 @@ def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         "wall_s": f.wall_s,
     }
     print(f"  {a.islands} islands: done in {f.wall_s:.1f} s", flush=True)
-    long = MemorySampler()
-    largs = [
-        *scenario_args(a.long_scenario),
-        "--islands",
-        str(a.long_islands),
-        "--population",
-        str(a.long_population),
-        "--generations",
-        "10000000",
-        "--wall-time",
-        str(a.long_seconds),
-    ]
+    long = ProcSampler()
+    opts = flags(islands=a.long_islands, population=a.long_population, generations=10**7)
+    largs = [*scenario_args(a.long_scenario), *opts, "--wall-time", str(a.long_seconds)]
     lf = run_archipel(work / "memory-long", largs, a.long_seconds + a.timeout, long, every=0.5)
     tl = np.array(long.timeline, dtype=np.float64).reshape(-1, 2)
     # the evolving part, in the sampler's clock: the coordinator's clock starts about when
@@ -1295,7 +1389,11 @@ def print_memory(res: dict[str, Any]) -> None:
 # -- command line -----------------------------------------------------------------------------
 def vars_of(a: argparse.Namespace) -> dict[str, Any]:
     """The settings of a measurement, for the JSON."""
-    return {k: v for k, v in vars(a).items() if k not in ("func", "printer", "json")}
+    return {
+        k: str(v) if isinstance(v, Path) else v
+        for k, v in vars(a).items()
+        if k not in ("func", "printer", "json")
+    }
 
 
 MEASUREMENTS: dict[str, tuple[Callable[..., dict[str, Any]], Callable[[dict[str, Any]], None]]]

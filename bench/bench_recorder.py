@@ -9,7 +9,9 @@ sizes: island stats (~300 B) and migrant batches (~15 KB). Reported per size and
 * publisher rate (messages/s the BLOCK publisher got out),
 * recorder rate: messages / (last - first receive time) from the file's log times,
 * whether every message arrived (file count == N, recorder drops == 0),
-* file bytes per message and the payload bytes per message.
+* file bytes per message and the payload bytes per message,
+* the recorder process's CPU time per message (user + system, including zenoh's threads):
+  the figure least disturbed by other load; 1e6 / it is the rate one free core sustains.
 
 Target: >= 50,000 msg/s for small messages with nothing lost.
 
@@ -77,13 +79,14 @@ def recorder_main(port: int, path: str, out: Any) -> None:
     try:
         with stop_on_signals() as stop:
             rec = Recorder(s, RUN, path, overwrite=True)
+            cpu0 = time.process_time()
             out.put(("ready", None))
 
             def progress(st: Any) -> None:
                 out.put(("progress", st.messages))
 
             final = rec.run_until(stop, None, progress, progress_every=0.2)
-        out.put(("closed", final.as_dict()))
+        out.put(("closed", {**final.as_dict(), "cpu_s": time.process_time() - cpu0}))
     finally:
         close_session(s)
 
@@ -214,6 +217,7 @@ def one(ctx: Any, size: str, n: int, workdir: Path) -> dict[str, Any]:
         "file_bytes": path.stat().st_size,
         "file_bytes_per_msg": path.stat().st_size / max(arrived, 1),
         "payload_mb_s": arrived * len(template) / span / 1e6 if span > 0 else float("nan"),
+        "recorder_cpu_us_per_msg": 1e6 * closed["cpu_s"] / max(arrived, 1),
         "missing": int(missing.size),
         "missing_first": int(missing[0]) if missing.size else None,
         "missing_last": int(missing[-1]) if missing.size else None,
@@ -241,7 +245,8 @@ def main() -> None:
                 runs.append(res)
                 print(
                     f"repeat {r} {size}: recorder {res['recorder_msg_s']:.0f} msg/s, "
-                    f"publisher {res['publisher_msg_s']:.0f} msg/s, "
+                    f"publisher {res['publisher_msg_s']:.0f} msg/s, recorder CPU "
+                    f"{res['recorder_cpu_us_per_msg']:.1f} us/msg, "
                     f"{res['arrived']}/{n} arrived, {res['file_bytes_per_msg']:.1f} B/msg"
                     + (
                         f", missing {res['missing']} (#{res['missing_first']}.."
@@ -259,22 +264,24 @@ def main() -> None:
         pub = Summary.of(x["publisher_msg_s"] for x in rs)
         ok = all(x["all_arrived"] for x in rs)
         per = Summary.of(x["file_bytes_per_msg"] for x in rs)
+        cpu = Summary.of(x["recorder_cpu_us_per_msg"] for x in rs)
         summary[size] = {
             "payload_bytes": rs[0]["payload_bytes"],
             "recorder_msg_s": rec.as_dict(),
             "publisher_msg_s": pub.as_dict(),
             "all_arrived": ok,
             "file_bytes_per_msg": per.as_dict(),
+            "recorder_cpu_us_per_msg": cpu.as_dict(),
         }
         rows.append(
             [size, rs[0]["payload_bytes"], rec.median, rec.min, pub.median,
-             "yes" if ok else "NO", per.median]
+             "yes" if ok else "NO", per.median, cpu.median, 1e6 / cpu.median]
         )  # fmt: skip
     print()
     print(
         table(
             ["size", "payload B", "recorder msg/s", "min", "publisher msg/s", "all arrived",
-             "file B/msg"],
+             "file B/msg", "rec CPU us/msg", "msg/s per CPU s"],
             rows,
             digits=0,
         )

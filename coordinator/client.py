@@ -15,11 +15,15 @@ from shared.bus import codec
 from shared.bus import keys as bus_keys
 from shared.bus.session import close_session, make_config, open_session, query
 
-__all__ = ["NoAnswer", "RunClient"]
+__all__ = ["BadReply", "NoAnswer", "RunClient"]
 
 
 class NoAnswer(RuntimeError):
     """Nothing answered within the timeout."""
+
+
+class BadReply(RuntimeError):
+    """The coordinator answered with an error (e.g. a refused request) or garbage."""
 
 
 class RunClient:
@@ -47,9 +51,20 @@ class RunClient:
         deadline = time.monotonic() + self.timeout
         while True:
             left = deadline - time.monotonic()
-            replies = query(
-                self.session, key, request=request, expect=expect, timeout=max(0.2, min(1.0, left))
-            )
+            try:
+                replies = query(
+                    self.session,
+                    key,
+                    request=request,
+                    expect=expect,
+                    timeout=max(0.2, min(2.0, left)),
+                )
+            except codec.DecodeError as e:
+                raise BadReply(f"the coordinator's reply on {key} is not valid: {e}") from None
+            except ValueError as e:  # an error reply; zenoh's own "Timeout" means: try again
+                if "Timeout" not in str(e):
+                    raise BadReply(str(e)) from None
+                replies = []
             if replies:
                 return replies
             if time.monotonic() >= deadline:

@@ -17,6 +17,7 @@ from coordinator.run_options import (
     coordinator_options,
     run_options,
     run_summary,
+    zenoh_error,
 )
 from coordinator.service import Coordinator
 
@@ -106,7 +107,7 @@ def coordinator(
             try:
                 coord.open()
             except Exception as e:  # a listener that cannot bind, an unreachable router
-                raise click.ClickException(f"cannot open the zenoh session: {e}") from None
+                raise InputError(f"cannot open the zenoh session: {zenoh_error(e)}") from None
             try:
                 coord.serve(on_tick)
             except KeyboardInterrupt:

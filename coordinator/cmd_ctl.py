@@ -9,7 +9,7 @@ from typing import Any, NoReturn
 
 import click
 
-from coordinator.client import NoAnswer, RunClient
+from coordinator.client import BadReply, NoAnswer, RunClient
 from coordinator.errors import InputError
 
 EXIT_NO_ANSWER = 3
@@ -116,9 +116,9 @@ class Ctl:
             raise InputError(str(e)) from None
 
 
-def _no_answer(e: NoAnswer) -> NoReturn:
+def _no_answer(e: NoAnswer | BadReply) -> NoReturn:
     click.echo(f"error: {e}", err=True)
-    sys.exit(EXIT_NO_ANSWER)
+    sys.exit(EXIT_NO_ANSWER if isinstance(e, NoAnswer) else 1)
 
 
 @click.group(short_help="Status of a running run, and commands to it.")
@@ -151,7 +151,8 @@ def ctl(
 ) -> None:
     """Look at and steer a running run: status, watch, pause, resume, stop, set, checkpoint.
 
-    Exit codes: 0 done, 2 bad input or a refused command, 3 nothing answered in --timeout.
+    Exit codes: 0 done, 1 an error reply, 2 bad input or a refused command, 3 nothing
+    answered in --timeout.
     """
     for e in connect:
         if "/" not in e:
@@ -171,7 +172,7 @@ def status(c: Ctl, as_json: bool) -> None:
     try:
         with c.client() as cl:
             st = cl.status()
-    except NoAnswer as e:
+    except (NoAnswer, BadReply) as e:
         _no_answer(e)
     if as_json or c.as_json:
         click.echo(json.dumps(st, indent=2))
@@ -198,7 +199,7 @@ def watch(c: Ctl, as_json: bool, interval: float) -> None:
                 if st.get("state") == "finished":
                     return
                 time.sleep(interval)
-    except NoAnswer as e:
+    except (NoAnswer, BadReply) as e:
         _no_answer(e)
     except KeyboardInterrupt:
         return
@@ -208,7 +209,7 @@ def _command(c: Ctl, command: str, args: dict[str, Any], target: tuple[str, ...]
     try:
         with c.client() as cl:
             reply = cl.command(command, args, list(target) or None)
-    except NoAnswer as e:
+    except (NoAnswer, BadReply) as e:
         _no_answer(e)
     if c.as_json:
         click.echo(json.dumps(reply))

@@ -8,7 +8,7 @@ import time
 
 import click
 
-from coordinator.client import NoAnswer, RunClient
+from coordinator.client import BadReply, NoAnswer, RunClient
 from coordinator.errors import InputError
 from coordinator.launcher import Launcher
 from coordinator.run_options import Interrupts
@@ -87,6 +87,9 @@ def island(
     except NoAnswer as e:
         click.echo(f"error: {e}", err=True)
         sys.exit(EXIT_NO_COORDINATOR)
+    except BadReply as e:
+        click.echo(f"error: {e}", err=True)
+        sys.exit(1)
     if count == 1:
         _one(connect, run_name, island_id, mode, timeout)
         return

@@ -171,8 +171,9 @@ def record(
             session = open_session(cfg)
         except ValueError as e:
             raise InputError(str(e)) from None
-        except zenoh.ZError as e:
-            raise Unreachable(f"cannot open a zenoh session on {where}: {e}") from None
+        except zenoh.ZError as e:  # client mode: no router answered within the timeout
+            why = str(e).split(" at /")[0].strip()  # drop zenoh's source location
+            raise Unreachable(f"cannot open a zenoh session on {where}: {why}") from None
         try:
             if connect and not _wait_connected(session, connect_timeout):
                 raise Unreachable(

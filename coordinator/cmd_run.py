@@ -19,6 +19,7 @@ from coordinator.run_options import (
     coordinator_options,
     run_options,
     run_summary,
+    zenoh_error,
 )
 from coordinator.service import Coordinator
 from shared.bus.session import free_tcp_port, local_endpoint
@@ -95,16 +96,24 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
         if ints.requested and c.stop_reason is None:
             interrupted = True
             c.stop(f"interrupted: {ints.requested}")
+        if c.stop_reason is None and not c.started:
+            # an island that died before joining would keep the others waiting forever
+            dead = {i: x for i, x in launcher.exited().items() if not c.islands[i].joined_at}
+            if dead:
+                failed_to_start.update(dead)
+                c.stop(f"islands: island {', '.join(dead)} exited before joining")
         if c.stop_reason is None and not launcher.running():
-            if not any(r.joined_at for r in c.islands.values()):
-                failed_to_start.update(launcher.exited())
             c.stop("islands: every island process exited")
         progress(c)
 
     try:
+        coord.open()
+    except Exception as e:  # the port is taken, or the endpoint is not a valid locator
+        coord.close()
+        raise InputError(f"--listen {listen}: {zenoh_error(e)}") from None
+    try:
         with ints:
             try:
-                coord.open()
                 launcher.start_many(ids)
                 for i in ids:
                     rec = coord.record(i)
@@ -119,9 +128,10 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
             progress(coord, force=True)
             progress.close()
             if failed_to_start:
+                codes_text = ", ".join(f"{i}: {x}" for i, x in sorted(failed_to_start.items()))
                 raise click.ClickException(
-                    "the island processes exited before joining (exit codes "
-                    f"{sorted(set(failed_to_start.values()), key=str)}); see the messages above"
+                    f"island processes exited before joining (exit codes {codes_text}); "
+                    "see the messages above"
                 )
             summary = run_summary("run", setup, coord, islands)
             summary["interrupted"] = interrupted

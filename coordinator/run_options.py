@@ -30,7 +30,15 @@ from shared.moea.nsga3 import ALGORITHMS
 from shared.problems.registry import builtin_problem_config, scenario_problem_config
 from shared.runconfig import RunConfig
 
-__all__ = ["Interrupts", "Progress", "RunSetup", "build_run", "run_options", "run_summary"]
+__all__ = [
+    "Interrupts",
+    "Progress",
+    "RunSetup",
+    "build_run",
+    "run_options",
+    "run_summary",
+    "zenoh_error",
+]
 
 
 def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -193,6 +201,12 @@ class RunSetup:
     archive_size: int
     scenario_path: Path | None
     title: str
+
+
+def zenoh_error(e: BaseException) -> str:
+    """A zenoh error as one line, without the Rust source locations it carries."""
+    text = re.sub(r"\s+at /[^\s\]]+", "", str(e)).strip().rstrip(".")
+    return " ".join(text.split())[:300]
 
 
 def _run_name(text: str) -> str:

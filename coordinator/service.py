@@ -711,11 +711,12 @@ class Coordinator:
 
     def _terminate(self, now: float) -> None:
         if self.stop_reason is None and self.started:
-            # islands being respawned count with the generation they resume from
+            # islands being respawned count with the generation they resume from, and an
+            # island that just vanished counts until the verdict on it
             gens = {
-                i: (r.checkpoint["gen"] if r.checkpoint and not r.alive else r.gen)
+                i: (r.checkpoint["gen"] if r.state == "respawning" and r.checkpoint else r.gen)
                 for i, r in self.islands.items()
-                if r.alive or r.final or r.state == "respawning"
+                if r.alive or r.final or r.state == "respawning" or r.gone_at is not None
             }
             evals = sum(r.evaluations for r in self.islands.values())
             reason = self.termination.update(now, gens, evals, self.hv())

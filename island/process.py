@@ -182,12 +182,15 @@ class Island:
         request = codec.encode("join", "island", 0, body)
         key = bus_keys.coordinator_join(self.run_name)
         deadline = time.monotonic() + self.join_timeout
-        last_error = "no coordinator answered"
         while time.monotonic() < deadline and not self.stop_event.is_set():
             try:
-                replies = query(self.session, key, request=request, expect="join_reply", timeout=1)
-            except (ValueError, codec.DecodeError) as e:
-                raise IslandError(f"join refused: {e}", EXIT_NO_COORDINATOR) from None
+                replies = query(self.session, key, request=request, expect="join_reply", timeout=2)
+            except codec.DecodeError as e:
+                raise IslandError(f"join: bad reply: {e}", EXIT_NO_COORDINATOR) from None
+            except ValueError as e:  # an error reply; zenoh's "Timeout" means: try again
+                if "Timeout" not in str(e):
+                    raise IslandError(f"join refused: {e}", EXIT_NO_COORDINATOR) from None
+                replies = []
             if replies:
                 ids = replies[0].body["ids"]
                 if len(ids) != 1:
@@ -196,7 +199,7 @@ class Island:
                 return
             time.sleep(0.2)
         raise IslandError(
-            f"{last_error} on {self.endpoints} for run {self.run_name!r} within "
+            f"no coordinator answered on {self.endpoints} for run {self.run_name!r} within "
             f"{self.join_timeout:g} s",
             EXIT_NO_COORDINATOR,
         )
@@ -212,8 +215,12 @@ class Island:
                 replies = query(
                     self.session, key, expect=("config", "checkpoint"), timeout=2, all_replies=True
                 )
-            except (ValueError, codec.DecodeError) as e:
-                raise IslandError(f"config query failed: {e}", EXIT_BAD_CONFIG) from None
+            except codec.DecodeError as e:
+                raise IslandError(f"config query: bad reply: {e}", EXIT_BAD_CONFIG) from None
+            except ValueError as e:  # an error reply; zenoh's "Timeout" means: try again
+                if "Timeout" not in str(e):
+                    raise IslandError(f"config query failed: {e}", EXIT_BAD_CONFIG) from None
+                replies = []
             configs = [r for r in replies if r.kind == "config"]
             if configs:
                 break

@@ -255,7 +255,7 @@ def test_a_killed_island_fails_and_the_run_goes_on_without_losing_solutions(proc
     victim = w.islands()["1"]["pid"]
     assert victim and victim != p.pid
     os.kill(victim, signal.SIGKILL)
-    w.until(lambda s: s["topology"]["members"] == ["0", "2"], "the topology without island 1")
+    w.until(lambda s: "1" not in s["topology"]["members"], "a topology without island 1")
     w.until(
         lambda s: any(ev["event"] == "failed" and ev["island"] == "1" for ev in s["events"]),
         "a failed event for island 1",

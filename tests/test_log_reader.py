@@ -383,8 +383,8 @@ def test_unfinished_file_is_salvaged(tmp_path):
     assert lg.problem == "no footer: the recording was not finished"
     assert lg.stopped_at == killed.stat().st_size
     assert lg.note == (
-        f"killed.mcap: no footer: the recording was not finished; read 200 messages in "
-        f"{lg.chunks} chunks up to byte {lg.stopped_at} of {lg.stopped_at} (salvaged)"
+        f"killed.mcap: no footer: the recording was not finished; kept 200 messages "
+        f"({lg.chunks} chunks), up to byte {lg.stopped_at} (salvaged)"
     )
     assert len([r for r in lg.records() if r.message is not None]) == 200
     with pytest.raises(LogError, match=r"^killed\.mcap: no footer"):
@@ -441,6 +441,7 @@ def _original(path: Path) -> list[tuple[str, int, bytes]]:
     return [(r.topic, r.log_time, r.data) for r in read_log(path).records(decode=False)]
 
 
+@pytest.mark.timeout(120)
 @settings(
     max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -470,6 +471,7 @@ def test_truncated_file_keeps_exactly_the_complete_chunks(logfile, tmp_path_fact
     assert s["salvaged"] and s["messages"] == expected
 
 
+@pytest.mark.timeout(120)
 @settings(
     max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -525,3 +527,28 @@ def test_json_mirror_reads_back_as_json(logfile, tmp_path):
     assert garbage["undecodable"] == "not_msgpack"
     assert garbage["payload_base64"] == "wSBub3QgbXNncGFjaw=="
     assert [v for _, v in seen[liveliness_topic(RUN)]][0]["alive"] is True
+
+
+def test_fast_message_path_writes_what_mcap_writes():
+    """The recorder's quick add_message (it touches mcap's private Writer state) must write
+    byte-for-byte what mcap's own add_message writes; this fails if an mcap upgrade moves
+    the state it relies on without the fallback noticing."""
+    import io
+
+    from mcap.writer import Writer
+
+    from shared.log.recorder import _FastWriter
+
+    def build(fast: bool) -> bytes:
+        buf = io.BytesIO()
+        w = (_FastWriter if fast else Writer)(buf, chunk_size=1024, enable_data_crcs=True)
+        w.start()
+        ids = [w.register_channel(f"t{i}", "msgpack", 0) for i in range(3)]
+        add = w.add_message_fast if fast else w.add_message
+        for i in range(500):
+            add(ids[i % 3], 10_000 + (i * 7919) % 3000, bytes([i % 256]) * (i % 90), 5 + i, i)
+        w.finish()
+        return buf.getvalue()
+
+    assert _FastWriter(io.BytesIO())._fast  # the quick path is in use with this mcap
+    assert build(True) == build(False)

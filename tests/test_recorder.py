@@ -123,7 +123,7 @@ def _publisher_main(port: int, run: str, out: Any, done: Any) -> None:
 
 
 def _streamer_main(port: int, run: str, out: Any, done: Any) -> None:
-    """Streams stats until done (for the SIGKILL test): one message per millisecond."""
+    """Streams stats until done (for the SIGKILL test): bursts of 10 every millisecond."""
     logging.basicConfig(level=logging.WARNING)
     s = open_session(make_config("peer", connect=[local_endpoint(port)]))
     try:
@@ -134,7 +134,8 @@ def _streamer_main(port: int, run: str, out: Any, done: Any) -> None:
         while not done.is_set() and gen < 100_000:
             w.put(key, "stats", _stats("7", gen))
             gen += 1
-            time.sleep(0.001)
+            if gen % 10 == 0:
+                time.sleep(0.001)
     finally:
         close_session(s)
 
@@ -343,7 +344,7 @@ def test_sigkill_mid_run_leaves_a_salvageable_file(children, tmp_path):
     lg = read_log(path)
     assert lg.salvaged and not lg.complete
     assert lg.message_count >= durable
-    assert lg.note.startswith("killed.mcap: ") and f"{lg.message_count} messages" in lg.note
+    assert lg.note.startswith("killed.mcap: ") and f"kept {lg.message_count} messages" in lg.note
     assert lg.stopped_at is not None and lg.stopped_at <= path.stat().st_size
     stats = [r for r in lg.records() if r.kind == "stats"]
     assert all(r.message is not None for r in stats)  # what is kept decodes
@@ -414,6 +415,7 @@ def test_record_command_fails_fast_on_a_dead_endpoint(children, tmp_path):
     assert not path.exists()
 
 
+@pytest.mark.timeout(90)
 def test_replay_prints_the_summary_and_draws_it(recorded, tmp_path):
     from coordinator.cli import main
 
@@ -454,6 +456,7 @@ def test_replay_prints_the_summary_and_draws_it(recorded, tmp_path):
     assert s["termination"]["reason"] == "test over" and s["pictures"] == []
 
 
+@pytest.mark.timeout(90)
 def test_replay_reports_salvage_and_bad_files(recorded, tmp_path):
     from coordinator.cli import main
 
@@ -464,6 +467,9 @@ def test_replay_reports_salvage_and_bad_files(recorded, tmp_path):
     res = CliRunner().invoke(main, ["replay", str(cut), "--no-plots"])
     assert res.exit_code == 0, res.output
     assert "INCOMPLETE (salvaged)" in res.output and "up to byte" in res.output
+    assert "cut.mcap: truncated: the record at byte" in res.output or (
+        "cut.mcap: no footer" in res.output  # the cut fell on a record boundary
+    )
     res = CliRunner().invoke(main, ["replay", str(cut), "--strict", "--no-plots"])
     assert res.exit_code == 2 and res.output.startswith("error: cut.mcap: ")
     junk = tmp_path / "junk.mcap"

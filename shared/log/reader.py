@@ -2,8 +2,11 @@
 the run, and a JSON mirror for viewers that cannot decode msgpack.
 
 One scanner serves every file. It reads the file front to back with mcap's
-:class:`~mcap.stream_reader.StreamReader` (``emit_chunks=True, validate_crcs=True``) and
-breaks each chunk up itself with ``breakup_chunk(chunk, validate_crc=True)``, so:
+:class:`~mcap.stream_reader.StreamReader` (``emit_chunks=True, validate_crcs=True``, which
+checks the data-section CRC at DataEnd; a subclass also refuses unknown opcodes instead of
+skipping them) and takes each chunk on its own: decompress, check the chunk CRC, split it
+into records (what ``mcap.stream_reader.breakup_chunk(chunk, validate_crc=True)`` does, with
+one ``struct`` call per message instead of a read per field), all or nothing. So:
 
 * a finished file gets a *full* validation: every chunk's CRC, the data-section CRC in the
   DataEnd record (the recorder writes it), each attachment's CRC, the summary-section CRC in
@@ -22,6 +25,7 @@ MCAP, or ends before its header, cannot be salvaged at all and raises it.
 from __future__ import annotations
 
 import base64
+import io
 import json
 import math
 import os
@@ -36,7 +40,10 @@ from typing import IO, Any
 
 import msgpack
 import numpy as np
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
+from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     AttachmentIndex,
@@ -50,10 +57,11 @@ from mcap.records import (
     MessageIndex,
     Metadata,
     MetadataIndex,
+    Schema,
     Statistics,
     SummaryOffset,
 )
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -150,10 +158,70 @@ class _StrictStreamReader(StreamReader):
     still caught by the data-section CRC.)"""
 
     def _read_record(self, opcode: int, length: int) -> Any:
+        stream = getattr(self, "_stream", None)
+        if opcode == Opcode.MESSAGE_INDEX and isinstance(stream, ReadDataStream):
+            # only the channel id is used: skip parsing one entry per message (the bytes
+            # still go through the stream, so the data-section CRC covers them)
+            raw = stream.read(length)
+            if len(raw) < 6:
+                raise EndOfFile()
+            return MessageIndex(_U16.unpack_from(raw)[0], [])
         rec = super()._read_record(opcode, length)
         if rec is None:
             raise _UnknownRecord(f"unknown record type {opcode:#04x} ({length} bytes)")
         return rec
+
+
+_U16 = struct.Struct("<H")
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_FIELDS = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    """The chunk's records, decompressed and checked against its CRC (raises _Corrupt)."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "":
+        data = bytes(chunk.data)
+    else:
+        raise _Corrupt(f"unknown compression {chunk.compression[:20]!r}")
+    if len(data) != chunk.uncompressed_size:
+        raise _Corrupt(f"{len(data)} bytes, the header says {chunk.uncompressed_size}")
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise _CRC()
+    return data
+
+
+def _split_chunk(data: bytes) -> list[Any]:
+    """The Schema, Channel and Message records of a decompressed chunk. Messages are parsed
+    with one ``struct`` call each (mcap's ``breakup_chunk`` reads them field by field, which
+    dominated reading time); anything malformed raises _Corrupt."""
+    out: list[Any] = []
+    pos, end = 0, len(data)
+    while pos < end:
+        if end - pos < 9:
+            raise _Corrupt(f"{end - pos} stray bytes at the end")
+        op, length = _RECORD_HEAD.unpack_from(data, pos)
+        pos += 9
+        stop = pos + length
+        if stop > end:
+            raise _Corrupt(f"a record of {length} bytes runs past the end")
+        if op == Opcode.MESSAGE:
+            if length < 22:
+                raise _Corrupt(f"a message record of {length} bytes")
+            cid, seq, log_time, pub_time = _MESSAGE_FIELDS.unpack_from(data, pos)
+            out.append(Message(cid, log_time, data[pos + 22 : stop], pub_time, seq))
+        elif op in (Opcode.CHANNEL, Opcode.SCHEMA):
+            stream = ReadDataStream(io.BytesIO(data[pos:stop]))
+            out.append((Channel if op == Opcode.CHANNEL else Schema).read(stream))
+        else:
+            raise _Corrupt(f"a record of type {op:#04x} inside a chunk")
+        pos = stop
+    return out
 
 
 _DATA_ONLY = (Chunk, Message, MessageIndex, Attachment, Metadata)
@@ -249,7 +317,11 @@ class _Scan:
                 elif footer is not None:
                     self._stop(start, f"truncated at byte {start}, inside the closing magic")
                 else:
-                    self._stop(start, f"truncated at byte {start} of {self.size}")
+                    self._stop(
+                        start,
+                        f"truncated: the record at byte {start} is incomplete "
+                        f"(the file ends at byte {self.size})",
+                    )
                 break
             except _UnknownRecord as e:
                 self._stop(start, f"{e} at byte {start} (corrupt)")
@@ -352,8 +424,8 @@ class _Scan:
                 f"the chunk at byte {start} claims {chunk.uncompressed_size} bytes (corrupt)"
             )
         try:
-            inner = breakup_chunk(chunk, validate_crc=True)
-        except CRCValidationError:
+            inner = _split_chunk(_decompress(chunk))
+        except _CRC:
             raise _Corrupt(f"the chunk at byte {start} fails its CRC check (corrupt)") from None
         except Exception as e:
             raise _Corrupt(
@@ -410,6 +482,10 @@ class _Corrupt(Exception):
     """A chunk that cannot be used (internal to the scanner)."""
 
 
+class _CRC(_Corrupt):
+    """A chunk whose records do not match its CRC."""
+
+
 class Log:
     """A recorded run, as found by one validating scan (see :func:`read_log`).
 
@@ -447,13 +523,14 @@ class Log:
 
     @property
     def note(self) -> str | None:
-        """The one-line report for an incomplete read, e.g. ``bus.mcap: truncated at byte
-        81234 of 90000 after 5123 messages (salvaged)``; None for a complete file."""
+        """The one-line report for an incomplete read, e.g. ``bus.mcap: truncated: the
+        record at byte 81234 is incomplete (the file ends at byte 90000); kept 5123 messages
+        (40 chunks), up to byte 81234 (salvaged)``; None for a complete file."""
         if self.complete:
             return None
         return (
-            f"{self.path.name}: {self.problem}; read {self.message_count} messages in "
-            f"{self.chunks} chunks up to byte {self.stopped_at} of {self.size} (salvaged)"
+            f"{self.path.name}: {self.problem}; kept {self.message_count} messages "
+            f"({self.chunks} chunks), up to byte {self.stopped_at} (salvaged)"
         )
 
     @property
@@ -689,10 +766,11 @@ def summarise(
         else:
             lo, hi = np.minimum(lo, a), np.maximum(hi, b)
 
-    for r in lg.records():
-        m = bus_keys.parse(r.topic)
+    for ch in lg.channels.values():  # ids in the keys (parsed once per channel)
+        m = bus_keys.parse(ch.topic)
         if m is not None:
             islands.update(v for k, v in m.fields.items() if k in ("island", "src", "dst"))
+    for r in lg.records():
         if r.liveliness is not None:
             am = bus_keys.parse(r.liveliness["key"])
             if am is not None and "island" in am.fields:

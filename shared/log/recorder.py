@@ -18,9 +18,11 @@ A :class:`Recorder` subscribes to ``archipel/<run>/**`` (and to the liveliness t
   ``flush_interval`` seconds, so a killed recorder loses at most about a second of messages;
   the reader (:mod:`shared.log.reader`) salvages the complete chunks of such a file.
 
-Zenoh callbacks only append ``(key, payload, receive ns, timestamp)`` to a bounded in-memory
-list under a lock (never blocking, never raising); one writer thread swaps the list out and
-writes. A full queue drops the message and counts it (``dropped``). :meth:`Recorder.close`
+Zenoh callbacks only append ``(key, payload, receive ns, timestamp)`` to a bounded deque
+(atomic appends, no lock on the fast path; never blocking, never raising); one writer thread
+pops and writes, through a quicker message path than mcap's (:class:`_FastWriter`, same
+bytes). A full queue (default one million messages or 1 GiB of payload) drops the message and
+counts it (``dropped``). :meth:`Recorder.close`
 flushes the queue and finishes the file (summary, footer). The library never touches signal
 handlers; the standalone command uses :func:`stop_on_signals` / :func:`record_until_signal`.
 """
@@ -118,7 +120,7 @@ class _FastWriter(Writer):
     """mcap's Writer with a quicker path for chunked messages.
 
     ``Writer.add_message`` builds a Message record object and writes it field by field
-    (about 5 us a message in CPython, most of the recorder's cost). :meth:`add_message_fast`
+    (several microseconds a message in CPython, most of the writer's cost). :meth:`add_message_fast`
     appends the same bytes with one ``struct.pack`` straight into the chunk being built and
     keeps the same statistics and message index, so the file is byte-for-byte what
     ``add_message`` would write. It touches the private state of mcap 1.6's Writer; when
