@@ -1086,34 +1086,38 @@ def parse_config(text: str) -> tuple[int, int]:
 
 
 def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
-    """Final merged hypervolume and time to a target, per configuration over the seeds."""
+    """Final merged hypervolume and time to targets, per configuration over the seeds."""
     configs = [parse_config(c) for c in a.configs]
-    folders: dict[tuple[int, int], list[tuple[int, RunFolder]]] = defaultdict(list)
+    folders: dict[str, list[tuple[int, RunFolder]]] = defaultdict(list)
     for r, seed in enumerate(a.seeds):
         for k, n in rotated(configs, r):
             out = work / f"quality-{k}x{n}-s{seed}"
             opts = flags(islands=k, population=n, generations=a.generations, seed=seed)
-            args = [*scenario_args(a.scenario), *opts]
-            f = run_archipel(out, args, a.timeout)
-            folders[(k, n)].append((seed, f))
+            f = run_archipel(out, [*scenario_args(a.scenario), *opts], a.timeout)
+            folders[f"{k}x{n}"].append((seed, f))
             print(
                 f"  {k}x{n} seed {seed}: hv {f.hv:.4f}, evolve {f.evolve_s:.2f} s, "
                 f"{f.summary['evaluations']} evaluations",
                 flush=True,
             )
-    base = configs[0]
-    target = a.target
-    if target is None:
-        target = float(np.median([f.hv for _, f in folders[base]]))
-    res: dict[str, Any] = {
-        "settings": vars_of(a),
-        "target_hv": target,
-        "target_from": "given"
-        if a.target is not None
-        else f"median final hv of {base[0]}x{base[1]}",
-        "configs": {},
-    }
-    for (k, n), fs in folders.items():
+    return {"settings": vars_of(a), **quality_figures(folders, a.target, a.target_fractions)}
+
+
+def quality_figures(
+    folders: dict[str, list[tuple[int, RunFolder]]],
+    targets: list[float] | None,
+    fractions: list[float],
+) -> dict[str, Any]:
+    """Hypervolume spread and time / generation to each target per configuration; without
+    ``targets``, the given fractions of the first configuration's median final hv."""
+    base = next(iter(folders))
+    median = float(np.median([f.hv for _, f in folders[base]]))
+    if targets:
+        chosen = {f"{t:g}": float(t) for t in targets}
+    else:
+        chosen = {f"{q:g} x median hv of {base}": q * median for q in fractions}
+    res: dict[str, Any] = {"targets": chosen, "configs": {}}
+    for name, fs in folders.items():
         runs = [
             {
                 "seed": s,
@@ -1121,22 +1125,27 @@ def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
                 "evaluations": f.summary["evaluations"],
                 "evolve_s": f.evolve_s,
                 "wall_s": f.wall_s,
-                "time_to_target_s": f.time_to_hv(target),
-                "gen_to_target": f.gen_to_hv(target),
+                "others_cores": f.others_cores,
                 "archive_size": f.summary["archive"]["size"],
+                "time_to_target_s": {t: f.time_to_hv(v) for t, v in chosen.items()},
+                "gen_to_target": {t: f.gen_to_hv(v) for t, v in chosen.items()},
             }
             for s, f in fs
         ]
-        res["configs"][f"{k}x{n}"] = {
-            "islands": k,
-            "population": n,
+        per_target = {
+            t: {
+                "time_s": spread([x["time_to_target_s"][t] for x in runs]),
+                "gen": spread([x["gen_to_target"][t] for x in runs]),
+                "reached": sum(not math.isnan(x["time_to_target_s"][t]) for x in runs),
+            }
+            for t in chosen
+        }
+        res["configs"][name] = {
             "runs": runs,
             "hv": spread([x["hv"] for x in runs]),
-            "time_to_target_s": spread([x["time_to_target_s"] for x in runs]),
-            "gen_to_target": spread([x["gen_to_target"] for x in runs]),
-            "reached": sum(not math.isnan(x["time_to_target_s"]) for x in runs),
+            "to_target": per_target,
             "evolve_s": spread([x["evolve_s"] for x in runs]),
-            "evaluations": spread([x["evaluations"] for x in runs]),
+            "others_cores": spread([x["others_cores"] for x in runs]),
         }
     return res
 
@@ -1144,44 +1153,19 @@ def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
 def print_quality(res: dict[str, Any]) -> None:
     rows = []
     for name, c in res["configs"].items():
-        h, t, g = c["hv"], c["time_to_target_s"], c["gen_to_target"]
-        rows.append(
-            [
-                name,
-                h["n"],
-                h["median"],
-                h["min"],
-                h["max"],
-                h["iqr"],
-                f"{c['reached']}/{h['n']}",
-                t["median"],
-                t["min"],
-                t["max"],
-                g["median"],
-                c["evolve_s"]["median"],
-            ]
-        )
-    print(f"target hv {res['target_hv']:.4f} ({res['target_from']})")
-    print(
-        table(
-            [
-                "islands x N",
-                "seeds",
-                "hv med",
-                "min",
-                "max",
-                "IQR",
-                "reached",
-                "t->target med s",
-                "min",
-                "max",
-                "gen->target",
-                "evolve s",
-            ],
-            rows,
-            4,
-        )
-    )
+        h = c["hv"]
+        rows.append([name, h["n"], h["median"], h["min"], h["max"], h["q1"], h["q3"], h["iqr"]])
+        rows[-1] += [c["evolve_s"]["median"], c["others_cores"]["median"]]
+    head = ["islands x N", "seeds", "hv med", "min", "max", "q1", "q3", "IQR", "evolve s"]
+    print(table([*head, "other work cores"], rows, 4))
+    for t, v in res["targets"].items():
+        rows = []
+        for name, c in res["configs"].items():
+            x = c["to_target"][t]
+            rows.append([name, f"{x['reached']}/{c['hv']['n']}", x["time_s"]["median"]])
+            rows[-1] += [x["time_s"]["min"], x["time_s"]["max"], x["gen"]["median"]]
+        print(f"target hv {v:.4f} ({t}): time from the start to the first archive sample >= it")
+        print(table(["islands x N", "reached", "t med s", "min", "max", "gen med"], rows, 2))
 
 
 # -- 5. memory --------------------------------------------------------------------------------
@@ -1475,8 +1459,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     q.add_argument("--generations", type=int, default=300)
     q.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 11)))
+    q.add_argument("--target", type=float, nargs="+", help="target hvs [see --target-fractions]")
     q.add_argument(
-        "--target", type=float, default=None, help="target hv [median final hv of the first config]"
+        "--target-fractions",
+        type=float,
+        nargs="+",
+        default=[1.0, 0.9],
+        help="targets as fractions of the first config's median final hv [1.0 0.9]",
     )
     q = add("memory", "peak memory with 16 islands; coordinator RSS over a longer run")
     q.add_argument("--islands", type=int, default=16)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
@@ -73,10 +74,12 @@ class Launcher:
         return p
 
     def start_many(self, islands: Iterable[str | None]) -> None:
+        """Start one process per id (``None``: it asks the coordinator for one)."""
         for i in islands:
             self.start(i)
 
     def pid(self, island: str) -> int | None:
+        """The current process id of island ``island`` (None if it is not ours)."""
         slot = self.slots.get(island)
         return slot.process.pid if slot is not None else None
 
@@ -108,7 +111,6 @@ class Launcher:
     def stop_all(self, wait: float = 10.0, term_wait: float = 5.0) -> dict[str, int | None]:
         """Join every process (``wait`` seconds in all), then SIGTERM the rest, then SIGKILL.
         Returns the exit codes. Never raises."""
-        import time
 
         deadline = time.monotonic() + wait
         procs = [s.process for s in self.slots.values()]

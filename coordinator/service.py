@@ -360,7 +360,9 @@ class Coordinator:
             {"event": event, "island": island, "reason": reason, "details": details},
         )
 
-    def control(self, command: str, args: dict[str, Any] | None = None, target=None) -> int:
+    def control(
+        self, command: str, args: dict[str, Any] | None = None, target: list[str] | None = None
+    ) -> int:
         """Publish a control command with the next command seq; returns the seq."""
         with self._lock:
             seq = self._control_seq
@@ -368,7 +370,9 @@ class Coordinator:
         self._send_control(seq, command, args or {}, target)
         return seq
 
-    def _send_control(self, seq: int, command: str, args: dict[str, Any], target) -> None:
+    def _send_control(
+        self, seq: int, command: str, args: dict[str, Any], target: list[str] | None
+    ) -> None:
         body: dict[str, Any] = {"seq": seq, "command": command, "args": args}
         if target is not None:
             body["target"] = list(target)
@@ -428,6 +432,7 @@ class Coordinator:
 
     # -- the tick ------------------------------------------------------------------------
     def record(self, island: str) -> IslandRecord:
+        """The record of ``island``, created on first mention."""
         rec = self.islands.get(island)
         if rec is None:
             rec = self.islands[island] = IslandRecord(island)
@@ -741,6 +746,7 @@ class Coordinator:
 
     # -- status --------------------------------------------------------------------------
     def island_status(self, rec: IslandRecord) -> dict[str, Any]:
+        """One island's row of the status (plain data for the status reply)."""
         last = rec.last or {}
         return {
             "id": rec.id,
@@ -766,6 +772,7 @@ class Coordinator:
         }
 
     def state_name(self) -> str:
+        """waiting, running, paused, stopping or finished."""
         if self.done:
             return "finished"
         if self.stop_reason is not None:
@@ -775,6 +782,7 @@ class Coordinator:
         return "paused" if self.paused else "running"
 
     def coordinator_drops(self) -> dict[str, int]:
+        """Messages the coordinator dropped, by reason."""
         total: Counter[str] = Counter()
         for box in self.inboxes.values():
             total.update(box.dropped)

@@ -56,6 +56,7 @@ EXIT_BAD_CONFIG = 2
 EXIT_NO_COORDINATOR = 3
 HEARTBEAT_S = 1.0  # stats heartbeat while paused
 PAUSED_SLEEP_S = 0.02
+MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
 SETTABLE = {  # control `set` keys an island applies (the coordinator handles topology and k)
     "migration_interval": ("interval", 1),
     "interval": ("interval", 1),
@@ -256,6 +257,7 @@ class Island:
             log.warning("island %s: could not publish %s: %s", self.id, kind, e)
 
     def publish_stats(self, state: State, consumed: list[list[Any]], paused: bool) -> None:
+        """This generation's statistics, the batches consumed and the drop counters."""
         s = generation_stats(self.problem, state)
         body = {
             "island": self.id,
@@ -277,11 +279,13 @@ class Island:
         self.last_heartbeat = time.monotonic()
 
     def publish_front(self, state: State) -> None:
+        """The first constrained front of the population, for the coordinator's archive."""
         front = state.pop.take(np.flatnonzero(front_mask(state)))
         body = {"island": self.id, "gen": state.gen, **_arrays(front)}
         self._put(bus_keys.front(self.run_name, self.id), "front", body)
 
     def publish_checkpoint(self, state: State, reason: str) -> None:
+        """The full algorithm state; the coordinator keeps the latest to resume from."""
         body = {
             "island": self.id,
             "gen": state.gen,
@@ -291,6 +295,7 @@ class Island:
         self._put(bus_keys.checkpoint(self.run_name, self.id), "checkpoint", body)
 
     def emigrate(self, state: State) -> None:
+        """Send diverse first-front members to every out-neighbour, one batch id each."""
         size = self.settings["size"]
         if size <= 0 or not self.out_neighbours:
             return
@@ -305,6 +310,7 @@ class Island:
 
     # -- inbox handling ------------------------------------------------------------------
     def handle_control(self, msg: codec.Message) -> None:
+        """Apply a control command addressed to this island (or to all)."""
         b = msg.body
         target = b.get("target")
         if target is not None and self.id not in target:
@@ -335,6 +341,7 @@ class Island:
         log.debug("island %s: control %s %s", self.id, cmd, b["args"])
 
     def handle_topology(self, msg: codec.Message) -> None:
+        """Adopt a newer topology: out-neighbours and the migration interval and size."""
         b = msg.body
         if b["version"] <= self.topology_version:
             return
@@ -371,6 +378,9 @@ class Island:
             self.handle_topology(msg)
         for msg in self.migrants.drain():
             self.pending.append(msg.body)
+        if len(self.pending) > MAX_PENDING:  # a long pause: keep the newest batches
+            self.dropped["migrants_overflow"] += len(self.pending) - MAX_PENDING
+            self.pending = self.pending[-MAX_PENDING:]
         if self.stats_in is not None:
             for msg in self.stats_in.drain():
                 self.handle_stats(msg)
@@ -474,6 +484,7 @@ class Island:
             state = self.generation(state)
 
     def generation(self, state: State) -> State:
+        """One step with the batches that have arrived, then this generation's messages."""
         batches = sorted(self.pending, key=lambda b: (b["src"], b["batch"]))
         self.pending = []
         immigrants = None
@@ -523,6 +534,7 @@ class Island:
             self.session = None
 
     def run(self) -> IslandResult:
+        """Open, set up, evolve, finish; the session is closed whatever happens."""
         try:
             self.open()
             state = self.setup()
@@ -534,6 +546,7 @@ class Island:
 
 
 def _arrays(p: Population) -> dict[str, np.ndarray]:
+    """X, F, V, CV as contiguous float64 arrays for the codec."""
     return {
         "X": np.ascontiguousarray(p.X, dtype=np.float64),
         "F": np.ascontiguousarray(p.F, dtype=np.float64),

@@ -281,6 +281,8 @@ class _Scan:
             raise self._fatal("not an MCAP file (bad magic)")
         if len(head) < len(MAGIC):
             raise self._fatal(f"truncated at byte {len(head)}, inside the magic: nothing to read")
+        f.seek(self.size - len(MAGIC))
+        finished = self.size >= 2 * len(MAGIC) and f.read(len(MAGIC)) == MAGIC
         f.seek(0)
         reader = _StrictStreamReader(
             f, emit_chunks=True, validate_crcs=True, record_size_limit=self.size
@@ -311,11 +313,20 @@ class _Scan:
             except InvalidMagic:
                 self._stop(start, f"bad closing magic at byte {start}")
                 break
-            except (EndOfFile, struct.error):
+            except (EndOfFile, struct.error, RecordLengthLimitExceeded):
+                # a record that runs past the end: cut short (an unfinished or truncated
+                # file), or a damaged length in a file that was finished (it ends with the
+                # closing magic)
                 if start == self.size and footer is None:
                     self._stop(start, "no footer: the recording was not finished")
                 elif footer is not None:
                     self._stop(start, f"truncated at byte {start}, inside the closing magic")
+                elif finished:
+                    self._stop(
+                        start,
+                        f"the record at byte {start} runs past the end of the file: "
+                        "a corrupt length (the file has its closing magic)",
+                    )
                 else:
                     self._stop(
                         start,
@@ -325,13 +336,6 @@ class _Scan:
                 break
             except _UnknownRecord as e:
                 self._stop(start, f"{e} at byte {start} (corrupt)")
-                break
-            except RecordLengthLimitExceeded:
-                self._stop(
-                    start,
-                    f"the record at byte {start} runs past the end of the file "
-                    f"({self.size} bytes): truncated, or a corrupt length",
-                )
                 break
             except Exception as e:  # garbage fields: bad UTF-8, odd lengths, ...
                 self._stop(start, f"unreadable record at byte {start} ({type(e).__name__}: {e})")
