@@ -8,6 +8,9 @@ Five measurements, one subcommand each (``all`` runs them in turn with their def
   (``events.json`` "started with N islands") over the time from that start to the last
   island's last statistics (``islands/<id>/history.json`` ``time_s``, the coordinator's
   receive clock). Process start-up, generation 0 and the writing of the folder are outside.
+  Also the CPU the islands and the coordinator used in that window (``/proc/<pid>/stat``,
+  sampled every 0.1 s), the cores other work took meanwhile, and an estimate of the scaling
+  on an idle machine from those CPU costs.
 * ``bus``: an instrumented :class:`island.process.Island` in this process, next to an
   ``archipel coordinator --islands 2`` and an ``archipel island`` subprocess, at the default
   migration (every 10 generations, 5 migrants, ring), front (10) and checkpoint (50) rates
@@ -15,8 +18,10 @@ Five measurements, one subcommand each (``all`` runs them in turn with their def
   calls (``BusWriter.put`` per kind: encode + publish; ``Island.poll``: drain + decode of
   every inbox; ``immigrant_population``: the migrant rows' checks) and the computations
   around them; the window runs from the first generation after the start to the end of the
-  loop. Cross-check: ``island.solve.solve`` with the same configuration in this process
-  right after (``--pin``: this process on core 0, the others on the remaining cores).
+  loop. Shares of wall time, of the main thread's CPU and of the process's CPU (zenoh's
+  threads included); the codec's cost per message kind. Cross-check: ``island.solve.solve``
+  with the same configuration in this process right after, per generation in wall and CPU
+  time (this process runs on core 0, the others on the remaining cores; ``--no-pin``).
 * ``latency``: two spawned processes with their own zenoh sessions on loopback; one
   publishes migrant batches (5 emigrants of the paper scenario, 294 variables) with
   :class:`BusWriter`, the other receives them with an :class:`Inbox`. Latency = arrival in
@@ -27,7 +32,8 @@ Five measurements, one subcommand each (``all`` runs them in turn with their def
 * ``quality``: ``archipel run`` with 1 x 100, 2 x 50 and 4 x 25 islands x population (equal
   evaluations per generation), G generations, several seeds (interleaved): the merged
   archive's final hypervolume (median, min, max, IQR) and the time from the start to the
-  first archive sample at or above a target (default: the median final HV of 1 x 100).
+  first archive sample at or above targets (default: 1.0 and 0.9 times the median final
+  HV of 1 x 100).
 * ``memory``: ``archipel run`` with 16 islands (small population), sampling
   ``/proc/<pid>/status`` (VmHWM, VmRSS) and ``smaps_rollup`` (Pss) of the coordinator (the
   ``archipel run`` process) and of each of its children while it runs; then a longer run
@@ -87,15 +93,7 @@ def spread(values: Sequence[float]) -> dict[str, float | int]:
     """Median, min, max, first and third quartile (NaNs left out)."""
     v = np.array([x for x in values if not math.isnan(x)], dtype=np.float64)
     if v.size == 0:
-        return {
-            "median": math.nan,
-            "min": math.nan,
-            "max": math.nan,
-            "q1": math.nan,
-            "q3": math.nan,
-            "iqr": math.nan,
-            "n": 0,
-        }
+        return {**dict.fromkeys(("median", "min", "max", "q1", "q3", "iqr"), math.nan), "n": 0}
     q1, med, q3 = (float(x) for x in np.percentile(v, [25, 50, 75]))
     return {
         "median": med,
@@ -1284,6 +1282,9 @@ def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     opts = flags(islands=a.islands, population=a.population, generations=a.generations)
     args = [*scenario_args(a.scenario), *opts]
     f = run_archipel(work / "memory-many", args, a.timeout, s, every=0.1)
+    stop = (s.first_child_s or 0.0) + f.stop_s
+    until = [v for t, v in s.timeline if t <= stop]
+    after = [v for t, v in s.timeline if t > stop]
     many = {
         "islands_sampled": len(s.of("island", "VmHWM")),
         "island_vmhwm_mib": Summary.of(s.of("island", "VmHWM")).as_dict(),
@@ -1296,6 +1297,11 @@ def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
             if s.kind[pid] not in ("island", "coordinator")
         },
         "total_pss_peak_mib": s.total_pss_peak / MIB,
+        # the coordinator's RSS until the run stopped, and after (merging the final fronts,
+        # writing the folder and its pictures)
+        "coordinator_rss_until_stop_mib": max(until, default=math.nan) / MIB,
+        "coordinator_rss_after_stop_mib": max(after, default=math.nan) / MIB,
+        "coordinator_timeline_s_kib": [[round(t, 2), int(v)] for t, v in s.timeline],
         "generations_done": f.summary["generations_done"],
         "evolve_s": f.evolve_s,
         "wall_s": f.wall_s,
@@ -1357,7 +1363,11 @@ def print_memory(res: dict[str, Any]) -> None:
             1,
         )
     )
-    print(f"peak total Pss of the tree: {m['total_pss_peak_mib']:.0f} MiB")
+    print(
+        f"peak total Pss of the tree: {m['total_pss_peak_mib']:.0f} MiB; coordinator RSS "
+        f"until the stop {m['coordinator_rss_until_stop_mib']:.1f} MiB, after it (final "
+        f"merge, folder and pictures) {m['coordinator_rss_after_stop_mib']:.1f} MiB"
+    )
     lg = res["long"]
     print(
         f"long run ({st['long_islands']} x {st['long_population']} {st['long_scenario']}, "
