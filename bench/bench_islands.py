@@ -58,6 +58,7 @@ import contextlib  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import resource  # noqa: E402
+import shlex  # noqa: E402
 import shutil  # noqa: E402
 import signal  # noqa: E402
 import socket  # noqa: E402
@@ -1167,14 +1168,20 @@ def print_quality(res: dict[str, Any]) -> None:
 
 
 # -- 5. memory --------------------------------------------------------------------------------
+STATUS_KEYS = ("VmHWM", "VmRSS", "RssAnon", "RssFile", "RssShmem")
+
+
 def proc_kib(pid: int) -> dict[str, int]:
-    """VmHWM, VmRSS (kB) from /proc/<pid>/status and Pss from smaps_rollup ({} if gone)."""
+    """VmHWM, VmRSS and its parts RssAnon (private), RssFile and RssShmem (shared memory:
+    zenoh's /dev/shm segments) in kB from /proc/<pid>/status, and Pss from smaps_rollup
+    ({} if the process is gone)."""
     out: dict[str, int] = {}
     try:
         with open(f"/proc/{pid}/status") as f:
             for line in f:
-                if line.startswith(("VmHWM:", "VmRSS:")):
-                    out[line[:5]] = int(line.split()[1])
+                key, _, value = line.partition(":")
+                if key in STATUS_KEYS:
+                    out[key] = int(value.split()[0])
         with open(f"/proc/{pid}/smaps_rollup") as f:
             for line in f:
                 if line.startswith("Pss:"):
@@ -1245,8 +1252,10 @@ class ProcSampler:
             if c is None or not m:
                 continue
             self.cpu[pid].append((now, c))
-            if pid not in self.kind:
-                self.kind[pid] = "coordinator" if pid == child.pid else kind_of(pid)
+            if pid == child.pid:
+                self.kind[pid] = "coordinator"
+            elif self.kind.get(pid, "other") == "other":  # just forked: not exec'd yet
+                self.kind[pid] = kind_of(pid)
             p = self.peak.setdefault(pid, {})
             for k, v in m.items():
                 p[k] = max(p.get(k, 0), v)
@@ -1280,7 +1289,7 @@ def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Peak memory with many islands; coordinator RSS over a longer run."""
     s = ProcSampler()
     opts = flags(islands=a.islands, population=a.population, generations=a.generations)
-    args = [*scenario_args(a.scenario), *opts]
+    args = [*scenario_args(a.scenario), *opts, *shlex.split(a.run_args)]
     f = run_archipel(work / "memory-many", args, a.timeout, s, every=0.1)
     stop = (s.first_child_s or 0.0) + f.stop_s
     until = [v for t, v in s.timeline if t <= stop]
@@ -1289,8 +1298,12 @@ def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         "islands_sampled": len(s.of("island", "VmHWM")),
         "island_vmhwm_mib": Summary.of(s.of("island", "VmHWM")).as_dict(),
         "island_pss_mib": Summary.of(s.of("island", "Pss")).as_dict(),
+        "island_anon_mib": Summary.of(s.of("island", "RssAnon")).as_dict(),
+        "island_shmem_mib": Summary.of(s.of("island", "RssShmem")).as_dict(),
         "coordinator_vmhwm_mib": Summary.of(s.of("coordinator", "VmHWM")).as_dict(),
         "coordinator_pss_mib": Summary.of(s.of("coordinator", "Pss")).as_dict(),
+        "coordinator_anon_mib": Summary.of(s.of("coordinator", "RssAnon")).as_dict(),
+        "coordinator_shmem_mib": Summary.of(s.of("coordinator", "RssShmem")).as_dict(),
         "others": {
             str(pid): {"kind": s.kind[pid], **p}
             for pid, p in s.peak.items()
@@ -1307,6 +1320,8 @@ def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         "wall_s": f.wall_s,
     }
     print(f"  {a.islands} islands: done in {f.wall_s:.1f} s", flush=True)
+    if a.long_seconds <= 0:
+        return {"settings": vars_of(a), "many": many}
     long = ProcSampler()
     opts = flags(islands=a.long_islands, population=a.long_population, generations=10**7)
     largs = [*scenario_args(a.long_scenario), *opts, "--wall-time", str(a.long_seconds)]
@@ -1341,33 +1356,25 @@ def measure_memory(a: argparse.Namespace, work: Path) -> dict[str, Any]:
 
 def print_memory(res: dict[str, Any]) -> None:
     m, st = res["many"], res["settings"]
-    iv, ip, cv = m["island_vmhwm_mib"], m["island_pss_mib"], m["coordinator_vmhwm_mib"]
     print(
         f"{st['islands']} islands x {st['population']} ({st['scenario']}, "
-        f"{st['generations']} generations):"
+        f"{st['generations']} generations; peaks over the samples, MiB):"
     )
-    print(
-        table(
-            ["process", "n", "VmHWM med MiB", "max", "Pss med MiB", "target MiB"],
-            [
-                ["island", iv["n"], iv["median"], iv["max"], ip["median"], "250"],
-                [
-                    "coordinator",
-                    cv["n"],
-                    cv["median"],
-                    cv["max"],
-                    m["coordinator_pss_mib"]["median"],
-                    "400",
-                ],
-            ],
-            1,
-        )
-    )
+    rows = []
+    for kind, target in (("island", 250), ("coordinator", 400)):
+        hwm = m[f"{kind}_vmhwm_mib"]
+        rows.append([kind, hwm["n"], hwm["median"], hwm["max"]])
+        rows[-1] += [m[f"{kind}_{k}_mib"]["median"] for k in ("anon", "shmem", "pss")]
+        rows[-1].append(str(target))
+    head = ["process", "n", "VmHWM med", "max", "RssAnon med", "RssShmem med", "Pss med"]
+    print(table([*head, "target"], rows, 1))
     print(
         f"peak total Pss of the tree: {m['total_pss_peak_mib']:.0f} MiB; coordinator RSS "
         f"until the stop {m['coordinator_rss_until_stop_mib']:.1f} MiB, after it (final "
         f"merge, folder and pictures) {m['coordinator_rss_after_stop_mib']:.1f} MiB"
     )
+    if "long" not in res:
+        return
     lg = res["long"]
     print(
         f"long run ({st['long_islands']} x {st['long_population']} {st['long_scenario']}, "
@@ -1440,7 +1447,7 @@ def build_parser() -> argparse.ArgumentParser:
     q = add("throughput", "evaluations/s of 1 and 2 islands (start-up excluded)")
     q.add_argument("--islands", type=int, nargs="+", default=[1, 2])
     q.add_argument("-n", "--population", type=int, default=100)
-    q.add_argument("--generations", type=int, default=300)
+    q.add_argument("--generations", type=int, default=1000, help="per island [1000]")
     q.add_argument("--repeats", type=int, default=3)
     q.add_argument("--seed", type=int, default=1, help="repeat r uses seed + r [1]")
     q = add("bus", "share of an island's time spent on the bus (in-process timers)")
@@ -1484,7 +1491,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--long-scenario", default="dtlz2:4", help="of the long run [dtlz2:4]")
     q.add_argument("--long-islands", type=int, default=2)
     q.add_argument("--long-population", type=int, default=100)
-    q.add_argument("--long-seconds", type=float, default=120.0)
+    q.add_argument("--long-seconds", type=float, default=120.0, help="0: no long run [120]")
+    q.add_argument(
+        "--run-args", default="", help="more `archipel run` options for the many-island run"
+    )
     sub.add_parser("all", parents=[common], help="every measurement with its defaults")
     return p
 
