@@ -8,6 +8,7 @@ from typing import Any
 
 import click
 
+from coordinator.bus_options import mode_option
 from coordinator.errors import InputError
 from coordinator.run_folder import write_run_folder
 from coordinator.run_options import (
@@ -36,13 +37,7 @@ from coordinator.service import Coordinator
     multiple=True,
     help="Connect to a zenoh router (or peer) here (repeatable).",
 )
-@click.option(
-    "--mode",
-    type=click.Choice(["peer", "client"]),
-    default="peer",
-    show_default=True,
-    help="Zenoh session mode (client: through a router).",
-)
+@mode_option
 @click.option(
     "--islands",
     type=click.IntRange(1, 100_000),

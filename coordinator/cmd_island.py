@@ -8,6 +8,7 @@ import time
 
 import click
 
+from coordinator.bus_options import mode_option
 from coordinator.client import BadReply, NoAnswer, RunClient
 from coordinator.errors import InputError
 from coordinator.launcher import Launcher
@@ -40,13 +41,7 @@ log = logging.getLogger("archipel.island")
     help="Join as this island id (one island; it resumes from the coordinator's "
     "checkpoint for that id if there is one) instead of asking for a new one.",
 )
-@click.option(
-    "--mode",
-    type=click.Choice(["peer", "client"]),
-    default="peer",
-    show_default=True,
-    help="Zenoh session mode (client: through a router).",
-)
+@mode_option
 @click.option(
     "--timeout",
     type=click.FloatRange(0.1, 3600),

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import click
 
+from coordinator.bus_options import mode_option
 from coordinator.errors import InputError
 
 EXIT_UNREACHABLE = 3
@@ -80,13 +81,7 @@ def _wait_connected(session: object, timeout: float) -> bool:
     default=None,
     help="Stop after this many seconds (default: until SIGINT/SIGTERM).",
 )
-@click.option(
-    "--mode",
-    type=click.Choice(["peer", "client"]),
-    default="peer",
-    show_default=True,
-    help="Zenoh session mode (client: through a router).",
-)
+@mode_option
 @click.option(
     "--timeout",
     "connect_timeout",
