@@ -16,6 +16,7 @@ from coordinator.run_options import (
     Progress,
     build_run,
     coordinator_options,
+    log_summary,
     run_options,
     run_summary,
     zenoh_error,
@@ -112,6 +113,7 @@ def coordinator(
             progress.close()
             n = len([r for r in coord.islands.values() if r.joined_at is not None])
             summary = run_summary("coordinator", setup, coord, n)
+            summary["recorder"] = log_summary(coord)
             summary["interrupted"] = interrupted
             summary = write_run_folder(setup.out, coord, summary, title=setup.title)
     except KeyboardInterrupt:

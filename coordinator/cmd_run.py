@@ -17,6 +17,7 @@ from coordinator.run_options import (
     Progress,
     build_run,
     coordinator_options,
+    log_summary,
     run_options,
     run_summary,
     zenoh_error,
@@ -134,6 +135,7 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
                     "see the messages above"
                 )
             summary = run_summary("run", setup, coord, islands)
+            summary["recorder"] = log_summary(coord)
             summary["interrupted"] = interrupted
             summary["exit_codes"] = dict(codes)
             summary = write_run_folder(setup.out, coord, summary, title=setup.title)

@@ -35,6 +35,7 @@ __all__ = [
     "Progress",
     "RunSetup",
     "build_run",
+    "log_summary",
     "run_options",
     "run_summary",
     "zenoh_error",
@@ -117,6 +118,14 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
             help="Migration topology over the current islands.",
         ),
         click.option(
+            "--migration-mode",
+            type=click.Choice(["async", "sync"]),
+            default="async",
+            show_default=True,
+            help="async: an island uses the migrants that have arrived; sync: epoch "
+            "barriers, it waits for every in-neighbour's batch (reproducible from the seed).",
+        ),
+        click.option(
             "--k",
             type=click.IntRange(1, 4096),
             default=2,
@@ -182,6 +191,14 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
             default=None,
             help="Result folder [default: results/run-<problem>-<algorithm>-s<seed>].",
         ),
+        click.option(
+            "--record",
+            "record_path",
+            type=click.Path(dir_okay=False, path_type=Path),
+            default=None,
+            help="Record the whole bus into this MCAP file [default: <out>/bus.mcap].",
+        ),
+        click.option("--no-record", is_flag=True, help="Do not record the bus (no bus.mcap)."),
         click.option("--quiet", is_flag=True, help="No progress display."),
     ]
     for o in reversed(opts):
@@ -201,6 +218,7 @@ class RunSetup:
     archive_size: int
     scenario_path: Path | None
     title: str
+    record: Path | None  # the bus log, or None with --no-record
 
 
 def zenoh_error(e: BaseException) -> str:
@@ -244,7 +262,7 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
                 "size": kw["migration_size"],
                 "topology": kw["topology"],
                 "k": kw["k"],
-                "mode": "async",
+                "mode": kw["migration_mode"],
             },
             pc_scope=settings.pc_scope,
             front_every=kw["front_every"],
@@ -267,7 +285,10 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     out = kw["out"] or Path("results") / f"run-{spec.label}-{algo}-i{islands}-s{kw['seed']}"
     archive_size = kw["archive_size"] or max(200, n * max(islands, 1))
     title = f"{algo}, {islands} islands on {spec.label}, seed {kw['seed']}"
-    return RunSetup(spec, config, rules, name, out, archive_size, scenario, title)
+    if kw["no_record"] and kw["record_path"] is not None:
+        raise InputError("--record and --no-record contradict each other")
+    record = None if kw["no_record"] else (kw["record_path"] or out / "bus.mcap")
+    return RunSetup(spec, config, rules, name, out, archive_size, scenario, title, record)
 
 
 def coordinator_options(setup: RunSetup, **kw: Any) -> CoordinatorOptions:
@@ -279,8 +300,25 @@ def coordinator_options(setup: RunSetup, **kw: Any) -> CoordinatorOptions:
         scenario_text=text,
         archive_capacity=setup.archive_size,
         rules=setup.rules,
+        record=setup.record,
+        scenario_name=setup.scenario_path.name if setup.scenario_path is not None else None,
         **kw,
     )
+
+
+def log_summary(coord: Coordinator) -> dict[str, Any] | None:
+    """Finish the run's bus log and say what it holds (None when not recording)."""
+    st = coord.close_recorder()
+    if st is None:
+        return None
+    return {
+        "path": st.path,
+        "messages": st.messages,
+        "bytes": st.bytes,
+        "channels": len(st.channels),
+        "dropped": st.dropped,
+        "error": st.error,
+    }
 
 
 def run_summary(command: str, setup: RunSetup, coord: Coordinator, islands: int) -> dict:
@@ -302,6 +340,7 @@ def run_summary(command: str, setup: RunSetup, coord: Coordinator, islands: int)
         "migration": dict(cfg.migration),
         "pc_scope": cfg.pc_scope,
         "front_every": cfg.front_every,
+        "log": str(setup.record) if setup.record is not None else None,
         "rules": dataclasses.asdict(setup.rules),
         "settings": cfg.settings,
         "hypervolume_box": {

@@ -21,6 +21,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -41,6 +42,7 @@ from shared.bus.session import (
     make_config,
     open_session,
 )
+from shared.log.recorder import Recorder, RecorderStats
 from shared.moea.population import Population
 from shared.runconfig import RunConfig
 
@@ -113,6 +115,8 @@ class CoordinatorOptions:
     final_wait: float = 15.0  # seconds to wait for final fronts after stop
     fail_grace: float = 1.0  # seconds a vanished island has to show its final checkpoint
     stop_when_empty: bool = True  # stop once every island that joined has gone
+    record: Path | None = None  # record the whole bus into this MCAP file (None: no log)
+    scenario_name: str | None = None  # the scenario attachment's name in the log
 
 
 @dataclass
@@ -214,6 +218,8 @@ class Coordinator:
         self._entities: list[Any] = []
         self.inboxes: dict[str, Inbox] = {}
         self.alive_watch: AliveWatch | None = None
+        self.recorder: Recorder | None = None
+        self.recorder_stats: RecorderStats | None = None
 
     # -- lifecycle -----------------------------------------------------------------------
     def open(self) -> None:
@@ -222,6 +228,17 @@ class Coordinator:
         cfg = make_config(o.mode, listen=o.listen, connect=o.connect)
         self.session = s = open_session(cfg)
         run = self.run
+        if o.record is not None:  # first, so the log holds everything from the start
+            o.record.parent.mkdir(parents=True, exist_ok=True)
+            self.recorder = Recorder(
+                s,
+                run,
+                o.record,
+                config=self.config.to_dict(),
+                scenario_text=o.scenario_text,
+                scenario_name=o.scenario_name,
+                overwrite=True,
+            )
         self.writer = BusWriter(s, "coordinator", limits=self.limits)
         subs = {
             "stats": (bus_keys.all_stats(run), "stats"),
@@ -240,8 +257,19 @@ class Coordinator:
         self._entities.append(s.liveliness().declare_token(bus_keys.alive_coordinator(run)))
         self._refresh_status(self.clock())
 
+    def close_recorder(self) -> RecorderStats | None:
+        """Finish the log (idempotent); its final counts, or None when not recording."""
+        if self.recorder is not None:
+            self.recorder_stats = self.recorder.close()
+            self.recorder = None
+        return self.recorder_stats
+
     def close(self) -> None:
-        """Undeclare everything and close the session; never raises."""
+        """Finish the log, undeclare everything and close the session; never raises."""
+        try:
+            self.close_recorder()
+        except Exception as e:  # the recorder logs its own failures; never raise here
+            log.warning("closing the log failed: %s", e)
         for box in self.inboxes.values():
             box.close()
         if self.alive_watch is not None:
