@@ -629,18 +629,47 @@ class Coordinator:
             not force and t - self._merged_at < max(MERGE_MIN_S, 5 * self._merge_cost)
         ):
             return
-        changed = False
-        pending, self._pending_fronts = self._pending_fronts, {}
-        for island, bodies in pending.items():
-            pop = Population.concat(*(Population(b["X"], b["F"], b["V"], b["CV"]) for b in bodies))
-            try:
-                changed |= self.archive.add(pop, source=island)
-            except ValueError as e:  # shapes were validated; be safe anyway
-                self.inboxes["fronts"].drop("archive", str(e))
+        if self.migration["mode"] == "sync":
+            changed = self._merge_in_order(force)
+        else:
+            pending, self._pending_fronts = self._pending_fronts, {}
+            changed = any([self._add_front(island, bodies) for island, bodies in pending.items()])
         self._merged_at = time.perf_counter()
         self._merge_cost = self._merged_at - t
         if changed or force:
             self._sample_archive(now, force)
+
+    def _add_front(self, island: str, bodies: list[dict[str, Any]]) -> bool:
+        """Merge front bodies of one island into the archive; True if it changed."""
+        pop = Population.concat(*(Population(b["X"], b["F"], b["V"], b["CV"]) for b in bodies))
+        try:
+            return self.archive.add(pop, source=island)
+        except ValueError as e:  # shapes were validated; be safe anyway
+            self.inboxes["fronts"].drop("archive", str(e))
+            return False
+
+    def _merge_in_order(self, force: bool) -> bool:
+        """Sync mode: merge fronts one by one in (generation, island) order, each generation
+        once every running island has sent a front that far, so the archive depends on the
+        seed alone and not on arrival times or merge batching."""
+        running = [r.front_gen for r in self.islands.values() if r.alive and not r.final]
+        ready = float("inf") if force or not running else min(running)
+        due = [
+            (b["gen"], natural_key(island), i, island, b)
+            for island, bodies in self._pending_fronts.items()
+            for i, b in enumerate(bodies)
+            if b["gen"] <= ready
+        ]
+        if not due:
+            return False
+        for island in list(self._pending_fronts):
+            left = [b for b in self._pending_fronts[island] if b["gen"] > ready]
+            if left:
+                self._pending_fronts[island] = left
+            else:
+                del self._pending_fronts[island]
+        due.sort(key=lambda d: d[:3])
+        return any([self._add_front(island, [b]) for *_, island, b in due])
 
     def _sample_archive(self, now: float, force: bool = False) -> None:
         """A row of archive.csv: time, version, size and hypervolume (when computed)."""

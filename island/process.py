@@ -57,6 +57,8 @@ EXIT_NO_COORDINATOR = 3
 HEARTBEAT_S = 1.0  # stats heartbeat while paused
 PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
+SYNC_WAIT_S = 0.001  # poll period while waiting at a sync epoch barrier
+SYNC_TIMEOUT_S = 60.0  # go on without an in-neighbour's batch after this long (counted)
 SETTABLE = {  # control `set` keys an island applies (the coordinator handles topology and k)
     "migration_interval": ("interval", 1),
     "interval": ("interval", 1),
@@ -143,6 +145,9 @@ class Island:
         self.pending: list[dict[str, Any]] = []  # migrant batch bodies not yet consumed
         self.topology_version = -1
         self.out_neighbours: tuple[str, ...] = ()
+        self.in_neighbours: tuple[str, ...] = ()
+        self.sync = False  # migration.mode = sync: wait for every in-neighbour at each epoch
+        self.waiting_since: float | None = None  # when the current epoch wait began
         self.members: tuple[str, ...] = ()
         self.others: dict[str, tuple[int, int, np.ndarray, np.ndarray | None]] = {}
         self.batch = 0
@@ -256,8 +261,15 @@ class Island:
             self.dropped[f"send_{kind}"] += 1
             log.warning("island %s: could not publish %s: %s", self.id, kind, e)
 
-    def publish_stats(self, state: State, consumed: list[list[Any]], paused: bool) -> None:
-        """This generation's statistics, the batches consumed and the drop counters."""
+    def publish_stats(
+        self,
+        state: State,
+        consumed: list[list[Any]],
+        paused: bool,
+        pc_means: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        """This generation's statistics, the batches consumed, the global pc means used
+        (if any) and the drop counters: what a re-execution from the log needs."""
         s = generation_stats(self.problem, state)
         body = {
             "island": self.id,
@@ -275,6 +287,8 @@ class Island:
             "paused": paused,
             "dropped": self.drops(),
         }
+        if pc_means is not None:
+            body["pc_means"] = np.array(pc_means, dtype=np.float64)
         self._put(bus_keys.stats(self.run_name, self.id), "stats", body)
         self.last_heartbeat = time.monotonic()
 
@@ -353,6 +367,7 @@ class Island:
         self.topology_version = b["version"]
         self.members = members
         self.out_neighbours = tuple(d for s, d in edges if s == self.id)
+        self.in_neighbours = tuple(s for s, d in edges if d == self.id)
         m = b["migration"]
         self.settings["interval"] = m["interval"]
         self.settings["size"] = m["size"]
@@ -425,6 +440,7 @@ class Island:
             "front_every": rc.front_every,
         }
         self.paused = bool(raw.get("start_paused", False))
+        self.sync = rc.migration["mode"] == "sync"
         n_con = len(self.problem.constraint_names)
         limits = codec.Limits(n_var=self.problem.n_var, n_obj=self.problem.n_obj, n_con=n_con)
         self.limits = limits
@@ -481,12 +497,46 @@ class Island:
             if state.gen >= limit:
                 self.stop_reason = f"generation limit {limit}"
                 return state
+            if self.sync and not self.epoch_ready(state):
+                self.stop_event.wait(SYNC_WAIT_S)
+                continue
             state = self.generation(state)
 
+    def epoch_ready(self, state: State) -> bool:
+        """Sync mode: after an emigration generation, has every in-neighbour's batch of
+        that generation arrived? After SYNC_TIMEOUT_S of waiting, go on without it."""
+        g = state.gen
+        if g == 0 or g % self.settings["interval"] or self.settings["size"] <= 0:
+            return True
+        have = {b["src"] for b in self.pending if b["gen"] == g}
+        if all(src in have for src in self.in_neighbours):
+            self.waiting_since = None
+            return True
+        now = time.monotonic()
+        if self.waiting_since is None:
+            self.waiting_since = now
+        elif now - self.waiting_since > SYNC_TIMEOUT_S:
+            missing = sorted(set(self.in_neighbours) - have)
+            log.warning("island %s: generation %d: no batch from %s; going on", self.id, g, missing)
+            self.dropped["sync_timeout"] += 1
+            self.waiting_since = None
+            return True
+        return False
+
+    def due_batches(self, state: State) -> list[dict[str, Any]]:
+        """The pending batches this generation consumes, in (src, batch) order: all of them
+        (async), or those sent at or before the current generation (sync: a neighbour
+        ahead of us keeps its later batches for later)."""
+        if self.sync:
+            due = [b for b in self.pending if b["gen"] <= state.gen]
+            self.pending = [b for b in self.pending if b["gen"] > state.gen]
+        else:
+            due, self.pending = self.pending, []
+        return sorted(due, key=lambda b: (b["src"], b["batch"]))
+
     def generation(self, state: State) -> State:
-        """One step with the batches that have arrived, then this generation's messages."""
-        batches = sorted(self.pending, key=lambda b: (b["src"], b["batch"]))
-        self.pending = []
+        """One step with the batches that are due, then this generation's messages."""
+        batches = self.due_batches(state)
         immigrants = None
         if batches:
             pops = [Population(b["X"], b["F"], b["V"], b["CV"]) for b in batches]
@@ -499,7 +549,7 @@ class Island:
         pc_means = self.global_pc_means(state) if self.stats_in is not None else None
         state = self.algo.step(state, immigrants, pc_means)
         g = state.gen
-        self.publish_stats(state, [[b["src"], b["batch"]] for b in batches], False)
+        self.publish_stats(state, [[b["src"], b["batch"]] for b in batches], False, pc_means)
         if g % self.settings["front_every"] == 0:
             self.publish_front(state)
         if g % self.settings["interval"] == 0:

@@ -27,6 +27,7 @@ __all__ = [
 
 PC_SCOPES = ("local", "global")
 TOPOLOGIES = ("ring", "full", "random", "none")
+MIGRATION_MODES = ("async", "sync")
 MIGRATION_DEFAULTS: Mapping[str, Any] = {
     "interval": 10,
     "size": 5,
@@ -118,8 +119,8 @@ class RunConfig:
         _int(m, "k", 1, "migration.")
         if m["topology"] not in TOPOLOGIES:
             raise ValueError(f"migration.topology: must be one of {TOPOLOGIES}")
-        if m["mode"] != "async":
-            raise ValueError("migration.mode: only 'async' is implemented")
+        if m["mode"] not in MIGRATION_MODES:
+            raise ValueError(f"migration.mode: must be one of {MIGRATION_MODES}, got {m['mode']!r}")
         object.__setattr__(self, "migration", m)
         # validated, and normalised to the asdict form (tuples), so equal configs compare equal
         object.__setattr__(self, "settings", dataclasses.asdict(settings_from_dict(self.settings)))

@@ -555,6 +555,11 @@ SCHEMA: dict[str, Record] = {
         ),
         paused=(Bool(), "the island is paused"),
         dropped=_opt(MapOf(COUNT), "bus messages this island dropped so far, by reason"),
+        pc_means=_opt(
+            Arr(F8, (2, "n_obj")),
+            "with pc_scope = global: the weighted means (current, previous) the dynamic "
+            "crossover of this generation used, so the log alone re-executes it",
+        ),
     ),
     "front": _rec(
         "An island's non-dominated set (island/<id>/front).",
