@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -233,6 +235,20 @@ def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
     help="Fail unless the file is complete and passes every CRC check.",
 )
 @click.option("--force", is_flag=True, help="Overwrite the --export-json file if it exists.")
+@click.option(
+    "--verify",
+    is_flag=True,
+    help="Re-execute the islands from the recorded configuration, seed and consumed "
+    "batches and check every statistic, front, checkpoint and emigrant batch bit for bit "
+    "(exit 1 on the first difference).",
+)
+@click.option(
+    "--island",
+    "verify_islands",
+    metavar="ID",
+    multiple=True,
+    help="With --verify: only this island (repeatable).",
+)
 def replay(
     file: Path,
     out_dir: Path | None,
@@ -241,14 +257,29 @@ def replay(
     no_plots: bool,
     strict: bool,
     force: bool,
+    verify: bool,
+    verify_islands: tuple[str, ...],
 ) -> None:
     """Summarise the recorded run FILE: islands, duration, messages and bytes per key,
     migrations between each pair, termination reason; write the migration graph, the
-    hypervolume over time and the final front as pictures."""
+    hypervolume over time and the final front as pictures.
+
+    With --verify, re-execute the run instead and report, per island, what was checked
+    and the first difference if any. Exit codes: 0 done (verified), 1 a difference or a
+    log that cannot be re-executed, 2 bad input (no such file, nothing readable)."""
     from shared.log.reader import LogError, export_json, read_log, summarise
 
     if not file.is_file():
         raise InputError(f"{file}: no such file")
+    if verify_islands and not verify:
+        raise InputError("--island needs --verify")
+    if verify:
+        try:
+            lg = read_log(file, strict=strict)
+        except LogError as e:
+            raise InputError(str(e)) from None
+        verify_command(lg, verify_islands or None, as_json)
+        return
     try:
         lg = read_log(file, strict=strict)
         summary = summarise(file, log=lg)
@@ -279,3 +310,58 @@ def replay(
             f"JSON mirror: {export_to} ({exported['messages']} messages, "
             f"{exported['channels']} channels, message_encoding json)"
         )
+
+
+def verify_command(lg: Any, islands: tuple[str, ...] | None, as_json: bool) -> None:
+    """``replay --verify``: re-execute, print the verdicts, exit 1 unless all agree."""
+    from island.verify import verify_log
+
+    if lg.salvaged:
+        click.echo(f"warning: {lg.note}", err=True)
+    shown = [time.monotonic()]
+
+    def progress(island: str, gen: int) -> None:
+        now = time.monotonic()
+        if not as_json and now - shown[0] >= 2.0:
+            shown[0] = now
+            click.echo(f"  re-executing island {island}: generation {gen}", err=True)
+
+    try:
+        report = verify_log(lg, islands, progress)
+    except ValueError as e:
+        raise InputError(f"{lg.path}: {e}") from None
+    if as_json:
+        click.echo(json.dumps(report.as_dict(), indent=1))
+    else:
+        click.echo(verify_text(report))
+    if not report.ok:
+        sys.exit(1)
+
+
+def verify_text(report: Any) -> str:
+    """The verdicts of ``replay --verify`` for people."""
+    lines = [f"{Path(report.file).name}: re-executed {len(report.islands)} islands"]
+    for v in report.islands:
+        if v.ok:
+            state = "identical"
+        elif v.difference is not None:
+            state = "DIFFERS"
+        else:
+            state = "NOT VERIFIED"
+        start = f" from generation {v.first_gen}" if v.first_gen > 0 else ""
+        lines.append(
+            f"  island {v.island}: {state}{start}: {v.generations} generations re-executed, "
+            f"{v.stats} statistics, {v.fronts} fronts, {v.checkpoints} checkpoints, "
+            f"{v.emigrations} emigrations compared, {v.lives} "
+            f"{'life' if v.lives == 1 else 'lives'}, {v.seconds:.1f} s"
+        )
+        if v.skipped:
+            lines.append(f"    {v.skipped} statistics before the first checkpoint not checked")
+        if v.problem:
+            lines.append(f"    cannot verify: {v.problem}")
+    first = report.first_difference
+    if first is not None:
+        lines.append(f"first difference: {first}")
+    elif report.ok:
+        lines.append("every island re-executed bit for bit")
+    return "\n".join(lines)
