@@ -20,6 +20,7 @@ from typing import Any
 
 import click
 
+from coordinator.bus_options import mode_option
 from coordinator.errors import InputError
 
 PICTURES = ("migration_graph.png", "hypervolume.png", "front.png")
@@ -249,6 +250,42 @@ def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
     multiple=True,
     help="With --verify: only this island (repeatable).",
 )
+@click.option(
+    "--republish",
+    "republish_to",
+    metavar="ENDPOINT",
+    default=None,
+    help="Instead: put the messages back on the bus at ENDPOINT (a router in client mode, "
+    "or a listening peer), serving coordinator/status so `archipel ctl watch` shows the run.",
+)
+@click.option(
+    "--republish-listen",
+    metavar="ENDPOINT",
+    default=None,
+    help="Like --republish, but listen on ENDPOINT: `ctl`/`record --connect ENDPOINT` reach it.",
+)
+@click.option(
+    "--speed",
+    type=click.FloatRange(0),
+    default=1.0,
+    show_default=True,
+    help="With --republish: times the recorded pace (0: as fast as possible).",
+)
+@click.option(
+    "--run",
+    "as_run",
+    metavar="NAME",
+    default=None,
+    help="With --republish: republish under this run name [default: the recorded one].",
+)
+@click.option(
+    "--linger",
+    type=click.FloatRange(0, 3600),
+    default=3.0,
+    show_default=True,
+    help="With --republish: seconds the status stays up after the last message.",
+)
+@mode_option
 def replay(
     file: Path,
     out_dir: Path | None,
@@ -259,6 +296,12 @@ def replay(
     force: bool,
     verify: bool,
     verify_islands: tuple[str, ...],
+    republish_to: str | None,
+    republish_listen: str | None,
+    speed: float,
+    as_run: str | None,
+    linger: float,
+    mode: str,
 ) -> None:
     """Summarise the recorded run FILE: islands, duration, messages and bytes per key,
     migrations between each pair, termination reason; write the migration graph, the
@@ -266,7 +309,11 @@ def replay(
 
     With --verify, re-execute the run instead and report, per island, what was checked
     and the first difference if any. Exit codes: 0 done (verified), 1 a difference or a
-    log that cannot be re-executed, 2 bad input (no such file, nothing readable)."""
+    log that cannot be re-executed, 2 bad input (no such file, nothing readable).
+
+    With --republish (or --republish-listen), put the recorded messages back on a bus at
+    --speed times the recorded pace instead, serving the run's status for `archipel ctl`.
+    Exit codes: 0 done, 2 bad input, 3 nothing answered on ENDPOINT, 130 interrupted."""
     from shared.log.reader import LogError, export_json, read_log, summarise
 
     if not file.is_file():
@@ -279,6 +326,19 @@ def replay(
         except LogError as e:
             raise InputError(str(e)) from None
         verify_command(lg, verify_islands or None, as_json)
+        return
+    if republish_to is not None or republish_listen is not None:
+        from coordinator.republish import RepublishOptions, run_republish
+
+        opts = RepublishOptions(
+            connect=(republish_to,) if republish_to else (),
+            listen=(republish_listen,) if republish_listen else (),
+            mode=mode,
+            speed=speed,
+            run=as_run,
+            linger=linger,
+        )
+        run_republish(file, opts, strict=strict)
         return
     try:
         lg = read_log(file, strict=strict)
@@ -357,6 +417,9 @@ def verify_text(report: Any) -> str:
         )
         if v.skipped:
             lines.append(f"    {v.skipped} statistics before the first checkpoint not checked")
+        if v.difference is not None:
+            d = v.difference
+            lines.append(f"    generation {d.gen}: {d.what}: {d.recorded} != {d.recomputed}")
         if v.problem:
             lines.append(f"    cannot verify: {v.problem}")
     first = report.first_difference

@@ -57,6 +57,7 @@ class Difference:
     what: str  # e.g. "stats.hv", "checkpoint state.pop.X[3, 17]", "emigrants to 2 X"
     recorded: str
     recomputed: str
+    at: int = -1  # position of the differing message in the log (file order)
 
     def __str__(self) -> str:
         return (
@@ -115,8 +116,10 @@ class VerifyReport:
 
     @property
     def first_difference(self) -> Difference | None:
+        """The difference recorded earliest in the log (e.g. an altered migrant shows at
+        its sender's emigration before the receiver's generation that consumed it)."""
         found = [v.difference for v in self.islands if v.difference is not None]
-        return min(found, key=lambda d: d.gen) if found else None
+        return min(found, key=lambda d: d.at) if found else None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -134,7 +137,7 @@ class _Mismatch(Exception):
 
 
 def _short(v: Any) -> str:
-    text = repr(v.tolist() if isinstance(v, np.ndarray) else v)
+    text = repr(v.tolist() if isinstance(v, np.ndarray | np.generic) else v)
     return text if len(text) <= 120 else text[:117] + "..."
 
 
@@ -186,6 +189,7 @@ class _Recorded:
         default_factory=lambda: defaultdict(list)
     )
     islands: set[str] = field(default_factory=set)  # every island with statistics
+    position: dict[int, int] = field(default_factory=dict)  # id(body) -> index in the log
 
 
 def _collect(log: Log, islands: Iterable[str] | None) -> _Recorded:
@@ -194,7 +198,7 @@ def _collect(log: Log, islands: Iterable[str] | None) -> _Recorded:
     wanted = None if islands is None else set(islands)
     rec = _Recorded()
     sent: dict[str, list[Mapping[str, Any]]] = defaultdict(list)
-    for r in log.records():
+    for pos, r in enumerate(log.records()):
         if r.liveliness is not None:
             parsed = bus_keys.parse(r.liveliness["key"])
             if parsed is not None and parsed.kind == "alive_island":
@@ -204,6 +208,7 @@ def _collect(log: Log, islands: Iterable[str] | None) -> _Recorded:
         if m is None:
             continue
         b = m.body
+        rec.position[id(b)] = pos
         if m.kind in ("stats", "checkpoint", "front"):
             rec.events[b["island"]].append((m.kind, b))
         elif m.kind == "migrants":
@@ -247,6 +252,7 @@ class _Replayer:
         self.next_group = 0
         self.new_life = True
         self.mig_rng = island_rng_for(config.seed, self.index, stream=1)
+        self.compared: Mapping[str, Any] | None = None  # the message being compared
         p = self.problem
         self.n_con = len(p.constraint_names)
 
@@ -310,6 +316,7 @@ class _Replayer:
             if self.state is None or gen > self.state.gen:
                 self.waiting[kind][gen].append(body)  # recorded before its stats
             return
+        self.compared = body
         if kind == "checkpoint":
             _compare(body["state"], codec.state_to_body(state), "checkpoint state")
             self.verdict.checkpoints += 1
@@ -333,6 +340,7 @@ class _Replayer:
             "population": len(self.state.pop),
             "immigrants": s.immigrants,
         }
+        self.compared = body
         for k in STATS_FIELDS:
             _compare(body[k], mine[k], f"stats.{k}")
         self.verdict.stats += 1
@@ -351,6 +359,7 @@ class _Replayer:
             )
             elites = self.state.pop.take(np.asarray(idx))
             for b in group:
+                self.compared = b
                 for k in BLOCK:
                     _compare(b[k], getattr(elites, k), f"emigrants to {b['dst']} {k}")
             self.verdict.emigrations += 1
@@ -391,7 +400,8 @@ class _Replayer:
                 if v.generations % 50 == 0:
                     progress(self.id, gen)
         except _Mismatch as e:
-            v.difference = Difference(self.id, gen, e.what, e.recorded, e.recomputed)
+            at = self.rec.position.get(id(self.compared), -1)
+            v.difference = Difference(self.id, gen, e.what, e.recorded, e.recomputed, at)
         except LookupError as e:
             v.problem = str(e)
         except ValueError as e:  # a recorded checkpoint that does not fit the problem

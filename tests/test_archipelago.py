@@ -299,6 +299,14 @@ def test_respawn_restarts_a_killed_island_from_its_checkpoint(procs, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["islands"]["1"]["respawns"] == 1
     assert summary["islands"]["1"]["generations"] == 1500
+    # the log re-executes both lives of island 1, the second from the checkpoint it resumed
+    from island.verify import verify_log
+    from shared.log.reader import read_log
+
+    report = verify_log(read_log(out / "bus.mcap"), ["1"])
+    (v,) = report.islands
+    assert report.ok, v.as_dict()
+    assert v.lives == 2 and v.last_gen == 1500 and v.generations >= 1500
 
 
 @pytest.mark.timeout(150)
