@@ -236,3 +236,19 @@ def test_compare_reports_the_first_differing_element():
     _compare({"f": 0.1 + 0.2, "k": [1, 2]}, {"f": 0.30000000000000004, "k": [1, 2]}, "s")
     with pytest.raises(_Mismatch, match=r"s\.k length"):
         _compare({"k": [1]}, {"k": [1, 2]}, "s")
+
+
+def test_global_pc_scope_re_executes_from_the_recorded_pc_means(procs, tmp_path):  # noqa: F811
+    log = paper_run(procs, tmp_path / "g", "--pc-scope", "global")
+    assert verify_log(read_log(log)).ok
+    stripped = tmp_path / "stripped.mcap"
+
+    def edit(r: Record) -> bytes | None:
+        m = r.message
+        if m is None or m.kind != "stats" or "pc_means" not in m.body:
+            return None
+        return reencode(r, lambda b: b.pop("pc_means"))
+
+    assert rewrite(log, stripped, edit) > 0
+    first = verify_log(read_log(stripped)).first_difference
+    assert first is not None and first.what.startswith("stats.")  # local means differ
