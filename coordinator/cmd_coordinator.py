@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from coordinator.bus_options import mode_option
+from coordinator.bus_options import mode_option, zenoh_config_option
 from coordinator.errors import InputError
 from coordinator.run_folder import write_run_folder
 from coordinator.run_options import (
@@ -39,6 +39,7 @@ from coordinator.service import Coordinator
     help="Connect to a zenoh router (or peer) here (repeatable).",
 )
 @mode_option
+@zenoh_config_option
 @click.option(
     "--islands",
     type=click.IntRange(1, 100_000),

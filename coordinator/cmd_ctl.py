@@ -9,6 +9,7 @@ from typing import Any, NoReturn
 
 import click
 
+from coordinator.bus_options import mode_option, zenoh_config_option
 from coordinator.client import BadReply, NoAnswer, RunClient
 from coordinator.errors import InputError
 
@@ -131,7 +132,8 @@ def _no_answer(e: NoAnswer | BadReply) -> NoReturn:
     help="The coordinator's (or a router's) endpoint, e.g. tcp/127.0.0.1:7447.",
 )
 @click.option("--run", "run_name", metavar="NAME", required=True, help="The run's name.")
-@click.option("--mode", type=click.Choice(["peer", "client"]), default="peer", show_default=True)
+@mode_option
+@zenoh_config_option
 @click.option(
     "--timeout",
     type=click.FloatRange(0.1, 600),

@@ -8,7 +8,7 @@ import time
 
 import click
 
-from coordinator.bus_options import mode_option
+from coordinator.bus_options import mode_option, zenoh_config_option
 from coordinator.client import BadReply, NoAnswer, RunClient
 from coordinator.errors import InputError
 from coordinator.launcher import Launcher
@@ -42,6 +42,7 @@ log = logging.getLogger("archipel.island")
     "checkpoint for that id if there is one) instead of asking for a new one.",
 )
 @mode_option
+@zenoh_config_option
 @click.option(
     "--timeout",
     type=click.FloatRange(0.1, 3600),

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import click
 
-from coordinator.bus_options import mode_option
+from coordinator.bus_options import mode_option, zenoh_config_option
 from coordinator.errors import InputError
 
 EXIT_UNREACHABLE = 3
@@ -82,6 +82,7 @@ def _wait_connected(session: object, timeout: float) -> bool:
     help="Stop after this many seconds (default: until SIGINT/SIGTERM).",
 )
 @mode_option
+@zenoh_config_option
 @click.option(
     "--timeout",
     "connect_timeout",

@@ -20,7 +20,7 @@ from typing import Any
 
 import click
 
-from coordinator.bus_options import mode_option
+from coordinator.bus_options import mode_option, zenoh_config_option
 from coordinator.errors import InputError
 
 PICTURES = ("migration_graph.png", "hypervolume.png", "front.png")
@@ -286,6 +286,7 @@ def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
     help="With --republish: seconds the status stays up after the last message.",
 )
 @mode_option
+@zenoh_config_option
 def replay(
     file: Path,
     out_dir: Path | None,

@@ -9,6 +9,7 @@ from typing import Any
 
 import click
 
+from coordinator.bus_options import zenoh_config_option
 from coordinator.errors import InputError
 from coordinator.launcher import Launcher
 from coordinator.run_folder import write_run_folder
@@ -46,6 +47,7 @@ log = logging.getLogger("archipel.run")
     default=None,
     help="The coordinator's zenoh listener [default: tcp/127.0.0.1:<free port>].",
 )
+@zenoh_config_option
 @click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
 def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any) -> None:
     """Optimise SCENARIO (or a built-in --problem) on N island processes of this machine.

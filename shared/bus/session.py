@@ -89,6 +89,15 @@ def _endpoints(what: str, values: Iterable[str]) -> list[str]:
     return out
 
 
+ZENOH_CONFIG_ENV = "ARCHIPEL_ZENOH_CONFIG"  # a zenoh config file every session starts from
+
+
+def zenoh_config_file() -> str | None:
+    """The zenoh config file of this process (``--zenoh-config`` sets the variable, so the
+    island processes a command spawns use the same file), or None."""
+    return os.environ.get(ZENOH_CONFIG_ENV) or None
+
+
 def make_config(
     mode: str = "peer",
     listen: Iterable[str] = (),
@@ -97,18 +106,34 @@ def make_config(
     lease_ms: int | None = None,
     timestamping: bool = True,
     extra: Mapping[str, Any] | None = None,
+    config_file: str | None = None,
 ) -> zenoh.Config:
     """A zenoh Config built from keyword settings (the one place configs are made).
 
     Values go through ``insert_json5(key, json.dumps(value))``: zenoh wants JSON5 *text*.
     ``lease_ms`` sets ``transport/link/tx/lease`` (about 2000 on clusters, so a lost host is
     noticed within ~2 s); ``extra`` maps further config paths to JSON-able values.
+
+    ``config_file`` (default: :func:`zenoh_config_file`) is a zenoh JSON5 config to start
+    from, for what the keywords do not cover (TLS, authentication, access control): it then
+    decides everything but the mode and the endpoints given here, and timestamping, which
+    archipel needs on; multicast scouting stays as the file says. ValueError names the file
+    when zenoh rejects it.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    c = zenoh.Config()
+    path = config_file if config_file is not None else zenoh_config_file()
+    if path:
+        if not os.path.isfile(path):
+            raise ValueError(f"zenoh config {path}: no such file")
+        try:
+            c = zenoh.Config.from_file(path)
+        except Exception as e:  # zenoh raises its own ZError for a bad file
+            raise ValueError(f"zenoh config {path}: {' '.join(str(e).split())[:300]}") from None
+    else:
+        c = zenoh.Config()
+        c.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
     c.insert_json5("mode", json.dumps(mode))
-    c.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
     listen, connect = _endpoints("listen", listen), _endpoints("connect", connect)
     if listen:
         c.insert_json5("listen/endpoints", json.dumps(listen))
