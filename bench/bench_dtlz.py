@@ -1,5 +1,7 @@
 """Benchmark: NSGA-III per generation on DTLZ2 (4 objectives, 13 variables): archipel vs
 pymoo vs pygmo (C++), with the final IGD of each so speed is compared at equal quality.
+Also RVEA and GrEA (``--contenders archipel-rvea pymoo-rvea archipel-grea``) and DTLZ1-4
+(``--problem``).
 
 * archipel: ``make_algorithm("nsga3", make_dtlz("dtlz2", 4), AlgorithmSettings(), N)``
   (84 Das-Dennis reference points, p = 6; SBX eta 30 on every pair, PM eta 20 at 1/n).
@@ -14,7 +16,14 @@ pymoo vs pygmo (C++), with the final IGD of each so speed is compared at equal q
   to on an unconstrained problem; ``use_memory`` keeps ideal and extreme points across
   generations as archipel and pymoo do.
 
-Each evaluates DTLZ2 with its own (vectorised or C++) code. The default population is 100
+* archipel RVEA / GrEA: ``make_algorithm("rvea" | "grea", ...)`` with the same settings
+  (RVEA: alpha 2, fr 0.1 of the G generations, 84 vectors; GrEA: div 10), N children per
+  generation. pymoo RVEA: ``RVEA(ref_dirs, alpha=2, adapt_freq=0.1, pop_size=N,
+  SBX(eta=30, prob=1.0), PM(eta=20), eliminate_duplicates=False)`` with an ``n_gen``
+  termination of G + 1 (pymoo counts the initialisation as generation 1). Both RVEAs keep
+  at most 84 survivors.
+
+Each evaluates the problem with its own (vectorised or C++) code. The default population is 100
 (84 reference points, as on the UAV problem); ``-n 84`` gives one individual per reference
 point. IGD (and IGD+, normalised HV in [0, 1.1]^4) are those of the final population's
 non-dominated set against ``make_dtlz("dtlz2", 4).pareto_front(5000)`` (4960 Das-Dennis
@@ -48,7 +57,11 @@ from shared.problems.dtlz import DTLZ, make_dtlz  # noqa: E402
 from shared.scenario.model import AlgorithmSettings  # noqa: E402
 
 CONTENDERS = ("archipel-nsga3", "pymoo-nsga3", "pygmo-nsga3")
-M, N_VAR, PARTITIONS = 4, 13, 6
+EXTRA = ("archipel-rvea", "pymoo-rvea", "archipel-grea")
+PROBLEMS = ("dtlz1", "dtlz2", "dtlz3", "dtlz4")
+M, PARTITIONS = 4, 6
+PROBLEM = "dtlz2"  # set by main from --problem
+N_VAR = 13  # M + k - 1: k = 10 (DTLZ2-4), 5 for DTLZ1 (set by main)
 
 
 def quality(F: np.ndarray, problem: DTLZ, Z: np.ndarray) -> dict[str, float]:
@@ -63,11 +76,13 @@ def quality(F: np.ndarray, problem: DTLZ, Z: np.ndarray) -> dict[str, float]:
     }
 
 
-def run_archipel(n: int, generations: int, seed: int) -> tuple[float, np.ndarray]:
+def run_archipel(
+    n: int, generations: int, seed: int, name: str = "nsga3"
+) -> tuple[float, np.ndarray]:
     """Seconds for ``generations`` steps after init, and the final F."""
-    problem = make_dtlz("dtlz2", M)
-    settings = AlgorithmSettings(partitions=PARTITIONS)
-    algo = make_algorithm("nsga3", problem, settings, n)
+    problem = make_dtlz(PROBLEM, M)
+    settings = AlgorithmSettings(partitions=PARTITIONS, generations=generations)
+    algo = make_algorithm(name, problem, settings, n)
     state = algo.init(island_rng(seed))
     t0 = time.perf_counter()
     for _ in range(generations):
@@ -84,7 +99,7 @@ def run_pymoo(n: int, generations: int, seed: int) -> tuple[float, np.ndarray]:
     from pymoo.problems import get_problem
     from pymoo.util.ref_dirs import get_reference_directions
 
-    problem = get_problem("dtlz2", n_var=N_VAR, n_obj=M)
+    problem = get_problem(PROBLEM, n_var=N_VAR, n_obj=M)
     algo = NSGA3(
         ref_dirs=get_reference_directions("das-dennis", M, n_partitions=PARTITIONS),
         pop_size=n,
@@ -104,7 +119,7 @@ def run_pygmo(n: int, generations: int, seed: int) -> tuple[float, np.ndarray]:
     """Seconds for one ``evolve`` of ``generations`` generations, and the final F."""
     import pygmo as pg
 
-    prob = pg.problem(pg.dtlz(prob_id=2, dim=N_VAR, fdim=M))
+    prob = pg.problem(pg.dtlz(prob_id=int(PROBLEM[-1]), dim=N_VAR, fdim=M))
     pop = pg.population(prob, size=n, seed=seed)
     algo = pg.algorithm(
         pg.nsga3(
@@ -124,7 +139,43 @@ def run_pygmo(n: int, generations: int, seed: int) -> tuple[float, np.ndarray]:
     return time.perf_counter() - t0, pop.get_f()
 
 
-RUNNERS = {"archipel-nsga3": run_archipel, "pymoo-nsga3": run_pymoo, "pygmo-nsga3": run_pygmo}
+def run_pymoo_rvea(n: int, generations: int, seed: int) -> tuple[float, np.ndarray]:
+    """pymoo's RVEA: seconds for ``generations`` ``next()`` calls after init, final F."""
+    from pymoo.algorithms.moo.rvea import RVEA
+    from pymoo.operators.crossover.sbx import SBX
+    from pymoo.operators.mutation.pm import PM
+    from pymoo.problems import get_problem
+    from pymoo.termination import get_termination
+    from pymoo.util.ref_dirs import get_reference_directions
+
+    problem = get_problem(PROBLEM, n_var=N_VAR, n_obj=M)
+    algo = RVEA(
+        ref_dirs=get_reference_directions("das-dennis", M, n_partitions=PARTITIONS),
+        alpha=2.0,
+        adapt_freq=0.1,
+        pop_size=n,
+        crossover=SBX(eta=30, prob=1.0),
+        mutation=PM(eta=20),
+        eliminate_duplicates=False,
+    )
+    algo.setup(
+        problem, termination=get_termination("n_gen", generations + 1), seed=seed, verbose=False
+    )
+    algo.next()  # initialisation
+    t0 = time.perf_counter()
+    for _ in range(generations):
+        algo.next()
+    return time.perf_counter() - t0, algo.pop.get("F")
+
+
+RUNNERS = {
+    "archipel-nsga3": run_archipel,
+    "pymoo-nsga3": run_pymoo,
+    "pygmo-nsga3": run_pygmo,
+    "archipel-rvea": lambda n, g, s: run_archipel(n, g, s, "rvea"),
+    "pymoo-rvea": run_pymoo_rvea,
+    "archipel-grea": lambda n, g, s: run_archipel(n, g, s, "grea"),
+}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -142,10 +193,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--contenders",
         nargs="+",
-        choices=CONTENDERS,
+        choices=CONTENDERS + EXTRA,
         default=list(CONTENDERS),
-        help="what to run [all]",
+        help="what to run [the three NSGA-IIIs]",
     )
+    ap.add_argument("--problem", choices=PROBLEMS, default="dtlz2", help="problem [dtlz2]")
     ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     args = ap.parse_args(argv)
     if args.population < 84:
@@ -154,12 +206,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> None:
+    global PROBLEM, N_VAR
     args = parse_args(argv)
     machine = Machine()
-    problem = make_dtlz("dtlz2", M)
+    PROBLEM = args.problem
+    problem = make_dtlz(PROBLEM, M)
+    N_VAR = problem.n_var
     Z = problem.pareto_front(args.front_points)
     print(
-        f"DTLZ2, M = {M}, n_var = {N_VAR}, N = {args.population}, 84 reference points, "
+        f"{PROBLEM.upper()}, M = {M}, n_var = {N_VAR}, N = {args.population}, 84 reference points, "
         f"{args.generations} generations x {args.repeats} repeats (interleaved); "
         f"IGD against {Z.shape[0]} front points",
         flush=True,
@@ -229,7 +284,7 @@ def main(argv: list[str] | None = None) -> None:
             "benchmark": "dtlz",
             "command": sys.argv,
             "args": vars(args),
-            "problem": {"name": "dtlz2", "n_obj": M, "n_var": N_VAR, "partitions": PARTITIONS},
+            "problem": {"name": PROBLEM, "n_obj": M, "n_var": N_VAR, "partitions": PARTITIONS},
             "front_points": int(Z.shape[0]),
             "units": "ms per generation; IGD/IGD+ of the final non-dominated set; HV in the "
             "box [0, 1.1]^4 normalised to [0, 1]",

@@ -243,3 +243,9 @@ def make_algorithm(
     except KeyError:
         raise ValueError(f"unknown algorithm {name!r}; choose from {sorted(ALGORITHMS)}") from None
     return cls(problem, settings, population)
+
+
+# RVEA and GrEA subclass NSGA3 and add themselves to ALGORITHMS when their modules load;
+# importing them here gives every importer of this module all four, in either import order.
+from shared.moea import grea as _grea  # noqa: E402, F401
+from shared.moea import rvea as _rvea  # noqa: E402, F401
