@@ -124,6 +124,7 @@ def solve(
         settings = dataclasses.replace(settings, pc_rule=pc_rule)
     n = population if population is not None else settings.population
     gens = generations if generations is not None else settings.generations
+    settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
     try:
         algo = make_algorithm(algorithm, spec.problem, settings, n)
     except ValueError as exc:

@@ -243,6 +243,7 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
         settings = dataclasses.replace(settings, pc_scope=kw["pc_scope"])
     n = kw["population"] if kw["population"] is not None else settings.population
     gens = kw["generations"] if kw["generations"] is not None else settings.generations
+    settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
     if spec.scenario is not None:
         problem_cfg = scenario_problem_config(spec.scenario)
     else:

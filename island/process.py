@@ -42,6 +42,7 @@ from shared.runconfig import RunConfig
 
 __all__ = [
     "EXIT_BAD_CONFIG",
+    "EXIT_NO_CHECKPOINT",
     "EXIT_NO_COORDINATOR",
     "IslandError",
     "IslandResult",
@@ -54,6 +55,7 @@ log = logging.getLogger("archipel.island")
 
 EXIT_BAD_CONFIG = 2
 EXIT_NO_COORDINATOR = 3
+EXIT_NO_CHECKPOINT = 4  # resume asked for, but the coordinator holds no checkpoint for the id
 HEARTBEAT_S = 1.0  # stats heartbeat while paused
 PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
@@ -124,6 +126,7 @@ class Island:
         join_timeout: float = 10.0,
         parent_pid: int | None = None,
         stop_event: threading.Event | None = None,
+        resume: bool = False,
     ) -> None:
         self.endpoints = [endpoint] if isinstance(endpoint, str) else list(endpoint)
         self.run_name = bus_keys.check_name(run, "run name")
@@ -133,6 +136,7 @@ class Island:
         self.join_timeout = join_timeout
         self.parent_pid = parent_pid
         self.stop_event = stop_event or threading.Event()
+        self.resume = resume  # must start from the coordinator's checkpoint for this id
         self.session: zenoh.Session | None = None
         self.writer: BusWriter | None = None
         self.token: Any = None
@@ -424,6 +428,12 @@ class Island:
         self.join()
         log.debug("island %s: joined in %.2f s", self.id, time.monotonic() - t0)
         rc, raw, ckpt = self.fetch_config()
+        if ckpt is None and self.resume:
+            raise IslandError(
+                f"cannot resume island {self.id}: the coordinator of run {self.run_name!r} "
+                f"holds no checkpoint for island {self.id}",
+                EXIT_NO_CHECKPOINT,
+            )
         log.debug("island %s: configuration in %.2f s", self.id, time.monotonic() - t0)
         try:
             built = rc.build()
@@ -461,7 +471,7 @@ class Island:
         if ckpt is not None:
             try:
                 state = codec.state_from_body(ckpt, self.problem.signs)
-                if state.pop.X.shape[1:] != (self.problem.n_var,) or len(state.pop) != self.algo.n:
+                if state.pop.X.shape[1:] != (self.problem.n_var,) or len(state.pop) > self.algo.n:
                     raise ValueError("population shape differs from the configuration")
             except ValueError as e:
                 raise IslandError(f"cannot resume from the checkpoint: {e}", EXIT_BAD_CONFIG) from e
@@ -615,9 +625,11 @@ def run_island(
     join_timeout: float = 10.0,
     parent_pid: int | None = None,
     stop_event: threading.Event | None = None,
+    resume: bool = False,
 ) -> IslandResult:
     """Run one island until its generation limit, a stop command, ``stop_event`` or the
-    death of ``parent_pid``; raises :class:`IslandError` when it cannot start."""
+    death of ``parent_pid``; raises :class:`IslandError` when it cannot start (with
+    ``resume``, also when the coordinator holds no checkpoint for ``island_id``)."""
     island = Island(
         endpoint,
         run,
@@ -627,6 +639,7 @@ def run_island(
         join_timeout=join_timeout,
         parent_pid=parent_pid,
         stop_event=stop_event,
+        resume=resume,
     )
     return island.run()
 
