@@ -15,6 +15,7 @@ from typing import Any
 
 from coordinator.service import Coordinator
 from coordinator.topology import natural_key
+from island.process import island_index
 from shared import plots, results
 from shared.report import write_result_folder
 
@@ -36,6 +37,7 @@ def write_run_folder(
     summary.update(
         islands={
             r.id: {
+                "algorithm": coord.config.algorithm_for(island_index(r.id)),
                 "state": r.state,
                 "generations": r.gen,
                 "evaluations": r.evaluations,

@@ -66,9 +66,11 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         ),
         click.option(
             "--algorithm",
-            type=click.Choice(sorted(ALGORITHMS)),
+            metavar="NAME[,NAME...]",
             default="dsnsga3",
             show_default=True,
+            help=f"One of {', '.join(sorted(ALGORITHMS))}; a comma-separated list gives the "
+            "islands different algorithms (island i runs the (i mod k)-th).",
         ),
         click.option(
             "--population",
@@ -253,7 +255,7 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     try:
         config = RunConfig(
             problem=problem_cfg,
-            algorithm=kw["algorithm"],
+            algorithm=",".join(a.strip().lower() for a in kw["algorithm"].split(",")),
             settings=dataclasses.asdict(settings),
             population=n,
             generations=gens,
@@ -282,7 +284,7 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     name = kw["run_name"] or default_name or _run_name(f"{spec.label}-s{kw['seed']}")
     if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", name):
         raise InputError(f"--run: {name!r} must match [A-Za-z0-9_.-]+ (at most 64 characters)")
-    algo = kw["algorithm"]
+    algo = kw["algorithm"].replace(",", "+")
     out = kw["out"] or Path("results") / f"run-{spec.label}-{algo}-i{islands}-s{kw['seed']}"
     archive_size = kw["archive_size"] or max(200, n * max(islands, 1))
     title = f"{algo}, {islands} islands on {spec.label}, seed {kw['seed']}"

@@ -436,7 +436,7 @@ class Island:
             )
         log.debug("island %s: configuration in %.2f s", self.id, time.monotonic() - t0)
         try:
-            built = rc.build()
+            built = rc.build(island_index(self.id))
         except (ValueError, TypeError) as e:
             raise IslandError(f"bad problem in the run configuration: {e}", EXIT_BAD_CONFIG) from e
         self.config = rc

@@ -235,7 +235,7 @@ class _Replayer:
     """Re-executes one island over its recorded events."""
 
     def __init__(self, island: str, config: RunConfig, rec: _Recorded) -> None:
-        built = config.build()
+        built = config.build(island_index(island))
         self.id, self.config = island, config
         self.problem, self.algo = built.problem, built.algorithm
         self.index = island_index(island)

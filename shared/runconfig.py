@@ -100,8 +100,12 @@ class RunConfig:
     label: str = ""
 
     def __post_init__(self) -> None:
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm: {self.algorithm!r} is not one of {sorted(ALGORITHMS)}")
+        for name in self.algorithms:
+            if name not in ALGORITHMS:
+                raise ValueError(
+                    f"algorithm: {name!r} is not one of {sorted(ALGORITHMS)} "
+                    "(a comma-separated list gives islands different algorithms)"
+                )
         if self.pc_scope not in PC_SCOPES:
             raise ValueError(f"pc_scope: must be one of {PC_SCOPES}, got {self.pc_scope!r}")
         d = dataclasses.asdict(self)
@@ -125,6 +129,16 @@ class RunConfig:
         # validated, and normalised to the asdict form (tuples), so equal configs compare equal
         object.__setattr__(self, "settings", dataclasses.asdict(settings_from_dict(self.settings)))
 
+    @property
+    def algorithms(self) -> tuple[str, ...]:
+        """The algorithm names: one, or several for an archipelago of mixed islands."""
+        return tuple(a.strip() for a in str(self.algorithm).split(","))
+
+    def algorithm_for(self, index: int) -> str:
+        """The algorithm of the island with seed index ``index``: round-robin over the list."""
+        names = self.algorithms
+        return names[index % len(names)]
+
     def to_dict(self) -> dict[str, Any]:
         """Plain data for the bus (the ``config`` message's ``config`` map)."""
         return dataclasses.asdict(self)
@@ -141,9 +155,11 @@ class RunConfig:
         except TypeError as e:
             raise ValueError(f"config: {e}") from None
 
-    def build(self) -> Built:
-        """Rebuild the problem and the algorithm (ValueError if the problem is bad)."""
+    def build(self, island: int | None = None) -> Built:
+        """Rebuild the problem and the algorithm of island ``island`` (a seed index; None:
+        the first algorithm, e.g. for the coordinator); ValueError if the problem is bad."""
         problem, scenario = problem_from_config(dict(self.problem))
         settings = settings_from_dict(self.settings)
-        algo = make_algorithm(self.algorithm, problem, settings, self.population)
+        name = self.algorithms[0] if island is None else self.algorithm_for(island)
+        algo = make_algorithm(name, problem, settings, self.population)
         return Built(problem, scenario, settings, algo)

@@ -252,3 +252,15 @@ def test_global_pc_scope_re_executes_from_the_recorded_pc_means(procs, tmp_path)
     assert rewrite(log, stripped, edit) > 0
     first = verify_log(read_log(stripped)).first_difference
     assert first is not None and first.what.startswith("stats.")  # local means differ
+
+
+def test_islands_of_different_algorithms_in_one_run_re_execute(procs, tmp_path):  # noqa: F811
+    out = tmp_path / "mixed"
+    log = paper_run(procs, out, "--algorithm", "dsnsga3,rvea,grea", "--generations", "20")
+    summary = json.loads((out / "summary.json").read_text())
+    algorithms = {i: v["algorithm"] for i, v in summary["islands"].items()}
+    assert algorithms == {"0": "dsnsga3", "1": "rvea", "2": "grea"}
+    assert all(v["generations"] == 20 for v in summary["islands"].values())
+    report = verify_log(read_log(log))
+    assert report.ok and all(v.generations == 20 for v in report.islands)
+    assert sum(v.emigrations for v in report.islands) == 3 * 5  # every 4th generation
