@@ -1,0 +1,197 @@
+#!/usr/bin/env bash
+# A throw-away single-node Slurm cluster on this machine (for tests and trying the batch
+# script): installs Debian's slurm-wlm and munge if missing, then starts munged, slurmctld
+# and slurmd by hand (no systemd, no cgroups) with everything under one directory.
+#
+# Usage: deploy/slurm/single-node.sh up|down [--dir D]     (as root; D: /tmp/archipel-slurm)
+#   up    install if needed, write D/slurm.conf, start the daemons, wait until the node is
+#         idle; then `export SLURM_CONF=D/slurm.conf` and use sinfo, sbatch, srun, squeue.
+#         D must not exist or be empty. An up that fails leaves nothing running and no D.
+#   down  cancel the jobs, stop the daemons and remove D (nothing is left running); does
+#         nothing when no cluster is up in D.
+# Every directory above D must be searchable by all (munged checks its socket's path).
+set -euo pipefail
+
+usage() {
+    echo "usage: $0 up|down [--dir D]" >&2
+    exit 2
+}
+
+[ $# -ge 1 ] || usage
+action=$1
+shift
+dir=/tmp/archipel-slurm
+while [ $# -gt 0 ]; do
+    case $1 in
+        --dir) [ $# -ge 2 ] || usage; dir=$2; shift 2 ;;
+        --dir=*) dir=${1#--dir=}; shift ;;
+        *) usage ;;
+    esac
+done
+dir=$(realpath -m "$dir")
+marker=$dir/.archipel-single-node
+conf=$dir/slurm.conf
+export SLURM_CONF=$conf
+
+say() { echo "single-node: $*"; }
+die() {
+    echo "single-node: $*" >&2
+    exit 1
+}
+now() { date +%s.%N; }
+since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
+
+# Is process $1 running? (A daemon that ended stays a zombie until init reaps it.)
+running() { [ -r "/proc/$1/stat" ] && [[ $(<"/proc/$1/stat") != *") Z "* ]]; }
+
+# Is the daemon whose pid file is $1 running?
+alive() { [ -s "$1" ] && running "$(cat "$1")"; }
+
+install_packages() {
+    local t0 log=$dir/apt.log
+    if command -v slurmctld >/dev/null && command -v slurmd >/dev/null \
+        && command -v sbatch >/dev/null && command -v munged >/dev/null \
+        && command -v mungekey >/dev/null; then
+        return
+    fi
+    command -v apt-get >/dev/null || die "slurm-wlm and munge are not installed and there is no apt-get"
+    t0=$(now)
+    export DEBIAN_FRONTEND=noninteractive
+    local apt=(apt-get install -y -q --no-install-recommends slurm-wlm munge) rc=0
+    # man-db's trigger (re-indexing every manual page) is half of the install time: switch
+    # it off for this install as man-db provides (its auto-update flag file), then back on.
+    local mandb=/var/lib/man-db/auto-update mandb_off=false
+    if [ -e "$mandb" ]; then
+        rm -f "$mandb"
+        mandb_off=true
+    fi
+    if ! "${apt[@]}" >"$log" 2>&1; then
+        # stale package lists on a fresh machine: refresh once and retry
+        apt-get update -q >>"$log" 2>&1 || true
+        "${apt[@]}" >>"$log" 2>&1 || rc=$?
+    fi
+    if $mandb_off; then
+        touch "$mandb"
+    fi
+    if [ "$rc" -ne 0 ]; then
+        tail -n 20 "$log" >&2
+        die "apt-get install failed (exit $rc)"
+    fi
+    say "installed slurm-wlm and munge in $(since "$t0") s"
+}
+
+write_conf() {
+    local host node
+    host=$(hostname -s)
+    # slurmd's own view of the machine (CPUs, sockets, cores, threads, RealMemory in MiB),
+    # so the node never drains for "fewer resources than configured".
+    node=$(slurmd -C | head -n 1)
+    [[ $node == NodeName=* ]] || die "slurmd -C printed no node line: $node"
+    cat >"$conf" <<EOF
+# written by deploy/slurm/single-node.sh
+ClusterName=archipel
+SlurmctldHost=$host
+SlurmUser=root
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket=$dir/munge/munge.socket
+StateSaveLocation=$dir/state
+SlurmdSpoolDir=$dir/spool
+SlurmctldPidFile=$dir/slurmctld.pid
+SlurmdPidFile=$dir/slurmd.pid
+SlurmctldLogFile=$dir/log/slurmctld.log
+SlurmdLogFile=$dir/log/slurmd.log
+# no systemd and no cgroup delegation here: track processes through /proc, bind nothing
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+MpiDefault=none
+MailProg=/bin/true
+ReturnToService=2
+$node State=UNKNOWN
+PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
+EOF
+}
+
+up() {
+    [ "$(id -u)" -eq 0 ] || die "needs root"
+    if alive "$dir/slurmctld.pid" || alive "$dir/slurmd.pid" || alive "$dir/munge/munged.pid"; then
+        die "a cluster is already up in $dir (run: $0 down --dir $dir)"
+    fi
+    if [ -d "$dir" ] && [ ! -e "$marker" ] && [ -n "$(ls -A "$dir")" ]; then
+        die "$dir is not empty (down would remove it)"
+    fi
+    trap down EXIT # a failed start leaves nothing behind
+    mkdir -p "$dir"
+    chmod 755 "$dir"
+    touch "$marker"
+    install_packages
+    local t0 sock=$dir/munge/munge.socket
+    t0=$(now)
+    mkdir -p "$dir/munge" "$dir/state" "$dir/spool" "$dir/log"
+    chmod 755 "$dir/munge"
+    mungekey --create --force --keyfile="$dir/munge/munge.key"
+    munged --socket="$sock" --key-file="$dir/munge/munge.key" \
+        --pid-file="$dir/munge/munged.pid" --log-file="$dir/munge/munged.log" \
+        --seed-file="$dir/munge/munged.seed"
+    write_conf
+    slurmctld -f "$conf"
+    slurmd -f "$conf"
+    local state="" deadline=$((SECONDS + 60))
+    until [ "$state" = idle ]; do
+        if [ "$SECONDS" -ge "$deadline" ]; then
+            tail -n 20 "$dir/log/slurmctld.log" "$dir/log/slurmd.log" >&2 || true
+            die "the node did not become idle within 60 s (state: ${state:-none})"
+        fi
+        sleep 0.2
+        state=$(sinfo --noheader --Node --format=%T 2>/dev/null | head -n 1 || true)
+    done
+    trap - EXIT
+    say "cluster up in $(since "$t0") s: export SLURM_CONF=$conf"
+}
+
+# Send TERM to the daemons in the pid files "$@", wait until they are gone (KILL after 10 s).
+stop_daemons() {
+    local f pid pids=() deadline=$((SECONDS + 10))
+    for f in "$@"; do
+        if alive "$f"; then
+            pids+=("$(cat "$f")")
+        fi
+    done
+    [ ${#pids[@]} -gt 0 ] || return 0
+    kill "${pids[@]}" 2>/dev/null || true
+    for pid in "${pids[@]}"; do
+        while running "$pid" && [ "$SECONDS" -lt "$deadline" ]; do
+            sleep 0.05
+        done
+        if running "$pid"; then
+            kill -KILL "$pid" 2>/dev/null || true
+        fi
+    done
+}
+
+down() {
+    [ -e "$marker" ] || return 0
+    if alive "$dir/slurmctld.pid" && alive "$dir/slurmd.pid"; then
+        # ends every job step (its slurmstepd outlives slurmd otherwise)
+        squeue --noheader --format=%i 2>/dev/null | xargs -r scancel || true
+        local deadline=$((SECONDS + 30))
+        while [ -n "$(squeue --noheader --format=%i 2>/dev/null || true)" ] \
+            && [ "$SECONDS" -lt "$deadline" ]; do
+            sleep 0.2
+        done
+    fi
+    stop_daemons "$dir/slurmd.pid" "$dir/slurmctld.pid"
+    stop_daemons "$dir/munge/munged.pid" # last: the slurm daemons use it until they end
+    rm -rf "$dir"
+    say "cluster down, $dir removed"
+}
+
+case $action in
+    up) up ;;
+    down) down ;;
+    *) usage ;;
+esac
