@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import logging
 import sys
+import time
+from pathlib import Path
 from typing import Any
 
 import click
+from click.core import ParameterSource
 
 from coordinator.bus_options import mode_option, zenoh_config_option
 from coordinator.errors import InputError
@@ -14,6 +17,7 @@ from coordinator.run_folder import write_run_folder
 from coordinator.run_options import (
     Interrupts,
     Progress,
+    RunSetup,
     build_run,
     coordinator_options,
     log_summary,
@@ -21,7 +25,7 @@ from coordinator.run_options import (
     run_summary,
     zenoh_error,
 )
-from coordinator.service import Coordinator
+from coordinator.service import REJOIN_WAIT_S, Coordinator
 
 
 @click.command(short_help="A run's coordinator; islands join from elsewhere.")
@@ -47,12 +51,35 @@ from coordinator.service import Coordinator
     help="Wait for this many islands before the run starts (islands that join first wait "
     "paused); without it the run starts at once and islands may join at any time.",
 )
+@click.option(
+    "--resume",
+    "resume_path",
+    metavar="FILE",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Continue the run recorded in this bus log (a killed coordinator's <out>/bus.mcap): "
+    "configuration, scenario, run name, merged archive, checkpoints, histories and events "
+    "come from it. Records into a new log (<out>/bus.<n>.mcap when bus.mcap exists); --out "
+    "defaults to FILE's folder.",
+)
+@click.option(
+    "--rejoin-wait",
+    type=click.FloatRange(0, 3600),
+    default=REJOIN_WAIT_S,
+    show_default=True,
+    help="With --resume: seconds to wait for the islands the log shows running to come "
+    "back before counting them as lost.",
+)
 @click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+@click.pass_context
 def coordinator(
+    ctx: click.Context,
     listen: tuple[str, ...],
     connect: tuple[str, ...],
     mode: str,
     islands: int | None,
+    resume_path: Path | None,
+    rejoin_wait: float,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -63,6 +90,13 @@ def coordinator(
     islands present, merges their fronts, takes `archipel ctl` commands and stops on the
     first rule that fires; the run also ends when every island that joined has gone. Writes
     the same result folder as `archipel run`.
+
+    With --resume FILE (no SCENARIO needed) it continues a run whose coordinator died: the
+    islands still running reconnect, islands that do not come back within --rejoin-wait
+    are counted as lost (restart one with `archipel island --resume --id ID`), and a run
+    the log shows terminated gets its result folder written (unless there is one). Options
+    that define the run must agree with the log; stopping rules and --islands given replace
+    the recorded ones.
 
     Exit codes: 0 done, 2 bad input, 130 interrupted (the results so far are written).
     """
@@ -75,16 +109,30 @@ def coordinator(
     for e in (*listen, *connect):
         if "/" not in e:
             raise InputError(f"endpoint {e!r} is not of the form tcp/HOST:PORT")
-    if kw["run_name"] is None:
-        raise InputError("--run NAME is required (the islands and ctl use it)")
-    setup = build_run(islands or 1, kw)
-    opts = coordinator_options(
-        setup, listen=list(listen), connect=list(connect), mode=mode, expected=islands
-    )
-    try:
-        coord = Coordinator(opts)
-    except ValueError as e:
-        raise InputError(str(e)) from None
+    resumed_from: list[str] = []
+    if resume_path is not None:
+        given = {
+            p.name
+            for p in ctx.command.params
+            if p.name and ctx.get_parameter_source(p.name) not in (None, ParameterSource.DEFAULT)
+        }
+        endpoints = {"listen": list(listen), "connect": list(connect), "mode": mode}
+        setup, coord, resumed_from = _resume(
+            resume_path, kw, given, islands, rejoin_wait, endpoints
+        )
+        if coord.done:
+            return
+    else:
+        if kw["run_name"] is None:
+            raise InputError("--run NAME is required (the islands and ctl use it)")
+        setup = build_run(islands or 1, kw)
+        opts = coordinator_options(
+            setup, listen=list(listen), connect=list(connect), mode=mode, expected=islands
+        )
+        try:
+            coord = Coordinator(opts)
+        except ValueError as e:
+            raise InputError(str(e)) from None
     progress = Progress(kw["quiet"])
     ints = Interrupts()
     interrupted = False
@@ -105,6 +153,9 @@ def coordinator(
                 coord.open()
             except Exception as e:  # a listener that cannot bind, an unreachable router
                 raise InputError(f"cannot open the zenoh session: {zenoh_error(e)}") from None
+            if resumed_from:
+                names = ", ".join(Path(p).name for p in resumed_from)
+                coord.event("note", None, f"resumed from {names}", logs=resumed_from)
             try:
                 coord.serve(on_tick)
             except KeyboardInterrupt:
@@ -116,6 +167,8 @@ def coordinator(
             summary = run_summary("coordinator", setup, coord, n)
             summary["recorder"] = log_summary(coord)
             summary["interrupted"] = interrupted
+            if resumed_from:
+                summary["resumed_from"] = resumed_from
             summary = write_run_folder(setup.out, coord, summary, title=setup.title)
     except KeyboardInterrupt:
         sys.exit(130)
@@ -125,3 +178,40 @@ def coordinator(
     click.echo(f"stopped by {coord.stop_reason}; results in {setup.out}/")
     if interrupted:
         sys.exit(130)
+
+
+def _resume(
+    path: Path,
+    kw: dict[str, Any],
+    given: set[str],
+    islands: int | None,
+    rejoin_wait: float,
+    endpoints: dict[str, Any],
+) -> tuple[RunSetup, Coordinator, list[str]]:
+    """Rebuild the coordinator from the log at ``path`` and say what was read; a run the
+    log shows terminated gets its result folder (unless there is one) and comes back done."""
+    from coordinator.resume import describe, resume
+
+    t = time.perf_counter()
+    try:
+        setup, coord, chain = resume(
+            path, kw, given, islands=islands, rejoin_wait=rejoin_wait, **endpoints
+        )
+    except ValueError as e:
+        raise InputError(f"--resume: {e}") from None
+    for note in chain.notes:
+        click.echo(f"note: {note}", err=True)
+    click.echo(describe(coord, chain, time.perf_counter() - t), err=True)
+    logs = [str(p) for p in chain.paths]
+    if coord.done:
+        said = f"the run had already terminated ({coord.stop_reason})"
+        if (setup.out / "summary.json").exists():
+            click.echo(f"{said}; its results are in {setup.out}/ (--out DIR writes them again)")
+        else:
+            click.echo(f"{said}; writing its results", err=True)
+            summary = run_summary("coordinator", setup, coord, len(chain.islands))
+            summary.update(resumed_from=logs, log=None)
+            write_run_folder(setup.out, coord, summary, title=setup.title)
+            click.echo((setup.out / "summary.txt").read_text())
+            click.echo(f"stopped by {coord.stop_reason}; results in {setup.out}/")
+    return setup, coord, logs

@@ -13,8 +13,11 @@ from coordinator.client import BadReply, NoAnswer, RunClient
 from coordinator.errors import InputError
 from coordinator.launcher import Launcher
 from coordinator.run_options import Interrupts
+from shared.bus import keys as bus_keys
 
 EXIT_NO_COORDINATOR = 3
+EXIT_CANNOT_RESUME = 4  # as island.process.EXIT_NO_CHECKPOINT
+ALIVE_CHECK_S = 1.0  # seconds to look for a running island's token before --resume
 log = logging.getLogger("archipel.island")
 
 
@@ -41,6 +44,14 @@ log = logging.getLogger("archipel.island")
     help="Join as this island id (one island; it resumes from the coordinator's "
     "checkpoint for that id if there is one) instead of asking for a new one.",
 )
+@click.option(
+    "--resume",
+    is_flag=True,
+    help="With --id: continue that island from the checkpoint the coordinator holds for it "
+    "(after a crash, or after the coordinator was resumed from its log); fail with exit "
+    "code 4 when it holds none, or when that island is still running, instead of starting "
+    "afresh.",
+)
 @mode_option
 @zenoh_config_option
 @click.option(
@@ -56,6 +67,7 @@ def island(
     run_name: str,
     count: int,
     island_id: str | None,
+    resume: bool,
     mode: str,
     timeout: float,
     verbose: int,
@@ -65,7 +77,8 @@ def island(
     reaches the generation limit. Ctrl-C stops them cleanly (final fronts are sent).
 
     Exit codes: 0 done, 2 bad input or configuration, 3 no coordinator answered within
-    --timeout.
+    --timeout, 4 --resume but the coordinator holds no checkpoint for the island, or the
+    island is still running.
     """
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
     logging.basicConfig(level=level, format="%(name)s: %(levelname)s %(message)s")
@@ -73,10 +86,20 @@ def island(
         raise InputError(f"--connect: {connect!r} is not of the form tcp/HOST:PORT")
     if island_id is not None and count != 1:
         raise InputError("--id names one island; it cannot be used with --count > 1")
+    if resume and island_id is None:
+        raise InputError("--resume needs --id ID: the island whose checkpoint to continue from")
     t0 = time.monotonic()
     try:
         with RunClient([connect], run_name, mode, timeout) as cl:
             cl.config()  # a coordinator is there, and serves this run
+            if resume and _running(cl, run_name, island_id):
+                click.echo(
+                    f"error: cannot resume island {island_id}: it is running (its liveliness "
+                    f"token is on the bus of run {run_name!r}); --resume continues a stopped "
+                    "island",
+                    err=True,
+                )
+                sys.exit(EXIT_CANNOT_RESUME)
         log.debug("the coordinator answered in %.2f s", time.monotonic() - t0)
     except ValueError as e:
         raise InputError(str(e)) from None
@@ -87,7 +110,7 @@ def island(
         click.echo(f"error: {e}", err=True)
         sys.exit(1)
     if count == 1:
-        _one(connect, run_name, island_id, mode, timeout)
+        _one(connect, run_name, island_id, mode, timeout, resume)
         return
     codes: dict[str, int | None] = {}
     with Interrupts() as ints, Launcher(connect, run_name, mode=mode, join_timeout=timeout) as la:
@@ -103,14 +126,29 @@ def island(
         sys.exit(max(bad) if all(c > 0 for c in bad) else 1)
 
 
-def _one(connect: str, run: str, island_id: str | None, mode: str, timeout: float) -> None:
+def _running(cl: RunClient, run: str, island_id: str | None) -> bool:
+    """Whether island ``island_id`` of ``run`` holds its liveliness token now."""
+    assert cl.session is not None and island_id is not None
+    key = bus_keys.alive_island(run, island_id)
+    return any(r.ok is not None for r in cl.session.liveliness().get(key, timeout=ALIVE_CHECK_S))
+
+
+def _one(
+    connect: str, run: str, island_id: str | None, mode: str, timeout: float, resume: bool
+) -> None:
     """One island in this process; SIGINT/SIGTERM stop it cleanly."""
     from island.process import IslandError, run_island
 
     with Interrupts() as ints:
         try:
             res = run_island(
-                connect, run, island_id, mode, join_timeout=timeout, stop_event=ints.event
+                connect,
+                run,
+                island_id,
+                mode,
+                join_timeout=timeout,
+                stop_event=ints.event,
+                resume=resume,
             )
         except IslandError as e:
             click.echo(f"error: {e}", err=True)

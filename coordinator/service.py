@@ -7,6 +7,10 @@ resume from when the query names an island that has one), ``coordinator/join``,
 topology on every membership change, merges island fronts into the :class:`Archive`, publishes
 ``coordinator/front`` (throttled) and ``events``, and decides when to stop.
 
+A coordinator can also be rebuilt from the run's bus log before it opens
+(:meth:`Coordinator.replay`, used by ``archipel coordinator --resume``): the recorded island
+messages go through the same handlers as live ones.
+
 Threading: zenoh callbacks only enqueue (inboxes) or answer from a snapshot (queryables); all
 state changes happen in :meth:`Coordinator.tick`, on the caller's thread. The caller drives
 it (``archipel run`` / ``archipel coordinator``) with :meth:`serve` or its own loop.
@@ -15,11 +19,13 @@ it (``archipel run`` / ``archipel coordinator``) with :meth:`serve` or its own l
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
+import math
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +49,7 @@ from shared.bus.session import (
     open_session,
 )
 from shared.log.recorder import Recorder, RecorderStats
+from shared.moea.indicators import normalised_hypervolume
 from shared.moea.population import Population
 from shared.runconfig import RunConfig
 
@@ -57,6 +64,16 @@ RECONCILE_S = 2.0  # re-send pause/resume to an island whose stats disagree, at 
 RATE_WINDOW_S = 3.0  # evaluations per second over this window
 MAX_RESPAWNS = 3
 RESPAWN_JOIN_S = 30.0  # a respawned island that has not joined by then has failed
+REJOIN_WAIT_S = 10.0  # a resumed coordinator waits this long for the islands to come back
+STARTED_NOTE = "started with"  # the note event that marks the start (resume looks for it)
+REPLAY_MAX_PENDING = 256  # replayed fronts held before an intermediate merge
+REPLAY_HV_SAMPLES = 200  # archive snapshots whose hypervolume a replay computes, at most
+REPLAYED = {  # message kind -> the inbox (and so the handler) that takes it, live and replayed
+    "stats": "stats",
+    "front": "fronts",
+    "checkpoint": "checkpoints",
+    "migrants": "migrants",
+}
 
 # `set KEY=VALUE`: canonical name, (minimum or allowed values); aliases map to the canonical
 SET_KEYS: dict[str, tuple[str, Any]] = {
@@ -117,6 +134,8 @@ class CoordinatorOptions:
     stop_when_empty: bool = True  # stop once every island that joined has gone
     record: Path | None = None  # record the whole bus into this MCAP file (None: no log)
     scenario_name: str | None = None  # the scenario attachment's name in the log
+    resumed_from: tuple[str, ...] = ()  # the logs this run was rebuilt from, oldest first
+    rejoin_wait: float = REJOIN_WAIT_S  # after a resume: seconds for the islands to come back
 
 
 @dataclass
@@ -127,7 +146,7 @@ class IslandRecord:
     host: str = ""
     pid: int | None = None
     alive: bool = False
-    state: str = "expected"  # expected, running, finished, left, failed
+    state: str = "expected"  # expected, running, finished, left, failed, respawning, away, lost
     joined_at: float | None = None
     gone_at: float | None = None  # liveliness DELETE time, awaiting the verdict
     history: list[dict[str, Any]] = field(default_factory=list)
@@ -162,6 +181,56 @@ class IslandRecord:
         t1, e1 = self.rates[-1]
         t0, e0 = next((t, e) for t, e in self.rates if t1 - t <= RATE_WINDOW_S)
         return (e1 - e0) / (t1 - t0) if t1 > t0 else 0.0
+
+
+class _ReplayInbox:
+    """Stands in for an :class:`Inbox` while a log is replayed: the live handlers drain it
+    as they drain a subscription's (the messages come decoded from the log)."""
+
+    def __init__(self) -> None:
+        self.messages: list[codec.Message] = []
+        self.dropped: Counter[str] = Counter()
+
+    def put(self, msg: codec.Message) -> None:
+        """Queue one recorded message for the next drain."""
+        self.messages.append(msg)
+
+    def drain(self) -> list[codec.Message]:
+        """The queued messages, in order."""
+        out, self.messages = self.messages, []
+        return out
+
+    def drop(self, reason: str, detail: str = "") -> None:
+        """Count one message a handler rejected."""
+        self.dropped[reason] += 1
+        log.debug("replay: dropped (%s) %s", reason, detail)
+
+    def close(self) -> None:
+        """Nothing to undeclare."""
+
+
+@dataclass
+class _Replay:
+    """A replay's bookkeeping: the latest archive snapshot not yet installed, the island
+    that sent each of its members, and the archive's size and hypervolume as last known."""
+
+    total: int  # coordinator/front messages in the replayed logs
+    stride: int  # the hypervolume of every stride-th snapshot (and the last) is computed
+    boxes: dict[str, _ReplayInbox] = field(default_factory=dict)  # as Coordinator.inboxes
+    seen: int = 0
+    snapshot: Mapping[str, Any] | None = None
+    sources: list[str] = field(default_factory=list)  # the snapshot members' islands
+    member_src: dict[bytes, str] = field(default_factory=dict)  # X row -> island (members)
+    front_src: dict[bytes, str] = field(default_factory=dict)  # X row -> island (since then)
+    at: tuple[int, float] = (0, 0.0)  # (size, hv) of the archive as last known
+
+
+def _rows(X: Any) -> list[bytes]:
+    """Each row of X as bytes: an exact, hashable key for a decision vector."""
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[0] == 0:
+        return []
+    return X.view(np.dtype((np.void, X.shape[1] * 8))).ravel().tolist()
 
 
 class Coordinator:
@@ -216,10 +285,11 @@ class Coordinator:
         self.session: zenoh.Session | None = None
         self.writer: BusWriter | None = None
         self._entities: list[Any] = []
-        self.inboxes: dict[str, Inbox] = {}
+        self.inboxes: dict[str, Inbox | _ReplayInbox] = {}
         self.alive_watch: AliveWatch | None = None
         self.recorder: Recorder | None = None
         self.recorder_stats: RecorderStats | None = None
+        self._away_until: float | None = None  # after a resume: the islands' deadline to return
 
     # -- lifecycle -----------------------------------------------------------------------
     def open(self) -> None:
@@ -234,7 +304,7 @@ class Coordinator:
                 s,
                 run,
                 o.record,
-                config=self.config.to_dict(),
+                config={**self.config.to_dict(), "coordinator": self.log_settings()},
                 scenario_text=o.scenario_text,
                 scenario_name=o.scenario_name,
                 overwrite=True,
@@ -255,7 +325,19 @@ class Coordinator:
         self.writer.serve(bus_keys.coordinator_status(run), self._on_status, expect=())
         self.writer.serve(bus_keys.coordinator_command(run), self._on_command, expect="command")
         self._entities.append(s.liveliness().declare_token(bus_keys.alive_coordinator(run)))
+        if self._away_until is not None:  # resumed: the islands' wait starts now
+            self._away_until = self.clock() + self.opt.rejoin_wait
         self._refresh_status(self.clock())
+
+    def log_settings(self) -> dict[str, Any]:
+        """This coordinator's own settings, recorded next to the run configuration (key
+        ``coordinator``, which RunConfig.from_dict ignores) so a resume continues with them."""
+        return {
+            "rules": dataclasses.asdict(self.opt.rules),
+            "archive_capacity": self.archive.capacity,
+            "expected": self.opt.expected,
+            "resumed_from": list(self.opt.resumed_from),
+        }
 
     def close_recorder(self) -> RecorderStats | None:
         """Finish the log (idempotent); its final counts, or None when not recording."""
@@ -446,6 +528,8 @@ class Coordinator:
             return
         if not force and now - last < self.opt.front_throttle:
             return
+        if not force and self._pending_fronts and self.migration["mode"] != "sync":
+            return  # publish merged states only: a resume takes every earlier front as merged
         a = self.archive.population
         body = {
             "version": self.archive.version,
@@ -471,6 +555,7 @@ class Coordinator:
         commands, termination, publications and the status snapshot."""
         now = self.clock()
         changed = self._liveliness(now)
+        self._away(now)
         self._checkpoints()
         self._stats(now)
         self._fronts(now)
@@ -567,6 +652,25 @@ class Coordinator:
                     "failed", rec.id, f"the respawned island did not join in {RESPAWN_JOIN_S:g} s"
                 )
         return changed
+
+    def _away(self, now: float) -> None:
+        """After a resume: islands the log shows running that have not come back by the
+        deadline finished or died while the coordinator was down; stop waiting for them."""
+        if self._away_until is None or now < self._away_until:
+            return
+        self._away_until = None
+        for rec in self.islands.values():
+            if rec.state == "away" and not rec.alive:
+                rec.state = "lost"
+                self.event(
+                    "failed",
+                    rec.id,
+                    f"not back {self.opt.rejoin_wait:g} s after the coordinator restarted "
+                    f"(last seen at generation {rec.gen})",
+                    generation=rec.gen,
+                    checkpoint_generation=rec.checkpoint["gen"] if rec.checkpoint else None,
+                    lost=True,
+                )
 
     def _checkpoints(self) -> None:
         for msg in self.inboxes["checkpoints"].drain():
@@ -704,7 +808,7 @@ class Coordinator:
         if len(self.members()) >= (self.opt.expected or 0):
             self.started, self.started_at = True, now
             self.termination.start = now
-            self.event("note", None, f"started with {len(self.members())} islands")
+            self.event("note", None, f"{STARTED_NOTE} {len(self.members())} islands")
             if not self.paused:
                 self.control("resume")
 
@@ -717,34 +821,40 @@ class Coordinator:
                 self.stop(str(args.get("reason") or "stop: requested by a command"), seq=seq)
                 continue
             if cmd in ("pause", "resume"):
-                want = cmd == "pause"
-                if target is None:
-                    self.paused = want
-                    for rec in self.islands.values():
-                        rec.want_paused = None
-                else:
-                    for i in target:
-                        self.record(i).want_paused = want
-                if cmd == "resume" and target is None and not self.started:
-                    self.started, self.started_at = True, now  # an explicit resume starts
-                    self.termination.start = now
+                self._apply_pause(cmd == "pause", target, now)
             if cmd == "set":
-                topo = False
-                for k, v in args.items():
-                    if k == "migration_interval":
-                        self.migration["interval"] = v
-                    elif k == "migration_size":
-                        self.migration["size"] = v
-                    elif k in ("topology", "k"):
-                        self.migration[k] = v
-                    topo = True
+                self._apply_set(args)
                 self._send_control(seq, "set", args, target)
-                if topo:
+                if args:
                     self.publish_topology()
                 self.event("note", None, "set " + " ".join(f"{k}={v}" for k, v in args.items()))
                 continue
             self._send_control(seq, cmd, args, target)
             self.event("note", None, f"command {cmd}", target=target)
+
+    def _apply_pause(self, want: bool, target: list[str] | None, now: float) -> None:
+        """The wanted paused state after a pause (``want``) or resume command; an explicit
+        resume of the whole run also starts it."""
+        if target is None:
+            self.paused = want
+            for rec in self.islands.values():
+                rec.want_paused = None
+        else:
+            for i in target:
+                self.record(i).want_paused = want
+        if not want and target is None and not self.started:
+            self.started, self.started_at = True, now
+            self.termination.start = now
+
+    def _apply_set(self, args: Mapping[str, Any]) -> None:
+        """The coordinator's copy of the migration settings a ``set`` command changes."""
+        for k, v in args.items():
+            if k == "migration_interval":
+                self.migration["interval"] = v
+            elif k == "migration_size":
+                self.migration["size"] = v
+            elif k in ("topology", "k"):
+                self.migration[k] = v
 
     def _reconcile(self, now: float) -> None:
         """Islands that joined around a pause/resume may have missed it: re-send."""
@@ -773,19 +883,21 @@ class Coordinator:
 
     def _terminate(self, now: float) -> None:
         if self.stop_reason is None and self.started:
-            # islands being respawned count with the generation they resume from, and an
-            # island that just vanished counts until the verdict on it
+            # islands being respawned count with the generation they resume from, an island
+            # that just vanished counts until the verdict on it, and (after a resume) one
+            # not back yet with the generation it was last seen at
             gens = {
                 i: (r.checkpoint["gen"] if r.state == "respawning" and r.checkpoint else r.gen)
                 for i, r in self.islands.items()
-                if r.alive or r.final or r.state == "respawning" or r.gone_at is not None
+                if r.alive or r.final or r.state in ("respawning", "away") or r.gone_at is not None
             }
             evals = sum(r.evaluations for r in self.islands.values())
             reason = self.termination.update(now, gens, evals, self.hv())
             if reason is None and self.opt.stop_when_empty:
                 ever = [r for r in self.islands.values() if r.joined_at is not None]
                 pending = any(
-                    r.gone_at is not None or r.state == "respawning" for r in self.islands.values()
+                    r.gone_at is not None or r.state in ("respawning", "away")
+                    for r in self.islands.values()
                 )
                 if ever and not self.members() and not pending:
                     reason = "islands: no island left running"
@@ -956,3 +1068,176 @@ class Coordinator:
         if rows:  # the last row shows the final archive (final fronts arrive after stats)
             rows[-1].update(front_size=len(self.archive), hv=self.hv(force=True))
         return rows
+
+    # -- replay (resume) -------------------------------------------------------------------
+    def replay(
+        self, messages: Iterable[tuple[float, codec.Message]], elapsed: float, snapshots: int = 0
+    ) -> None:
+        """Rebuild the run's state from its recorded messages, before :meth:`open`.
+
+        ``messages`` are (seconds since the run's first start, message), in log order;
+        ``elapsed`` is the time since that start now, so times go on (the wall-time rule
+        counts from the original start); ``snapshots`` is how many coordinator/front messages
+        they hold. Island messages go through the live handlers (``_checkpoints``,
+        ``_stats``, ``_fronts``, ``_migrants``); the coordinator's own messages restore the
+        events and island states, the topology, the control state and the archive. In async
+        mode a coordinator/front is the archive's exact state at that point (it is published
+        only when every front received before it is merged), so the fronts after the last
+        one are merged into it; in sync mode every front is merged in (generation, island)
+        order, as live. Islands the log shows running are ``away`` until they come back or
+        ``rejoin_wait`` passes; a run the log shows terminated is ``done``.
+        """
+        if self.session is not None:
+            raise RuntimeError("replay() rebuilds a coordinator before open()")
+        self.t0 = self.clock() - elapsed
+        if self.started:  # no start barrier: the run started with the first coordinator
+            self.started_at = self.termination.start = self.t0
+        boxes = {name: _ReplayInbox() for name in REPLAYED.values()}
+        r = _Replay(snapshots, max(1, snapshots // REPLAY_HV_SAMPLES), boxes)
+        self.inboxes = dict(boxes)
+        self._merged_at = math.inf  # hold the merges (the _fronts throttle) for _replay_merge
+        now = self.t0
+        for t, msg in messages:
+            now = self.t0 + t
+            self._replay_one(r, now, msg)
+        self._replay_merge(r, now)
+        self._merged_at = -1e9
+        for rec in self.islands.values():
+            rec.alive, rec.gone_at = False, None
+            if rec.last is not None and rec.joined_at is None:  # its join event was lost
+                rec.joined_at = now
+                rec.state = "running" if rec.state == "expected" else rec.state
+            if rec.final and rec.state in ("running", "respawning"):
+                rec.state = "finished"
+            if rec.state in ("running", "respawning"):
+                rec.state = "away"
+        self._away_until = self.clock() + self.opt.rejoin_wait
+        self.done = self.stop_reason is not None
+        self._refresh_status(self.clock())
+
+    def _replay_one(self, r: _Replay, now: float, msg: codec.Message) -> None:
+        """Apply one recorded message (see :meth:`replay`)."""
+        b = msg.body
+        box = REPLAYED.get(msg.kind)
+        if box is not None:
+            r.boxes[box].put(msg)
+        if msg.kind == "stats":
+            rec = self.record(b["island"])
+            before = rec.history[-1] if rec.history else None
+            self._stats(now)
+            if rec.history and rec.history[-1] is not before:
+                self.archive_at_gen[b["gen"]] = r.at
+        elif msg.kind == "front":
+            self._fronts(now)
+            for k in _rows(b["X"]):
+                r.front_src.setdefault(k, b["island"])
+            if sum(len(v) for v in self._pending_fronts.values()) > REPLAY_MAX_PENDING:
+                self._replay_merge(r, now)
+        elif msg.kind == "checkpoint":
+            self._checkpoints()
+        elif msg.kind == "migrants":
+            self._migrants()
+        elif msg.kind == "coordinator_front":
+            self._replay_snapshot(r, now, b)
+        elif msg.kind == "events":
+            self._replay_event(now, b)
+        elif msg.kind == "topology":
+            edges = tuple((s, d) for s, d in b["edges"])
+            self.topology = Topology(b["version"], tuple(b["members"]), edges)
+            self.migration.update(interval=b["migration"]["interval"], size=b["migration"]["size"])
+        elif msg.kind == "control":
+            self._control_seq = max(self._control_seq, b["seq"] + 1)
+            if b["command"] == "set":
+                self._apply_set(b["args"])
+
+    def _replay_snapshot(self, r: _Replay, now: float, b: Mapping[str, Any]) -> None:
+        """A recorded coordinator/front: the archive as it was; who sent each member, and
+        (for at most REPLAY_HV_SAMPLES snapshots) its hypervolume for archive.csv."""
+        r.seen += 1
+        keys = _rows(b["X"])
+        r.sources = [r.member_src.get(k) or r.front_src.get(k, "") for k in keys]
+        r.member_src, r.front_src = dict(zip(keys, r.sources, strict=True)), {}
+        if self.migration["mode"] != "sync":
+            r.snapshot = b
+            self._pending_fronts = {}  # every front received so far is in it
+        F, CV = np.asarray(b["F"]), np.asarray(b["CV"])
+        if (r.seen - 1) % r.stride and r.seen != r.total:
+            r.at = (len(F), r.at[1])
+            return
+        feasible = CV <= 0.0
+        hv = 0.0
+        if feasible.any():
+            hv = float(normalised_hypervolume(F[feasible], self.hv_ideal, self.hv_reference))
+        r.at = (len(F), hv)
+        if int(b["version"]) == 0:
+            return  # the empty archive a coordinator publishes at its start
+        counts = Counter(s for s in r.sources if s)
+        self.archive_history.append(
+            {
+                "time_s": round(now - self.t0, 4),
+                "version": int(b["version"]),
+                "size": len(F),
+                "hv": hv,
+                "contributors": " ".join(
+                    f"{k}:{v}" for k, v in sorted(counts.items(), key=lambda kv: natural_key(kv[0]))
+                ),
+            }
+        )
+
+    def _replay_install(self, r: _Replay) -> None:
+        """Make the latest replayed snapshot the archive: its members in order, each with the
+        island that sent it, and its version (so versions keep increasing)."""
+        b, r.snapshot = r.snapshot, None
+        if b is None:
+            return
+        p = self.problem
+        a = Archive(self.archive.capacity, self.algorithm.ref_dirs, p.n_var, p.n_obj, self.n_con)
+        X, F, V, CV = (np.asarray(b[k]) for k in ("X", "F", "V", "CV"))
+        src = np.asarray(r.sources, dtype=np.str_)
+        cuts = [0, *(np.flatnonzero(src[1:] != src[:-1]) + 1).tolist(), len(src)]
+        for i, j in zip(cuts[:-1], cuts[1:], strict=True):  # runs of one source, in order
+            if j > i:
+                a.add(Population(X[i:j], F[i:j], V[i:j], CV[i:j]), source=str(src[i]))
+        a.version = int(b["version"])
+        self.archive = a
+        self._hv_version = -1
+
+    def _replay_merge(self, r: _Replay, now: float) -> None:
+        """Merge the replayed fronts held so far into the latest snapshot."""
+        self._replay_install(r)
+        if self._pending_fronts:
+            self._fronts(now, force=True)
+        self._merged_at = math.inf
+
+    def _replay_event(self, now: float, b: Mapping[str, Any]) -> None:
+        """A recorded event: into the events list, with the island states it reports, the
+        start of the run, commands that paused or resumed it, and its termination."""
+        ev, island, reason, details = b["event"], b["island"], b["reason"], dict(b["details"])
+        self.events.append(
+            {
+                "time_s": round(now - self.t0, 3),
+                "event": ev,
+                "island": island,
+                "reason": reason,
+                "details": details,
+            }
+        )
+        rec = self.record(island) if island is not None else None
+        if rec is not None and ev == "joined":
+            rec.joined_at, rec.state, rec.final = now, "running", False
+            rec.host = str(details.get("host") or rec.host)
+            rec.pid = details.get("pid", rec.pid)
+        elif rec is not None and ev == "left":
+            rec.state = "finished"
+        elif rec is not None and ev == "failed":
+            rec.state = "lost" if details.get("lost") else "failed"
+        elif rec is not None and ev == "respawned":
+            rec.respawns += 1
+            rec.state, rec.respawned_at = "respawning", now
+        elif ev == "terminated":
+            self.stop_reason = reason
+        elif ev == "note" and reason.startswith(STARTED_NOTE) and not self.started:
+            self.started, self.started_at = True, now
+            self.termination.start = now
+        elif ev == "note" and reason in ("command pause", "command resume"):
+            self._apply_pause(reason == "command pause", details.get("target"), now)
