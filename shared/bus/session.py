@@ -38,6 +38,7 @@ from shared.bus import codec
 from shared.bus import keys as bus_keys
 
 __all__ = [
+    "CLUSTER",
     "LOCAL_DEFAULTS",
     "MSGPACK",
     "AliveChange",
@@ -46,6 +47,7 @@ __all__ = [
     "Inbox",
     "close_session",
     "free_tcp_port",
+    "is_cluster",
     "local_endpoint",
     "make_config",
     "mp_context",
@@ -64,6 +66,25 @@ MODES = ("peer", "client", "router")
 LOCAL_DEFAULTS: Mapping[str, Any] = MappingProxyType(
     {"mode": "peer", "multicast": False, "timestamping": True, "host": "127.0.0.1"}
 )
+
+# Sessions that cross machines (a router, a client of one, any endpoint off loopback): a
+# silent host is declared gone after 2 s (zenoh's default lease is 10 s; a peer's *own*
+# lease decides how fast others notice it), keep-alives every 500 ms, and a lost router or
+# connect endpoint is retried after 0.2 s, then at most every 1 s (zenoh: 1 s, then up to
+# 4 s). Clients and peers reconnect by themselves (see deploy/README.md); this only makes
+# them quick. Loopback runs keep zenoh's defaults.
+CLUSTER: Mapping[str, Any] = MappingProxyType(
+    {
+        "transport/link/tx/lease": 2000,
+        "transport/link/tx/keep_alive": 4,
+        "connect/retry": {
+            "period_init_ms": 200,
+            "period_max_ms": 1000,
+            "period_increase_factor": 2,
+        },
+    }
+)
+_LOOPBACK_HOSTS = ("127.", "localhost", "[::1]")
 
 # Control gets ahead of bulk data (a stop must not queue behind checkpoints).
 _PRIORITY = {"control": zenoh.Priority.DATA_HIGH, "topology": zenoh.Priority.DATA_HIGH}
@@ -89,6 +110,29 @@ def _endpoints(what: str, values: Iterable[str]) -> list[str]:
     return out
 
 
+def is_cluster(mode: str, endpoints: Iterable[str]) -> bool:
+    """True for a router, a client (it talks through a router) and any session with an
+    endpoint off this machine's loopback: those get the :data:`CLUSTER` settings."""
+    if mode in ("router", "client"):
+        return True
+    for e in endpoints:
+        proto, _, rest = e.partition("/")
+        if proto not in ("tcp", "udp", "tls", "quic", "ws"):
+            continue  # unixsock-stream, vsock: this machine
+        host = rest.split("?", 1)[0].split("#", 1)[0].rsplit(":", 1)[0]
+        if not host.startswith(_LOOPBACK_HOSTS):
+            return True
+    return False
+
+
+def _json_at(c: zenoh.Config, path: str) -> Any:
+    """The value at ``path`` (None when zenoh has none there)."""
+    try:
+        return json.loads(c.get_json(path))
+    except Exception:  # zenoh raises for a path below an unset section
+        return None
+
+
 ZENOH_CONFIG_ENV = "ARCHIPEL_ZENOH_CONFIG"  # a zenoh config file every session starts from
 
 
@@ -107,6 +151,7 @@ def make_config(
     timestamping: bool = True,
     extra: Mapping[str, Any] | None = None,
     config_file: str | None = None,
+    cluster: bool | None = None,
 ) -> zenoh.Config:
     """A zenoh Config built from keyword settings (the one place configs are made).
 
@@ -114,10 +159,15 @@ def make_config(
     ``lease_ms`` sets ``transport/link/tx/lease`` (about 2000 on clusters, so a lost host is
     noticed within ~2 s); ``extra`` maps further config paths to JSON-able values.
 
+    ``cluster`` applies :data:`CLUSTER` (short lease, quick reconnection) first, so
+    ``lease_ms`` and ``extra`` still win; None decides with :func:`is_cluster`, which keeps
+    loopback peers (``archipel run``) on zenoh's defaults.
+
     ``config_file`` (default: :func:`zenoh_config_file`) is a zenoh JSON5 config to start
     from, for what the keywords do not cover (TLS, authentication, access control): it then
     decides everything but the mode and the endpoints given here, and timestamping, which
-    archipel needs on; multicast scouting stays as the file says. ValueError names the file
+    archipel needs on; multicast scouting stays as the file says, and the :data:`CLUSTER`
+    settings apply only where the file leaves zenoh's default. ValueError names the file
     when zenoh rejects it.
     """
     if mode not in MODES:
@@ -135,6 +185,11 @@ def make_config(
         c.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
     c.insert_json5("mode", json.dumps(mode))
     listen, connect = _endpoints("listen", listen), _endpoints("connect", connect)
+    if cluster if cluster is not None else is_cluster(mode, (*listen, *connect)):
+        default = zenoh.Config() if path else None
+        for key, value in CLUSTER.items():
+            if default is None or _json_at(c, key) == _json_at(default, key):
+                c.insert_json5(key, json.dumps(value))
     if listen:
         c.insert_json5("listen/endpoints", json.dumps(listen))
     if connect:

@@ -1,0 +1,200 @@
+"""A cluster of network-namespace "hosts" for tests (deploy/netns/cluster.sh), and real
+archipel processes started inside them.
+
+``with running_cluster(3, tmp_path) as c:`` (or the ``cluster`` fixture, 3 hosts) builds
+hosts ``<prefix>-h1..h3`` with addresses 10.77.0.1..3 behind a bridge in its own namespace,
+under a prefix unique to the test, so tests may run side by side. ``c.start(host, args)``
+runs ``python -m coordinator.cli ARGS`` in a host's namespace as the leader of its own
+process group; at the end every group is killed and reaped (``Procs.cleanup``), then the
+namespaces are removed, also when the test failed. Without root or ``ip netns`` the tests
+that use it are skipped, with the reason.
+
+Import the fixture like ``procs``: ``from cluster import cluster  # noqa: F401``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+from test_archipelago import CLI, ROOT, WAIT, Procs, Watch
+
+SCRIPT = ROOT / "deploy" / "netns" / "cluster.sh"
+ROUTER_PORT = 7447
+_ids = itertools.count(1)
+
+
+def unavailable() -> str | None:
+    """Why namespace clusters cannot be built here, or None when they can."""
+    if os.geteuid() != 0:
+        return "network-namespace clusters need root"
+    if shutil.which("ip") is None:
+        return "iproute2 (`ip`) is not installed"
+    name = f"arprobe{os.getpid()}"
+    r = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"`ip netns add` fails here: {r.stderr.strip()[:200]}"
+    subprocess.run(["ip", "netns", "del", name], capture_output=True)
+    return None
+
+
+@dataclass(frozen=True)
+class Host:
+    """One namespace "host": its namespace name, number (1-based) and address."""
+
+    ns: str
+    index: int
+    address: str
+
+    def endpoint(self, port: int = ROUTER_PORT) -> str:
+        """``tcp/<address>:<port>`` on this host."""
+        return f"tcp/{self.address}:{port}"
+
+
+class Cluster(Procs):
+    """The hosts of one test and the processes started in them (a :class:`Procs`)."""
+
+    def __init__(self, n: int, tmp: Path, prefix: str | None = None) -> None:
+        super().__init__(tmp)
+        self.prefix = prefix or f"ar{os.getpid() % 100_000}x{next(_ids)}"
+        self.hosts = [Host(f"{self.prefix}-h{i}", i, f"10.77.0.{i}") for i in range(1, n + 1)]
+
+    def sh(self, *args: str) -> str:
+        """Run cluster.sh with this cluster's prefix; its stdout (fails the test on error)."""
+        r = subprocess.run(
+            ["bash", str(SCRIPT), *args, "--prefix", self.prefix],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        if r.returncode != 0:
+            pytest.fail(f"cluster.sh {' '.join(args)}: {r.stderr.strip()}")
+        return r.stdout
+
+    def host(self, i: int) -> Host:
+        """Host number ``i`` (1-based)."""
+        return self.hosts[i - 1]
+
+    def cut(self, i: int) -> float:
+        """Unplug host ``i`` from the bridge; returns the time.time() of the cut."""
+        t = time.time()
+        self.sh("cut", str(i))
+        return t
+
+    def heal(self, i: int) -> None:
+        """Plug host ``i`` back in."""
+        self.sh("heal", str(i))
+
+    def command(self, i: int | None, args: list[str]) -> list[str]:
+        """The argv that runs ``archipel ARGS`` inside host ``i`` (None: right here)."""
+        return [*CLI, *args] if i is None else ["ip", "netns", "exec", self.host(i).ns, *CLI, *args]
+
+    def start(self, args: list[str], name: str = "", host: int | None = 1) -> subprocess.Popen:
+        """Start ``archipel ARGS`` in host ``host`` (None: outside the cluster) as its own
+        process group."""
+        self.n += 1
+        tag = name or f"p{self.n}"
+        out = open(self.tmp / f"{tag}.out", "w")  # noqa: SIM115 - closed in cleanup
+        err = open(self.tmp / f"{tag}.err", "w")  # noqa: SIM115
+        p = subprocess.Popen(
+            self.command(host, args),
+            cwd=ROOT,
+            stdout=out,
+            stderr=err,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        p.tag, p.files = tag, (out, err)  # type: ignore[attr-defined]
+        self.procs.append(p)
+        return p
+
+    def run(self, i: int, args: list[str], timeout: float = WAIT) -> subprocess.CompletedProcess:
+        """Run ``archipel ARGS`` in host ``i`` to the end (for `ctl`)."""
+        return subprocess.run(
+            self.command(i, args), cwd=ROOT, capture_output=True, text=True, timeout=timeout
+        )
+
+    def watch(self, i: int, endpoint: str, run: str, mode: str = "client") -> Watch:
+        """A `ctl watch --json` in host ``i`` (the latest status, see test_archipelago)."""
+        return HostWatch(self, i, endpoint, run, mode)
+
+    def router(self, i: int = 1, *extra: str, name: str = "router") -> subprocess.Popen:
+        """Start `archipel router` on host ``i`` (all addresses, port 7447) and wait until
+        it listens."""
+        p = self.start(["router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}", *extra], name, i)
+        deadline = time.monotonic() + WAIT
+        while "listening on" not in self.output(p):
+            if p.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"the router on host {i} did not start: {self.output(p)[-2000:]}")
+            time.sleep(0.05)
+        return p
+
+    def down(self) -> None:
+        """Kill and reap every process, then remove the namespaces."""
+        try:
+            self.cleanup()
+        finally:
+            subprocess.run(
+                ["bash", str(SCRIPT), "down", "--prefix", self.prefix],
+                capture_output=True,
+                timeout=60,
+            )
+
+
+class HostWatch(Watch):
+    """:class:`test_archipelago.Watch` with its `ctl watch --json` inside a host."""
+
+    def __init__(self, c: Cluster, i: int, endpoint: str, run: str, mode: str) -> None:
+        self.latest: dict[str, Any] | None = None
+        self.lines = 0
+        self.err = c.tmp / f"watch{c.n}.err"
+        args = ["ctl", "--connect", endpoint, "--mode", mode, "--run", run, "--timeout", "30"]
+        self.p = subprocess.Popen(
+            c.command(i, [*args, "watch", "--json", "--interval", "0.2"]),
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=self.err.open("w"),
+            stdin=subprocess.DEVNULL,
+            text=True,
+            start_new_session=True,
+        )
+        self.p.tag, self.p.files = "watch", ()  # type: ignore[attr-defined]
+        c.procs.append(self.p)
+        threading.Thread(target=self._read, daemon=True).start()
+
+
+@contextlib.contextmanager
+def running_cluster(n: int, tmp: Path) -> Iterator[Cluster]:
+    """A cluster of ``n`` hosts for the block; skips the test when none can be built."""
+    why = unavailable()
+    if why is not None:
+        pytest.skip(why)
+    c = Cluster(n, tmp)
+    try:
+        c.sh("up", str(n))
+        yield c
+    finally:
+        c.down()
+
+
+@pytest.fixture
+def cluster(tmp_path: Path) -> Iterator[Cluster]:
+    """Three hosts: 10.77.0.1, .2 and .3."""
+    with running_cluster(3, tmp_path) as c:
+        yield c
+
+
+def load_events(out: Path) -> list[dict[str, Any]]:
+    """A run folder's events.json."""
+    return json.loads((out / "events.json").read_text())

@@ -1,0 +1,346 @@
+"""Faults across machines: real archipel processes in network-namespace hosts, real TCP
+between them through `archipel router` (tests/cluster.py, deploy/netns/cluster.sh).
+
+Deployment: a router and the coordinator on host 1 (10.77.0.1), one island on each of
+hosts 2 and 3; every session is a zenoh *client*, so all traffic really crosses the
+router (peers would gossip and connect to each other directly). Test (c) adds a router on
+each island host, meshed with host 1's, as deploy/README.md recommends. What the tests read:
+the coordinator's run folder (summary.json, events.json, front.json) and its bus.mcap.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
+from test_archipelago import DTLZ, finish, gens, load_front, procs  # noqa: F401
+
+from coordinator.archive import dominated_or_equal
+from shared.bus.session import CLUSTER, free_tcp_port, is_cluster, local_endpoint, make_config
+from shared.log.reader import Record, read_log
+from shared.moea.population import Population
+
+LEASE_S = CLUSTER["transport/link/tx/lease"] / 1000
+FAIL_GRACE_S = 1.0  # CoordinatorOptions.fail_grace: a vanished island's time to say goodbye
+SLACK_S = 1.5  # scheduling on a loaded 2-core machine
+
+
+# -- the cluster settings, the router command, cluster.sh -------------------------------------
+def _at(cfg: Any, path: str) -> Any:
+    return json.loads(cfg.get_json(path))
+
+
+def test_cluster_settings_go_to_routers_clients_and_sessions_off_loopback(tmp_path):
+    lease, retry = "transport/link/tx/lease", "connect/retry"
+    cases = {
+        ("peer", "tcp/127.0.0.1:7447"): False,  # archipel run: zenoh's defaults
+        ("peer", "tcp/[::1]:7447"): False,
+        ("peer", "tcp/10.77.0.1:7447"): True,
+        ("peer", "tcp/0.0.0.0:7447"): True,
+        ("client", "tcp/127.0.0.1:7447"): True,  # a client of this host's router
+        ("router", "tcp/127.0.0.1:7447"): True,
+    }
+    for (mode, endpoint), want in cases.items():
+        assert is_cluster(mode, [endpoint]) is want, (mode, endpoint)
+        cfg = make_config(mode, connect=[endpoint])
+        assert _at(cfg, lease) == (2000 if want else 10000), (mode, endpoint)
+        assert (_at(cfg, retry) is not None) is want
+    assert _at(make_config("client", connect=["tcp/h:1"], lease_ms=3000), lease) == 3000
+    assert _at(make_config("client", connect=["tcp/h:1"], cluster=False), lease) == 10000
+    f = tmp_path / "z.json5"
+    f.write_text("{transport: {link: {tx: {lease: 5000}}}}")
+    cfg = make_config("client", connect=["tcp/h:1"], config_file=str(f))
+    assert _at(cfg, lease) == 5000  # the file's own value wins
+    assert _at(cfg, retry) == CLUSTER["connect/retry"]  # where it says nothing, CLUSTER
+
+
+@pytest.mark.timeout(60)
+def test_router_listens_stops_cleanly_on_sigterm_and_refuses_a_busy_port(procs):  # noqa: F811
+    endpoint = local_endpoint(free_tcp_port())
+    p = procs.start(["router", "--listen", endpoint], "router")
+    deadline = time.monotonic() + 30
+    while "listening on" not in procs.output(p):
+        assert p.poll() is None and time.monotonic() < deadline, procs.output(p)
+        time.sleep(0.05)
+    assert f"listening on {endpoint} (lease 2000 ms, multicast off)" in procs.output(p)
+    busy = procs.start(["router", "--listen", endpoint], "busy")
+    assert finish(procs, busy, timeout=30) == 2
+    assert "error: cannot start the router:" in procs.output(busy)
+    assert "Address already in use" in procs.output(busy)
+    assert "Traceback" not in procs.output(busy)
+    os.kill(p.pid, signal.SIGTERM)
+    assert finish(procs, p, timeout=30) == 0
+    assert procs.output(p).rstrip().endswith("router stopped")
+
+
+def test_cluster_sh_builds_isolated_hosts_and_cut_heal_down_are_idempotent(cluster):  # noqa: F811
+    c = cluster
+    c.sh("up", "3")  # again: nothing changes
+    listing = c.sh("list").split("\n")
+    assert [x.split()[:3] for x in listing if x] == [[h.ns, h.address, "UP"] for h in c.hosts]
+    probe = "import socket; s = socket.socket(); s.settimeout(1); print(s.connect_ex(('{}', 9)))"
+
+    def reach(src: int, dst: int) -> bool:  # refused (111) means the host answered
+        r = subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                c.host(src).ns,
+                sys.executable,
+                "-c",
+                probe.format(c.host(dst).address),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        return r.stdout.strip() == "111"
+
+    assert reach(2, 3) and reach(3, 1)
+    c.cut(3)
+    c.cut(3)
+    assert not reach(2, 3) and reach(2, 1)
+    c.heal(3)
+    c.heal(3)
+    assert reach(2, 3)
+    assert not [
+        n
+        for n in subprocess.run(["ip", "link"], capture_output=True, text=True).stdout.split()
+        if c.prefix in n
+    ]
+    c.sh("down")
+    c.sh("down")
+    names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert c.prefix not in names
+
+
+def wait_output(c: Cluster, p: Any, text: str, timeout: float = 30.0) -> str:
+    """Wait until a process has printed ``text``; its output so far."""
+    deadline = time.monotonic() + timeout
+    while text not in (out := c.output(p)):
+        assert p.poll() is None and time.monotonic() < deadline, f"no {text!r} in {out}"
+        time.sleep(0.05)
+    return out
+
+
+def test_the_zenohd_configs_carry_the_cluster_settings_and_form_a_mesh(cluster):  # noqa: F811
+    import zenoh
+
+    c, files = cluster, [ROOT / "deploy" / "zenohd" / f"router-{x}.json5" for x in "ab"]
+    for f in files:
+        cfg = zenoh.Config.from_file(str(f))
+        for key, value in CLUSTER.items():
+            assert _at(cfg, key) == value, (f.name, key)
+        assert _at(cfg, "mode") == "router" and _at(cfg, "timestamping/enabled") is True
+        assert _at(cfg, "scouting/multicast/enabled") is False
+    assert _at(zenoh.Config.from_file(str(files[1])), "connect/endpoints") == [c.host(1).endpoint()]
+    a = c.start(["router", "--zenoh-config", str(files[0]), "-v"], "router-a", 1)
+    b = c.start(["router", "--zenoh-config", str(files[1]), "-v"], "router-b", 2)
+    assert "listening on tcp/0.0.0.0:7447" in wait_output(c, a, "listening on")
+    wait_output(c, a, "router: router ")  # B dialled A: each sees the other as a router
+    wait_output(c, b, "router: router ")
+
+
+# -- faults on the cluster ---------------------------------------------------------------------
+def coordinator(c: Cluster, out: Path, run: str, *extra: str, connect: tuple[str, ...] = ()):
+    """`archipel coordinator` on host 1, a client of the router(s), 2 islands expected."""
+    ends = [a for e in (connect or (c.host(1).endpoint(),)) for a in ("--connect", e)]
+    args = ["coordinator", *DTLZ, *ends, "--mode", "client", "--run", run, "--islands", "2"]
+    return c.start([*args, "--out", str(out), "--quiet", *extra], "coordinator", 1)
+
+
+def island(c: Cluster, host: int, run: str, endpoint: str | None = None):
+    """One `archipel island` on ``host``, a client of ``endpoint`` (host 1's router)."""
+    e = endpoint or c.host(1).endpoint()
+    return c.start(["island", "--connect", e, "--mode", "client", "--run", run], f"i{host}", host)
+
+
+def log_records(out: Path) -> list[Record]:
+    """Every message of the coordinator's bus.mcap."""
+    return list(read_log(out / "bus.mcap").records())
+
+
+def t_s(r: Record) -> float:
+    """A record's receive time (log_time) in seconds since the epoch."""
+    return r.log_time / 1e9
+
+
+def front_of(body: dict[str, Any]) -> Population:
+    """A coordinator/front message body as a Population."""
+    return Population(*(np.asarray(body[k]) for k in ("X", "F", "V", "CV")))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_islands_on_two_hosts_give_the_front_a_local_run_gives(cluster, tmp_path):  # noqa: F811
+    """sync migration makes a run a function of its seed, so the cluster run (router and
+    coordinator on host 1, islands on hosts 2 and 3) must write exactly the merged front of
+    `archipel run` here: zero tolerance, no hypervolume band to justify."""
+    c = cluster
+    same = ["--population", "40", "--generations", "150", "--seed", "4"]
+    same += ["--migration-mode", "sync", "--migration-interval", "5"]
+    local_args = ["run", *DTLZ, "--islands", "2", *same, "--out", str(tmp_path / "local")]
+    local = c.start(local_args, "local", host=None)
+    c.router(1)
+    out = tmp_path / "cluster"
+    p = coordinator(c, out, "a", *same)
+    islands = [island(c, 2, "a"), island(c, 3, "a")]
+    assert finish(c, p, timeout=120) == 0, c.output(p)
+    assert finish(c, local, timeout=120) == 0, c.output(local)
+    for i in islands:
+        assert finish(c, i) == 0, c.output(i)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["termination"].startswith("generations")
+    assert sorted(summary["islands"]) == ["0", "1"]
+    assert all(s["state"] == "finished" for s in summary["islands"].values())
+    ref = json.loads((tmp_path / "local" / "summary.json").read_text())
+    assert summary["archive"]["hv"] == ref["archive"]["hv"] > 0
+    assert (out / "front.csv").read_bytes() == (tmp_path / "local" / "front.csv").read_bytes()
+    crossed = [r for r in log_records(out) if r.kind == "migrants"]
+    assert {(r.message.body["src"], r.message.body["dst"]) for r in crossed} == {
+        ("0", "1"),
+        ("1", "0"),
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_a_cut_host_is_noticed_within_the_lease_and_nothing_merged_is_lost(cluster, tmp_path):  # noqa: F811
+    """Unplug island host 3 mid-run: its token goes within the lease (+ slack), the
+    coordinator calls it failed fail_grace later, the run finishes on host 2's island, and
+    the archive the coordinator had published before the cut is covered by the final one."""
+    c = cluster
+    c.router(1)
+    out = tmp_path / "out"
+    run = ["--population", "40", "--generations", "2500", "--front-every", "20"]
+    p = coordinator(c, out, "b", *run, "--archive-size", "1000000")
+    i2, i3 = island(c, 2, "b"), island(c, 3, "b")
+    w = c.watch(1, c.host(1).endpoint(), "b")
+    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 100, "both islands running")
+    victim = next(i for i, st in w.islands().items() if st["pid"] == i3.pid)
+    cut = c.cut(3)
+    assert finish(c, p, timeout=60) == 0, c.output(p)
+    assert i2.poll() is not None or finish(c, i2) == 0
+
+    recs = log_records(out)
+    gone = [
+        t_s(r)
+        for r in recs
+        if r.liveliness
+        and not r.liveliness["alive"]
+        and r.liveliness["key"].endswith(f"/island/{victim}")
+    ]
+    failed = [
+        t_s(r)
+        for r in recs
+        if r.kind == "events"
+        and r.message.body["event"] == "failed"
+        and r.message.body["island"] == victim
+    ]
+    assert gone and failed, "no liveliness DELETE or failed event for the cut island"
+    print(f"token gone {gone[0] - cut:.2f} s, failed {failed[0] - cut:.2f} s after the cut")
+    assert gone[0] - cut <= LEASE_S + SLACK_S, f"token gone {gone[0] - cut:.2f} s after the cut"
+    assert failed[0] - cut <= LEASE_S + FAIL_GRACE_S + SLACK_S, f"{failed[0] - cut:.2f} s"
+    assert failed[0] - cut >= LEASE_S * 0.5, "noticed before any lease could expire?"
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["termination"].startswith("generations")
+    assert summary["islands"][victim]["state"] == "failed"
+    (other,) = set(summary["islands"]) - {victim}
+    assert summary["islands"][other]["state"] == "finished"
+    before = [r for r in recs if r.kind == "coordinator_front" and t_s(r) <= cut]
+    assert before, "no merged front published before the cut"
+    final = load_front(out / "front.json")
+    assert dominated_or_equal(front_of(before[-1].message.body), final)
+    hv = [float(r["hv"]) for r in csv.DictReader((out / "archive.csv").open())]
+    assert all(b >= a - 1e-12 for a, b in zip(hv, hv[1:], strict=False))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_a_restarted_core_router_is_rejoined_and_migration_resumes(cluster, tmp_path):  # noqa: F811
+    """Routers on all three hosts, 2 and 3 meshed with 1; each island is a client of its
+    own host's router, the coordinator of host 1's with host 2's as a second endpoint. Kill
+    host 1's router and start it again: the coordinator fails over to host 2's router, the
+    routers of hosts 2 and 3 reconnect to the new one, and migrants and stats from host 3
+    reach the coordinator again; the run finishes with both islands."""
+    c = cluster
+    r1 = c.router(1)
+    r2 = c.router(2, "--connect", c.host(1).endpoint(), "-v", name="router2")
+    c.router(3, "--connect", c.host(1).endpoint(), name="router3")
+    out = tmp_path / "out"
+    run = ["--population", "40", "--generations", "1000000", "--wall-time", "20"]
+    p = coordinator(
+        c,
+        out,
+        "c",
+        *run,
+        "--migration-interval",
+        "5",
+        connect=("tcp/127.0.0.1:7447", c.host(2).endpoint()),
+    )
+    i2 = island(c, 2, "c", "tcp/127.0.0.1:7447")
+    i3 = island(c, 3, "c", "tcp/127.0.0.1:7447")
+    w = c.watch(1, "tcp/127.0.0.1:7447", "c")
+    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 100, "both islands running")
+    ids = {st["pid"]: i for i, st in w.islands().items()}
+    far, near = ids[i3.pid], ids[i2.pid]  # host 3's island reaches host 1 only via router 1
+    killed = time.time()
+    os.killpg(r1.pid, signal.SIGKILL)
+    r1.wait(10)
+    time.sleep(2.0)  # an outage longer than the lease
+    back = time.time()
+    c.router(1, name="router1b")
+    # from host 3 the coordinator's queryables are reachable again only through the new
+    # router 1 and router 2, where the coordinator declared them again after failing over
+    ask = ["ctl", "--connect", "tcp/127.0.0.1:7447", "--mode", "client", "--run", "c"]
+    st = c.run(3, [*ask, "--timeout", "15", "--json", "status"])
+    assert st.returncode == 0, st.stderr
+    assert len(json.loads(st.stdout)["islands"]) == 2
+    assert finish(c, p, timeout=90) == 0, c.output(p)
+
+    recs = log_records(out)
+
+    def from_far(kind: str, after: float) -> list[Record]:
+        return [
+            r
+            for r in recs
+            if r.kind == kind
+            and t_s(r) > after
+            and (r.message.body.get("src") if kind == "migrants" else r.message.body["island"])
+            == far
+        ]
+
+    assert not [r for r in from_far("stats", killed + 0.5) if t_s(r) < back], "no outage seen?"
+    again = from_far("stats", back)
+    assert again, "nothing from host 3's island after the router came back"
+    migrants = from_far("migrants", back)
+    assert migrants and all(r.message.body["dst"] == near for r in migrants)
+    # host 2's island consumed batches host 3's island sent after the restart
+    late = {r.message.body["batch"] for r in migrants}
+    consumed = {
+        b
+        for r in recs
+        if r.kind == "stats" and r.message.body["island"] == near
+        for src, b in r.message.body["consumed"]
+        if src == far
+    }
+    assert late & consumed, "no batch sent after the restart was consumed"
+    lines = c.output(r2).splitlines()
+    clients = [x for x in lines if "client" in x and "connected" in x]  # island, coordinator
+    assert len(clients) >= 2, f"the coordinator never reached router 2: {lines}"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["termination"].startswith("wall")
+    assert {s["state"] for s in summary["islands"].values()} == {"finished"}
+    print(f"reconnected {t_s(again[0]) - back:.2f} s after the router was started again")
