@@ -115,6 +115,7 @@ class LogChain:
         """Every valid protocol message of the logs, in order, with its receive time in
         seconds since the run's start; invalid ones (and messages whose ids differ from
         their key's, as the live inboxes check) are counted in ``rejected``."""
+        ids: dict[str, dict[str, str] | None] = {}  # topic -> the ids its key names
         for lg in self.logs:
             for r in lg.records(limits=limits):
                 m = r.message
@@ -122,18 +123,18 @@ class LogChain:
                     if r.liveliness is None:
                         self.rejected[r.reason or "undecodable"] += 1
                     continue
-                if m.kind != r.kind or not _ids_match(r.topic, m.body):
+                if r.topic not in ids:
+                    key = bus_keys.parse(r.topic)
+                    ids[r.topic] = None if key is None else dict(key.fields)
+                want = ids[r.topic]
+                if (
+                    m.kind != r.kind
+                    or want is None
+                    or any(m.body.get(k, v) != v for k, v in want.items() if k != "run")
+                ):
                     self.rejected["key_mismatch"] += 1
                     continue
                 yield (r.log_time - self.origin_ns) / 1e9, m
-
-
-def _ids_match(topic: str, body: Mapping[str, Any]) -> bool:
-    """The island, src and dst of a body agree with the key it was recorded on."""
-    m = bus_keys.parse(topic)
-    if m is None:
-        return False
-    return all(body.get(k, v) == v for k, v in m.fields.items() if k != "run")
 
 
 def _read(path: Path) -> Log:
