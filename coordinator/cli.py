@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "ctl": "coordinator.cmd_ctl:ctl",
     "record": "coordinator.cmd_record:record",
     "replay": "coordinator.cmd_replay:replay",
+    "experiment": "coordinator.cmd_experiment:experiment",
     "router": "coordinator.cmd_router:router",
 }
 

@@ -1,0 +1,172 @@
+"""`archipel experiment paper`: the paper's Section 5 protocol, resumable and parallel."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from coordinator.errors import InputError
+from experiment.protocol import PARTS, Job, build_plan
+from shared.scenario import ScenarioError, load_scenario
+
+
+def _parts(values: tuple[str, ...]) -> tuple[str, ...]:
+    """--only values, each possibly comma-separated; none means every part."""
+    parts = tuple(p.strip() for v in values for p in v.split(",") if p.strip())
+    return parts or PARTS
+
+
+@click.group()
+def experiment() -> None:
+    """Experiments made of many independent runs, stored run by run."""
+
+
+@experiment.command()
+@click.argument(
+    "scenario",
+    required=False,
+    default="scenarios/paper.toml",
+    type=click.Path(dir_okay=False, path_type=Path),
+)
+@click.option(
+    "--runs",
+    type=click.IntRange(1, 10_000),
+    default=None,
+    help="Independent runs per contender and point [default: the scenario's, 20].",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(1, 1024),
+    default=None,
+    help="Runs at a time (an island run counts one per island) [default: the CPU count].",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("results/experiment-paper"),
+    show_default=True,
+    help="Experiment folder: runs/ (one file per run), tables/, figures/, report.md.",
+)
+@click.option(
+    "--only",
+    "only",
+    multiple=True,
+    metavar="PART[,PART]",
+    help=f"Parts to run and report (repeatable): {', '.join(PARTS)} [default: all].",
+)
+@click.option(
+    "--population",
+    type=click.IntRange(4, 100_000),
+    default=None,
+    help="Population N of the protocol [default: the scenario's, 100]; Fig. 4 sweeps "
+    "0.5 N..1.5 N, the island runs split N over 2 and 4 islands.",
+)
+@click.option(
+    "--generations",
+    type=click.IntRange(1, 10_000_000),
+    default=None,
+    help="Generations G of the protocol [default: the scenario's, 1100]; Fig. 3 sweeps "
+    "G/11..12 G/11.",
+)
+@click.option("--quiet", is_flag=True, help="No progress line.")
+def paper(
+    scenario: Path,
+    runs: int | None,
+    jobs: int | None,
+    out: Path,
+    only: tuple[str, ...],
+    population: int | None,
+    generations: int | None,
+    quiet: bool,
+) -> None:
+    """Run the paper's Section 5 on SCENARIO [default: scenarios/paper.toml] and report.
+
+    Parts: protocol (DSNSGA-III, NSGA-III, RVEA, GrEA; Fig. 5, Tables 1-2, Figs. 6-7),
+    ablation (pc rule formula / prose / fixed 0.8), fig4 (population sweep), fig3
+    (generation sweep), islands (DSNSGA-III on 2 and 4 islands at equal evaluations).
+    Seeds are 1..runs. Each run is stored in OUT/runs/ as it finishes and skipped when the
+    command runs again, so an interrupted experiment continues where it stopped. Writes
+    OUT/report.md (claims held or not, with the numbers and pictures), OUT/results.json,
+    OUT/tables/*.csv, OUT/figures/*.png and OUT/timings.json.
+
+    Exit codes: 0 done, 1 some runs failed, 2 bad input, 130 interrupted (finished runs kept).
+    """
+    from experiment.analysis import analyse
+    from experiment.report import write_report
+    from experiment.runner import Interrupted, Progress, pending_jobs, run_jobs
+
+    try:
+        sc = load_scenario(scenario)
+    except ScenarioError as exc:
+        raise InputError(str(exc)) from None
+    settings = sc.algorithm
+    try:
+        plan = build_plan(
+            population or settings.population,
+            generations or settings.generations,
+            runs or settings.runs,
+            _parts(only),
+        )
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    jobs = jobs or os.cpu_count() or 1
+    by_part: dict[str, list[Job]] = {p: [] for p in plan.parts}
+    for part, job in plan.all_jobs():
+        by_part[part].append(job)
+    todo = []
+    stored = 0
+    for part, part_jobs in by_part.items():
+        pending, done = pending_jobs(part_jobs, out, sc)
+        todo.append((part, pending))
+        stored += done
+    n_todo = sum(len(p) for _, p in todo)
+    click.echo(
+        f"{sc.name}: N = {plan.population}, G = {plan.generations}, {plan.runs} runs; parts "
+        f"{', '.join(plan.parts)}: {n_todo + stored} runs, {stored} stored, {n_todo} to run "
+        f"on {jobs} job(s)"
+        + (f"; not registered: {', '.join(plan.missing)}" if plan.missing else ""),
+        err=True,
+    )
+    failures: list[str] = []
+
+    def on_error(job: Job, message: str) -> None:
+        failures.append(f"{job.key}: {message}")
+        click.echo(f"run {job.key} failed: {message}", err=True)
+
+    progress = Progress(
+        total=n_todo,
+        total_evaluations=sum(j.evaluations for _, p in todo for j, _ in p),
+        quiet=quiet,
+    )
+    timings_path = out / "timings.json"
+    try:
+        timings = run_jobs(todo, out, scenario.resolve(), jobs, progress, on_error)
+    except Interrupted as exc:
+        _merge_timings(timings_path, exc.timings)
+        click.echo(
+            f"interrupted: {progress.done} runs finished and are stored in {out}/runs; run the "
+            "same command again to continue",
+            err=True,
+        )
+        sys.exit(130)
+    results = write_report(analyse(out, plan, sc), out, _merge_timings(timings_path, timings))
+    for c in results["claims"]:
+        click.echo(f"{c['id']} {c['verdict']:<10} {c['claim']}")
+    click.echo(f"report: {out / 'report.md'}")
+    if failures:
+        click.echo(f"{len(failures)} run(s) failed; rerun to retry them", err=True)
+        sys.exit(1)
+
+
+def _merge_timings(path: Path, new: dict[str, Any]) -> dict[str, Any]:
+    """timings.json keeps, per part, the last invocation that computed runs of it."""
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old.update(new)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(old, indent=2) + "\n")
+    return old

@@ -1,0 +1,524 @@
+"""The experiment's tables (CSV), results.json and report.md (Markdown with the pictures)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiment.analysis import (
+    ALPHA,
+    MEASURES,
+    PAPER_TABLE2,
+    PROPOSED,
+    Analysis,
+    claims,
+    comparisons,
+    convergence,
+    sweep_table,
+    table1,
+    table2,
+)
+from experiment.figures import all_figures
+from experiment.stats import Summary
+from island.evolve import hv_box
+
+COMPARED = ["best_distance", "best_time", "best_threat", "best_coordination", "hv", "igd_plus"]
+ABLATION_MEASURES = ["hv", "hv_quarter", "igd_plus", "best_distance", "best_threat"]
+ISLAND_MEASURES = ["hv", "igd_plus", "best_distance", "best_threat", "best_coordination"]
+
+
+def fmt(x: Any, p: bool = False) -> str:
+    """A number for a table: p-values with 2 significant digits, large values with one
+    decimal, others with 4 significant digits; NaN and inf as words."""
+    if x is None:
+        return "-"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, bool | int | np.integer):
+        return str(int(x))
+    x = float(x)
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    if p:
+        return f"{x:.2g}"
+    return f"{x:.1f}" if abs(x) >= 1000 else f"{x:.4g}"
+
+
+def clean(obj: Any) -> Any:
+    """JSON-able copy: numpy scalars and arrays to Python, NaN and inf to None."""
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return clean(obj.tolist())
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def md_table(header: list[str], rows: list[list[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    """One row per dict; columns in first-seen order; floats with repr."""
+    header: list[str] = []
+    for r in rows:
+        header += [k for k in r if k not in header]
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(header)
+        for r in rows:
+            cells = [r.get(h, "") for h in header]
+            w.writerow([repr(c) if isinstance(c, float) else c for c in cells])
+
+
+def _summary_rows(an: Analysis, labels: list[str]) -> list[dict[str, Any]]:
+    rows = []
+    for lab in labels:
+        for m in MEASURES:
+            s = Summary.of(an.values[lab][m.name])
+            rows.append({"contender": lab, "measure": m.name, **s.__dict__})
+    return rows
+
+
+def _median_iqr(an: Analysis, lab: str, name: str) -> str:
+    s = Summary.of(an.values[lab][name])
+    return f"{fmt(s.median)} [{fmt(s.q1)}, {fmt(s.q3)}]"
+
+
+def _comparison_md(an: Analysis, rows: list[dict[str, Any]]) -> str:
+    body = [
+        [
+            r["measure"],
+            an.titles[r["b"]],
+            fmt(r["median_a"]),
+            fmt(r["median_b"]),
+            fmt(r["p"], p=True),
+            fmt(r["p_holm"], p=True),
+            fmt(r["a12"]),
+            r["magnitude"],
+            {"a": an.titles[r["a"]], "b": an.titles[r["b"]], "-": "no difference"}[r["better"]],
+        ]
+        for r in rows
+    ]
+    head = [
+        "measure",
+        f"vs (B; A = {an.titles[rows[0]['a']]})",
+        "median A",
+        "median B",
+        "p",
+        "p (Holm)",
+        "A12 (A better)",
+        "effect",
+        f"better (alpha {ALPHA})",
+    ]
+    return md_table(head, body)
+
+
+def _contender_table(an: Analysis, labels: list[str], measures: list[str]) -> str:
+    head = ["contender", "runs"] + measures
+    body = [
+        [an.titles[lab], len(an.runs[lab])] + [_median_iqr(an, lab, m) for m in measures]
+        for lab in labels
+    ]
+    return md_table(head, body) + "\n\nMedian [first quartile, third quartile] over runs."
+
+
+def _img(paths: list[Path], out: Path) -> str:
+    return "\n".join(f"![{p.stem}]({p.relative_to(out).as_posix()})" for p in paths)
+
+
+def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, Any]:
+    """Write tables/, figures/, results.json and report.md under ``out``; returns the
+    results (as written to results.json)."""
+    tables, figures = out / "tables", out / "figures"
+    tables.mkdir(parents=True, exist_ok=True)
+    proto = an.labels("protocol")
+    baselines = [b for b in proto if b != PROPOSED]
+    comp_protocol = (
+        comparisons(an.values, PROPOSED, baselines, COMPARED) if PROPOSED in proto else []
+    )
+    abl = an.labels("ablation")
+    comp_ablation = (
+        comparisons(an.values, PROPOSED, [x for x in abl if x != PROPOSED], ABLATION_MEASURES)
+        if PROPOSED in abl
+        else []
+    )
+    isl = an.labels("islands")
+    comp_islands = (
+        comparisons(an.values, PROPOSED, [x for x in isl if x != PROPOSED], ISLAND_MEASURES)
+        if PROPOSED in isl
+        else []
+    )
+    t1, t2 = table1(an), table2(an)
+    verdicts = claims(an, comp_ablation, t2)
+    figs = all_figures(an, t2, figures)
+    names = an.objectives
+    fig3_rows = sweep_table(list(an.plan.fig3_generations), an.fig3) if an.fig3 else []
+    fig4_rows = sweep_table(an.fig4_populations, an.fig4) if an.fig4 else []
+
+    run_rows = []
+    for lab, recs in an.runs.items():
+        for i, r in enumerate(recs):
+            run_rows.append(
+                {"contender": lab, "seed": r.meta["seed"]}
+                | {m.name: float(an.values[lab][m.name][i]) for m in MEASURES}
+                | {"wall_s": r.meta["wall_s"], "cpu_s": r.meta["cpu_s"]}
+            )
+    ideal, ref = hv_box(an.problem)
+    Z = an.reference if an.reference is not None else np.empty((0, len(names)))
+    ref_rows = [
+        dict(zip(names, (z * (ref - ideal) + ideal) * an.problem.signs, strict=True)) for z in Z
+    ]
+    all_comp = (
+        [{"part": "protocol", **r} for r in comp_protocol]
+        + [{"part": "ablation", **r} for r in comp_ablation]
+        + [{"part": "islands", **r} for r in comp_islands]
+    )
+    write_csv(tables / "runs.csv", run_rows)
+    write_csv(tables / "summary.csv", _summary_rows(an, list(an.values)))
+    write_csv(tables / "comparisons.csv", all_comp)
+    write_csv(tables / "table1_threat.csv", t1)
+    write_csv(
+        tables / "table2_best.csv",
+        [
+            {
+                "best_for": r["best_for"],
+                "seed": r["seed"],
+                **r["objectives"],
+                **{f"violation_{k}": v for k, v in r["violations"].items()},
+                "min_separation": r["min_separation"],
+            }
+            for r in t2
+        ],
+    )
+    write_csv(tables / "fig3_generations.csv", fig3_rows)
+    write_csv(tables / "fig4_population.csv", fig4_rows)
+    write_csv(tables / "claims.csv", verdicts)
+    write_csv(tables / "reference_front.csv", ref_rows)
+
+    results = clean(
+        {
+            "scenario": an.scenario.name,
+            "population": an.plan.population,
+            "generations": an.plan.generations,
+            "runs": an.plan.runs,
+            "parts": list(an.plan.parts),
+            "missing_algorithms": list(an.plan.missing),
+            "missing_runs": an.missing_runs,
+            "reference_front_size": int(len(Z)),
+            "claims": verdicts,
+            "summary": _summary_rows(an, list(an.values)),
+            "comparisons": all_comp,
+            "table1": t1,
+            "table2": t2,
+            "fig3": {
+                "generations": list(an.plan.fig3_generations),
+                "rows": fig3_rows,
+                "converged": convergence(list(an.plan.fig3_generations), an.fig3, names)
+                if an.fig3
+                else None,
+            },
+            "fig4": {
+                "populations": an.fig4_populations,
+                "rows": fig4_rows,
+                "converged": convergence(an.fig4_populations, an.fig4, names) if an.fig4 else None,
+            },
+            "timings": timings,
+        }
+    )
+    (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
+    (out / "report.md").write_text(
+        _markdown(
+            an,
+            out,
+            figs,
+            verdicts,
+            comp_protocol,
+            comp_ablation,
+            comp_islands,
+            t1,
+            t2,
+            fig3_rows,
+            fig4_rows,
+            timings,
+        )
+    )
+    return results
+
+
+def _markdown(
+    an: Analysis,
+    out: Path,
+    figs: dict[str, list[Path]],
+    verdicts: list[dict[str, str]],
+    comp_protocol: list[dict],
+    comp_ablation: list[dict],
+    comp_islands: list[dict],
+    t1: list[dict],
+    t2: list[dict],
+    fig3_rows: list[dict],
+    fig4_rows: list[dict],
+    timings: dict[str, Any],
+) -> str:
+    plan = an.plan
+    names = an.objectives
+    s: list[str] = [
+        f"# Experiment: {an.scenario.name}, N = {plan.population}, {plan.generations} "
+        f"generations, {plan.runs} runs per contender",
+        "",
+        f"Parts: {', '.join(plan.parts)}. Seeds 1..{plan.runs}. Measures, tests and verdict "
+        "rules: docs/experiment.md. Tables as CSV in tables/, all numbers in results.json.",
+    ]
+    if plan.missing:
+        s.append(f"\nNot registered, left out: {', '.join(plan.missing)}.")
+    if an.missing_runs:
+        s.append(
+            f"\nRuns missing (failed or not run): {len(an.missing_runs)}: "
+            + ", ".join(an.missing_runs[:10])
+            + (" ..." if len(an.missing_runs) > 10 else "")
+        )
+    s += ["", "## The paper's claims on this reconstruction", ""]
+    s.append(
+        md_table(
+            ["id", "source", "claim", "measured here", "verdict"],
+            [
+                [c["id"], c["source"], c["claim"], c["measured"], f"**{c['verdict']}**"]
+                for c in verdicts
+            ],
+        )
+    )
+    if "fig5" in figs:
+        labels = an.labels("protocol")
+        s += [
+            "",
+            "## Fig. 5: the four algorithms (Section 5.2)",
+            "",
+            "Per run, the best feasible value of each objective in the final front.",
+            "",
+            _img(figs["fig5"], out),
+            "",
+            _contender_table(
+                an,
+                labels,
+                [
+                    "best_distance",
+                    "best_time",
+                    "best_threat",
+                    "best_coordination",
+                    "hv",
+                    "igd_plus",
+                ],
+            ),
+        ]
+        if comp_protocol:
+            s += [
+                "",
+                "Wilcoxon rank-sum tests, DSNSGA-III (A) against each baseline (B); A12 is "
+                "the probability that a DSNSGA-III run is better than a baseline run "
+                "(Holm over the table):",
+                "",
+                _comparison_md(an, comp_protocol),
+            ]
+    if t1:
+        s += [
+            "",
+            "## Table 1: threat cost",
+            "",
+            'The paper\'s Table 1 survives only as "GrEA 458.32". Here, per run: the best '
+            "feasible threat, the mean threat of the feasible front, and the zero-threat "
+            "share of the feasible final population.",
+            "",
+        ]
+        s.append(
+            md_table(
+                [
+                    "algorithm",
+                    "runs",
+                    "best: min",
+                    "best: median",
+                    "best: max",
+                    "front mean: median",
+                    "front mean: mean",
+                    "zero-threat share (median)",
+                    "runs with a zero-threat plan",
+                ],
+                [
+                    [
+                        r["title"],
+                        r["runs"],
+                        r["best_min"],
+                        r["best_median"],
+                        r["best_max"],
+                        r["front_mean_median"],
+                        r["front_mean_mean"],
+                        r["zero_threat_share_median"],
+                        r["runs_with_zero_threat_plan"],
+                    ]
+                    for r in t1
+                ],
+            )
+        )
+    if t2:
+        s += ["", "## Table 2: the best plan per objective (DSNSGA-III, all runs)", ""]
+        rows = []
+        for r in t2:
+            o, paper = r["objectives"], PAPER_TABLE2.get(r["best_for"])
+            rows.append(
+                [
+                    r["best_for"],
+                    r["seed"],
+                    o["distance"],
+                    o["coordination"],
+                    o["time"],
+                    o["threat"],
+                    r["min_separation"],
+                    " / ".join(fmt(paper[k]) for k in ("distance", "coordination", "time"))
+                    if paper
+                    else "-",
+                ]
+            )
+        s.append(
+            md_table(
+                [
+                    "best for",
+                    "seed",
+                    "distance",
+                    "coordination",
+                    "time",
+                    "threat",
+                    "min separation (m)",
+                    "paper: distance / coordination / time",
+                ],
+                rows,
+            )
+        )
+    if "trajectories" in figs:
+        s += [
+            "",
+            "## Figs. 6 and 7: DSNSGA-III's best-distance and best-threat plans",
+            "",
+            _img(figs["trajectories"], out),
+        ]
+    for key, rows, what, xlabel in (
+        ("fig3", fig3_rows, "Fig. 3: generations (Section 5.1)", "generations"),
+        ("fig4", fig4_rows, "Fig. 4: population size (Section 5.1)", "population"),
+    ):
+        if key in figs:
+            s += ["", f"## {what}", "", _img(figs[key], out), ""]
+            s.append(
+                md_table(
+                    [xlabel] + [f"best {n}" for n in names] + ["hv"],
+                    [
+                        [r["x"]]
+                        + [
+                            f"{fmt(r[f'best_{n}_mean'])} +- {fmt(r[f'best_{n}_std'])}"
+                            for n in names
+                        ]
+                        + [fmt(r["hv_mean"])]
+                        for r in rows
+                    ],
+                )
+            )
+    if "indicators" in figs:
+        s += [
+            "",
+            "## Hypervolume and IGD+, every contender at the protocol's budget",
+            "",
+            f"Reference front for IGD+: the non-dominated union of all "
+            f"{sum(len(v) for v in an.runs.values())} runs' feasible fronts "
+            f"({0 if an.reference is None else len(an.reference)} points, "
+            "tables/reference_front.csv).",
+            "",
+            _img(figs["indicators"], out),
+            "",
+            _contender_table(an, list(an.values), ["hv", "igd_plus", "hv_quarter"]),
+        ]
+    if comp_ablation:
+        s += [
+            "",
+            "## Ablation of the dynamic crossover probability",
+            "",
+            "formula (eqs. 11-14, the default), prose (the branches the other way round) and "
+            "a fixed pc1 = pc2 = 0.8 (pc_bounds = [0.8, 0.8]).",
+            "",
+        ]
+        if "ablation" in figs:
+            s += [_img(figs["ablation"], out), ""]
+        s.append(_comparison_md(an, comp_ablation))
+    if comp_islands:
+        s += [
+            "",
+            "## Island model at equal evaluations",
+            "",
+            "DSNSGA-III on K islands of N/K individuals (`archipel run`, ring, 5 migrants every "
+            "10 generations, sync mode); its result is the non-dominated union of the islands' "
+            "last fronts.",
+            "",
+            _comparison_md(an, comp_islands),
+        ]
+    s += ["", "## Timings", ""]
+    s.append(_timings_md(an, timings))
+    return "\n".join(s) + "\n"
+
+
+def _timings_md(an: Analysis, timings: dict[str, Any]) -> str:
+    rows = []
+    for part, t in timings.items():
+        rows.append(
+            [
+                part,
+                t["runs"],
+                t["jobs"],
+                f"{t['wall_s']:.0f}",
+                f"{t['run_cpu_s']:.0f}",
+                f"{t['load_start']:.2f} / {t['load_end']:.2f}",
+                t["when"],
+            ]
+        )
+    per = []
+    for lab, recs in an.runs.items():
+        if recs:
+            per.append(
+                [
+                    an.titles[lab],
+                    len(recs),
+                    fmt(float(np.mean([r.meta["wall_s"] for r in recs]))),
+                    fmt(float(np.mean([r.meta["cpu_s"] for r in recs]))),
+                ]
+            )
+    text = (
+        md_table(
+            [
+                "part",
+                "runs computed",
+                "jobs",
+                "wall s",
+                "CPU s (runs)",
+                "load average start / end",
+                "when",
+            ],
+            rows,
+        )
+        if rows
+        else "No run was computed by the invocations recorded in timings.json."
+    )
+    return (
+        text + "\n\nThe last invocation that computed runs of each part; wall time of the part, "
+        "summed CPU of its runs, 1-minute load average (the machine is shared, so the figures "
+        "are as noisy as the load says).\n\n"
+        + md_table(["contender", "runs", "mean run wall s", "mean run CPU s"], per)
+    )
