@@ -63,6 +63,7 @@ MERGE_MIN_S = 0.05  # merge island fronts into the archive at most this often
 RECONCILE_S = 2.0  # re-send pause/resume to an island whose stats disagree, at most this often
 RATE_WINDOW_S = 3.0  # evaluations per second over this window
 MAX_RESPAWNS = 3
+REJOIN_GRACE_S = 2.0  # extra time for tokens to come back after the coordinator's link did
 RESPAWN_JOIN_S = 30.0  # a respawned island that has not joined by then has failed
 REJOIN_WAIT_S = 10.0  # a resumed coordinator waits this long for the islands to come back
 STARTED_NOTE = "started with"  # the note event that marks the start (resume looks for it)
@@ -288,6 +289,8 @@ class Coordinator:
         self.inboxes: dict[str, Inbox | _ReplayInbox] = {}
         self.alive_watch: AliveWatch | None = None
         self.recorder: Recorder | None = None
+        self._had_router = False  # seen a router once: losing all of them is our outage
+        self._was_isolated = False
         self.recorder_stats: RecorderStats | None = None
         self._away_until: float | None = None  # after a resume: the islands' deadline to return
 
@@ -607,10 +610,37 @@ class Coordinator:
                 changed = True
         return changed
 
+    def _isolated(self) -> bool:
+        """True while this coordinator, which reaches the islands through routers, has
+        none: the tokens it lost then say nothing about the islands."""
+        try:
+            routers = list(self.session.info.routers_zid()) if self.session else []
+        except Exception:  # a closing session
+            return False
+        if routers:
+            self._had_router = True
+            return False
+        return self.opt.mode == "client" or self._had_router
+
     def _verdicts(self, now: float) -> bool:
         """Decide about islands whose token went away: left (final checkpoint seen) or
-        failed (none within fail_grace); a failed island may be respawned."""
+        failed (none within fail_grace); a failed island may be respawned. While the
+        coordinator itself is cut off from its routers no island is declared failed, and
+        each gets REJOIN_GRACE_S more once the link is back."""
         changed = False
+        waiting = [
+            r
+            for r in self.islands.values()
+            if not r.alive and r.gone_at is not None and not r.final
+        ]
+        if waiting and self._isolated():
+            if not self._was_isolated:
+                self.event("note", None, "no router reachable: failure verdicts deferred")
+            self._was_isolated = True
+            for rec in waiting:
+                rec.gone_at = now + REJOIN_GRACE_S
+        elif self._was_isolated and not waiting:
+            self._was_isolated = False
         for rec in list(self.islands.values()):
             if rec.alive or rec.gone_at is None:
                 continue

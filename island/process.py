@@ -60,6 +60,8 @@ HEARTBEAT_S = 1.0  # stats heartbeat while paused
 PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
 SYNC_WAIT_S = 0.001  # poll period while waiting at a sync epoch barrier
+FINAL_WAIT_S = 10.0  # longest wait for a reachable coordinator before the final messages
+FINAL_WAIT_SIGNAL_S = 1.0  # the same after SIGTERM
 SYNC_TIMEOUT_S = 60.0  # go on without an in-neighbour's batch after this long (counted)
 SETTABLE = {  # control `set` keys an island applies (the coordinator handles topology and k)
     "migration_interval": ("interval", 1),
@@ -569,9 +571,26 @@ class Island:
             self.publish_checkpoint(state, "periodic")
         return state
 
+    def coordinator_reachable(self) -> bool:
+        """Whether the coordinator's liveliness token is visible from here now."""
+        assert self.session is not None
+        key = bus_keys.alive_coordinator(self.run_name)
+        try:
+            replies = self.session.liveliness().get(key, timeout=1.0)
+            return any(r.ok is not None for r in replies)
+        except Exception as e:  # a closing session: do not wait on it
+            log.debug("island %s: liveliness query failed: %s", self.id, e)
+            return True
+
     def finish(self, state: State) -> None:
         """Final front, statistics and checkpoint (the 'final' checkpoint tells the
-        coordinator this island left on purpose)."""
+        coordinator this island left on purpose). If no coordinator is reachable (its
+        router is restarting, say), wait a little first so they are not lost."""
+        deadline = time.monotonic() + (
+            FINAL_WAIT_SIGNAL_S if self.stop_event.is_set() else FINAL_WAIT_S
+        )
+        while not self.coordinator_reachable() and time.monotonic() < deadline:
+            self.stop_event.wait(0.2)
         self.publish_front(state)
         self.publish_stats(state, [], self.paused)
         self.publish_checkpoint(state, "final")

@@ -344,3 +344,31 @@ def test_a_restarted_core_router_is_rejoined_and_migration_resumes(cluster, tmp_
     assert summary["termination"].startswith("wall")
     assert {s["state"] for s in summary["islands"].values()} == {"finished"}
     print(f"reconnected {t_s(again[0]) - back:.2f} s after the router was started again")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster, tmp_path):  # noqa: F811
+    """One router, every session its client: while it is down the coordinator loses every
+    token, but the outage is its own, so it defers the verdicts; when the router is back the
+    tokens return and the run finishes on the generations rule with both islands."""
+    c = cluster
+    r1 = c.router(1)
+    out = tmp_path / "out"
+    p = coordinator(c, out, "d", "--population", "40", "--generations", "8000")
+    islands = [island(c, 2, "d"), island(c, 3, "d")]
+    w = c.watch(2, c.host(1).endpoint(), "d")
+    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 100, "both islands running")
+    os.killpg(r1.pid, signal.SIGKILL)
+    r1.wait(10)
+    time.sleep(LEASE_S + FAIL_GRACE_S + 1.0)  # longer than the lease plus the fail grace
+    c.router(1, "-v", name="router1b")
+    assert finish(c, p, timeout=90) == 0, c.output(p)
+    for i in islands:
+        assert finish(c, i) == 0, c.output(i)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["termination"].startswith("generations"), summary["termination"]
+    assert {s["state"] for s in summary["islands"].values()} == {"finished"}
+    events = json.loads((out / "events.json").read_text())
+    assert not [e for e in events if e["event"] == "failed"], events
+    assert any("verdicts deferred" in e["reason"] for e in events)
