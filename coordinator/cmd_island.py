@@ -26,7 +26,9 @@ log = logging.getLogger("archipel.island")
     "--connect",
     metavar="ENDPOINT",
     required=True,
-    help="The coordinator's endpoint (peer mode) or a zenoh router's (client mode).",
+    multiple=True,
+    help="The coordinator's endpoint (peer mode) or a zenoh router's (client mode); "
+    "repeat it to give a client routers to fall back on.",
 )
 @click.option("--run", "run_name", metavar="NAME", required=True, help="The run to join.")
 @click.option(
@@ -63,7 +65,7 @@ log = logging.getLogger("archipel.island")
 )
 @click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
 def island(
-    connect: str,
+    connect: tuple[str, ...],
     run_name: str,
     count: int,
     island_id: str | None,
@@ -82,15 +84,17 @@ def island(
     """
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
     logging.basicConfig(level=level, format="%(name)s: %(levelname)s %(message)s")
-    if "/" not in connect:
-        raise InputError(f"--connect: {connect!r} is not of the form tcp/HOST:PORT")
+    for e in connect:
+        if "/" not in e:
+            raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
+    endpoints = list(connect)
     if island_id is not None and count != 1:
         raise InputError("--id names one island; it cannot be used with --count > 1")
     if resume and island_id is None:
         raise InputError("--resume needs --id ID: the island whose checkpoint to continue from")
     t0 = time.monotonic()
     try:
-        with RunClient([connect], run_name, mode, timeout) as cl:
+        with RunClient(endpoints, run_name, mode, timeout) as cl:
             cl.config()  # a coordinator is there, and serves this run
             if resume and _running(cl, run_name, island_id):
                 click.echo(
@@ -110,10 +114,10 @@ def island(
         click.echo(f"error: {e}", err=True)
         sys.exit(1)
     if count == 1:
-        _one(connect, run_name, island_id, mode, timeout, resume)
+        _one(endpoints, run_name, island_id, mode, timeout, resume)
         return
     codes: dict[str, int | None] = {}
-    with Interrupts() as ints, Launcher(connect, run_name, mode=mode, join_timeout=timeout) as la:
+    with Interrupts() as ints, Launcher(endpoints, run_name, mode=mode, join_timeout=timeout) as la:
         la.start_many([None] * count)
         try:
             while la.running() and not ints.event.wait(0.2):
@@ -134,7 +138,7 @@ def _running(cl: RunClient, run: str, island_id: str | None) -> bool:
 
 
 def _one(
-    connect: str, run: str, island_id: str | None, mode: str, timeout: float, resume: bool
+    connect: list[str], run: str, island_id: str | None, mode: str, timeout: float, resume: bool
 ) -> None:
     """One island in this process; SIGINT/SIGTERM stop it cleanly."""
     from island.process import IslandError, run_island

@@ -38,7 +38,7 @@ class Launcher:
 
     def __init__(
         self,
-        endpoint: str,
+        endpoint: str | list[str],
         run: str,
         *,
         mode: str = "peer",
