@@ -562,6 +562,10 @@ def run_republish(file: Path, opts: RepublishOptions, *, strict: bool = False) -
         try:
             say(f"republishing {file.name} on {where} at speed {opts.speed:g} (Ctrl-C stops)")
             res = republish(lg, session, opts, stop, say)
+        except LogError as e:  # the file changed while it was being republished
+            raise InputError(str(e)) from None
+        except zenoh.ZError as e:
+            raise click.ClickException(f"republishing on {where} failed: {e}") from None
         finally:
             close_session(session)
     say(

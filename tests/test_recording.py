@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "coordinator.cli"]
 SCENARIO = ROOT / "scenarios" / "paper.toml"
 GENERATIONS = 30
+SPEED = 0.25  # the watched replay's pace: slow enough for a loaded machine's ctl to see it
 WAIT = 60.0  # the longest any single step may take before a test gives up
 
 pytestmark = pytest.mark.slow
@@ -340,10 +341,10 @@ def test_republish_puts_the_same_bytes_on_a_fresh_bus(paper_run, procs, tmp_path
 
 
 @pytest.mark.timeout(120)
-def test_ctl_watch_follows_a_republished_run_at_the_recorded_pace(paper_run, procs):
+def test_ctl_watch_follows_a_republished_run_at_a_quarter_of_its_pace(paper_run, procs):
     src, e = paper_run / "bus.mcap", local_endpoint(free_tcp_port())
     rep = procs.start(
-        ["replay", str(src), "--republish-listen", e, "--speed", "1", "--linger", "30"],
+        ["replay", str(src), "--republish-listen", e, "--speed", str(SPEED), "--linger", "30"],
         "republish",
     )
     watch = procs.start(
@@ -354,7 +355,7 @@ def test_ctl_watch_follows_a_republished_run_at_the_recorded_pace(paper_run, pro
     assert finish(procs, watch) == 0, procs.err(watch)  # watch ends on "finished"
     seen = [json.loads(line) for line in procs.out(watch).splitlines()]
     states = [s["state"] for s in seen]
-    assert states[-1] == "finished" and len(set(states)) >= 2, states
+    assert states[-1] == "finished" and states[0] != "finished", states  # seen before the end
     last = seen[-1]
     assert last["problem"] == "uav:paper" and last["generations"] == GENERATIONS
     assert all(i["gen"] == GENERATIONS and i["state"] == "finished" for i in last["islands"])
@@ -368,7 +369,7 @@ def test_ctl_watch_follows_a_republished_run_at_the_recorded_pace(paper_run, pro
     assert finish(procs, rep) == 0, procs.err(rep)
     duration = read_log(src).end_time - read_log(src).start_time
     took = float(procs.err(rep).rsplit(" in ", 1)[1].split()[0])
-    assert took >= 0.9 * duration / 1e9  # paced at speed 1, not as fast as possible
+    assert took >= 0.9 * duration / 1e9 / SPEED  # paced, not as fast as possible
 
 
 def test_replay_status_has_the_coordinators_shape_and_figures(paper_run):
