@@ -5,3 +5,4 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh test
 .venv/bin/python -m pytest -q "$@"
 .venv/bin/ruff check .
+.venv/bin/ruff format --check .
