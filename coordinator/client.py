@@ -5,6 +5,7 @@ session opens)."""
 from __future__ import annotations
 
 import os
+import re
 import socket
 import time
 from typing import Any
@@ -15,7 +16,7 @@ from shared.bus import codec
 from shared.bus import keys as bus_keys
 from shared.bus.session import close_session, make_config, open_session, query
 
-__all__ = ["BadReply", "NoAnswer", "RunClient"]
+__all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient", "session_error"]
 
 
 class NoAnswer(RuntimeError):
@@ -24,6 +25,16 @@ class NoAnswer(RuntimeError):
 
 class BadReply(RuntimeError):
     """The coordinator answered with an error (e.g. a refused request) or garbage."""
+
+
+class BadEndpoint(ValueError):
+    """zenoh refused the endpoints or the session settings (bad input, exit code 2)."""
+
+
+def session_error(e: BaseException) -> str:
+    """A zenoh error as one line, without the Rust source locations it carries."""
+    text = re.sub(r"\s+at /[^\s\]]+", "", str(e)).strip().rstrip(".")
+    return " ".join(text.split())[:300]
 
 
 class RunClient:
@@ -38,7 +49,16 @@ class RunClient:
         self._seq = 0
 
     def __enter__(self) -> RunClient:
-        self.session = open_session(make_config(self.mode, connect=self.connect))
+        where = ", ".join(self.connect)
+        try:
+            self.session = open_session(make_config(self.mode, connect=self.connect))
+        except ValueError as e:  # a bad zenoh config file, an endpoint without a protocol
+            raise BadEndpoint(str(e)) from None
+        except zenoh.ZError as e:
+            why = session_error(e)
+            if "Unable to connect" in why:  # client mode: no router answered
+                raise NoAnswer(f"nothing answered on {where}: {why}") from None
+            raise BadEndpoint(f"cannot open a zenoh session on {where}: {why}") from None
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -70,9 +90,17 @@ class RunClient:
             if time.monotonic() >= deadline:
                 raise NoAnswer(
                     f"no coordinator answered on {', '.join(self.connect)} for run {self.run!r} "
-                    f"within {self.timeout:g} s"
+                    f"within {self.timeout:g} s ({self._reachable()})"
                 )
             time.sleep(0.1)
+
+    def _reachable(self) -> str:
+        """Why nothing answered, as far as the session can tell."""
+        assert self.session is not None
+        info = self.session.info
+        if list(info.routers_zid()) or list(info.peers_zid()):
+            return f"the endpoint is up, but no coordinator serves run {self.run!r} there"
+        return "nothing is reachable there: is the endpoint right, is the run up?"
 
     def status(self) -> dict[str, Any]:
         """The coordinator's status map."""

@@ -12,6 +12,7 @@ import click
 from click.core import ParameterSource
 
 from coordinator.bus_options import mode_option, zenoh_config_option
+from coordinator.cmd_record import Unreachable, _wait_connected
 from coordinator.errors import InputError
 from coordinator.run_folder import write_run_folder
 from coordinator.run_options import (
@@ -70,6 +71,14 @@ from coordinator.service import REJOIN_WAIT_S, Coordinator
     help="With --resume: seconds to wait for the islands the log shows running to come "
     "back before counting them as lost.",
 )
+@click.option(
+    "--connect-timeout",
+    type=click.FloatRange(0, 3600),
+    default=10.0,
+    show_default=True,
+    help="Without --listen: seconds to wait for a router or peer on --connect before giving "
+    "up with exit code 3 (0: wait as long as it takes).",
+)
 @click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
 @click.pass_context
 def coordinator(
@@ -80,6 +89,7 @@ def coordinator(
     islands: int | None,
     resume_path: Path | None,
     rejoin_wait: float,
+    connect_timeout: float,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -98,7 +108,8 @@ def coordinator(
     that define the run must agree with the log; stopping rules and --islands given replace
     the recorded ones.
 
-    Exit codes: 0 done, 2 bad input, 130 interrupted (the results so far are written).
+    Exit codes: 0 done, 2 bad input, 3 nothing answered on --connect (within
+    --connect-timeout, without --listen), 130 interrupted (the results so far are written).
     """
     logging.basicConfig(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],
@@ -144,15 +155,24 @@ def coordinator(
             c.stop(f"interrupted: {ints.requested}")
         progress(c)
 
+    where = ", ".join((*listen, *connect))
     if not kw["quiet"]:
-        where = ", ".join((*listen, *connect))
         click.echo(f"coordinator of run {setup.run!r} on {where}", err=True)
     try:
         with ints:
             try:
                 coord.open()
             except Exception as e:  # a listener that cannot bind, an unreachable router
-                raise InputError(f"cannot open the zenoh session: {zenoh_error(e)}") from None
+                why = zenoh_error(e)
+                bad = Unreachable if "Unable to connect" in why else InputError
+                raise bad(f"cannot open the zenoh session on {where}: {why}") from None
+            if connect and not listen and connect_timeout > 0:  # a peer retries forever
+                assert coord.session is not None
+                if not _wait_connected(coord.session, connect_timeout):
+                    raise Unreachable(
+                        f"nothing answered on {', '.join(connect)} within {connect_timeout:g} s "
+                        "(is the router up? --connect-timeout 0 waits as long as it takes)"
+                    )
             if resumed_from:
                 names = ", ".join(Path(p).name for p in resumed_from)
                 coord.event("note", None, f"resumed from {names}", logs=resumed_from)

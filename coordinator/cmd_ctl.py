@@ -10,7 +10,7 @@ from typing import Any, NoReturn
 import click
 
 from coordinator.bus_options import mode_option, zenoh_config_option
-from coordinator.client import BadReply, NoAnswer, RunClient
+from coordinator.client import BadEndpoint, BadReply, NoAnswer, RunClient
 from coordinator.errors import InputError
 
 EXIT_NO_ANSWER = 3
@@ -117,7 +117,9 @@ class Ctl:
             raise InputError(str(e)) from None
 
 
-def _no_answer(e: NoAnswer | BadReply) -> NoReturn:
+def _no_answer(e: NoAnswer | BadReply | BadEndpoint) -> NoReturn:
+    if isinstance(e, BadEndpoint):
+        raise InputError(str(e)) from None
     click.echo(f"error: {e}", err=True)
     sys.exit(EXIT_NO_ANSWER if isinstance(e, NoAnswer) else 1)
 
@@ -174,7 +176,7 @@ def status(c: Ctl, as_json: bool) -> None:
     try:
         with c.client() as cl:
             st = cl.status()
-    except (NoAnswer, BadReply) as e:
+    except (NoAnswer, BadReply, BadEndpoint) as e:
         _no_answer(e)
     if as_json or c.as_json:
         click.echo(json.dumps(st, indent=2))
@@ -201,7 +203,7 @@ def watch(c: Ctl, as_json: bool, interval: float) -> None:
                 if st.get("state") == "finished":
                     return
                 time.sleep(interval)
-    except (NoAnswer, BadReply) as e:
+    except (NoAnswer, BadReply, BadEndpoint) as e:
         _no_answer(e)
     except KeyboardInterrupt:
         return
@@ -211,7 +213,7 @@ def _command(c: Ctl, command: str, args: dict[str, Any], target: tuple[str, ...]
     try:
         with c.client() as cl:
             reply = cl.command(command, args, list(target) or None)
-    except (NoAnswer, BadReply) as e:
+    except (NoAnswer, BadReply, BadEndpoint) as e:
         _no_answer(e)
     if c.as_json:
         click.echo(json.dumps(reply))

@@ -19,6 +19,7 @@ from pathlib import Path
 import click
 
 from coordinator.bus_options import mode_option, zenoh_config_option
+from coordinator.client import session_error
 from coordinator.errors import InputError
 
 EXIT_UNREACHABLE = 3
@@ -167,9 +168,10 @@ def record(
             session = open_session(cfg)
         except ValueError as e:
             raise InputError(str(e)) from None
-        except zenoh.ZError as e:  # client mode: no router answered within the timeout
-            why = str(e).split(" at /")[0].strip()  # drop zenoh's source location
-            raise Unreachable(f"cannot open a zenoh session on {where}: {why}") from None
+        except zenoh.ZError as e:  # a bad endpoint; client mode: no router answered in time
+            why = session_error(e)
+            bad = Unreachable if "Unable to connect" in why else InputError
+            raise bad(f"cannot open a zenoh session on {where}: {why}") from None
         try:
             if connect and not _wait_connected(session, connect_timeout):
                 raise Unreachable(
