@@ -215,14 +215,22 @@ def _collect(log: Log, islands: Iterable[str] | None) -> _Recorded:
             rec.batches[(b["dst"], b["src"], b["batch"])] = b
             if wanted is None or b["src"] in wanted:
                 sent[b["src"]].append(b)
-    # one emigration = the run of consecutive batch ids sent at one generation (batch ids
-    # only grow, also across restarts, so this is the order the island emigrated in)
+    # one emigration = the run of consecutive batch ids sent at one generation, one per
+    # out-neighbour (batch ids only grow, also across restarts, so this is the order the
+    # island emigrated in; a restarted island's first batch may follow its last life's
+    # batch of the same generation, which the repeated destination tells apart)
     for src, bodies in sent.items():
         groups = rec.emigrations[src]
         for b in sorted(bodies, key=lambda b: b["batch"]):
-            last = groups[-1][-1] if groups else None
-            if last is not None and last["gen"] == b["gen"] and last["batch"] == b["batch"] - 1:
-                groups[-1].append(b)
+            group = groups[-1] if groups else []
+            last = group[-1] if group else None
+            if (
+                last is not None
+                and last["gen"] == b["gen"]
+                and last["batch"] == b["batch"] - 1
+                and all(x["dst"] != b["dst"] for x in group)
+            ):
+                group.append(b)
             else:
                 groups.append([b])
     rec.islands = {i for i, ev in rec.events.items() if any(k == "stats" for k, _ in ev)}
@@ -346,9 +354,10 @@ class _Replayer:
         self.verdict.stats += 1
 
     def _check_emigrations(self) -> None:
-        """Emigrant batches sent at the current generation, re-drawn from the stream."""
+        """The emigrant batches sent at the current generation, re-drawn from the stream."""
         assert self.state is not None
-        while self.next_group < len(self.groups) and self.groups[self.next_group][0]["gen"] == (
+        # at most one emigration per generation and life
+        if self.next_group < len(self.groups) and self.groups[self.next_group][0]["gen"] == (
             self.state.gen
         ):
             group = self.groups[self.next_group]
