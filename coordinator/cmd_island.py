@@ -131,8 +131,12 @@ def island(
 
 
 def _running(cl: RunClient, run: str, island_id: str | None) -> bool:
-    """Whether island ``island_id`` of ``run`` holds its liveliness token now."""
+    """Whether island ``island_id`` of ``run`` holds its liveliness token now: as the
+    coordinator sees it (a new peer may not have met the island yet), or as we do."""
     assert cl.session is not None and island_id is not None
+    islands = cl.status().get("islands", [])
+    if any(i.get("id") == island_id and i.get("alive") for i in islands):
+        return True
     key = bus_keys.alive_island(run, island_id)
     return any(r.ok is not None for r in cl.session.liveliness().get(key, timeout=ALIVE_CHECK_S))
 

@@ -323,6 +323,7 @@ class Coordinator:
             box = Inbox(f"coordinator {name}", expect=kind, limits=self.limits, maxsize=50_000)
             self.inboxes[name] = box.subscribe(s, key)
         self.alive_watch = AliveWatch(s, run)
+        self._refresh_status(self.clock())  # never answer a status query with nothing
         self._entities.append(s.declare_queryable(bus_keys.config(run), self._on_config))
         self.writer.serve(bus_keys.coordinator_join(run), self._on_join, expect="join")
         self.writer.serve(bus_keys.coordinator_status(run), self._on_status, expect=())

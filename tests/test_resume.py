@@ -231,7 +231,9 @@ def test_a_truncated_log_resumes_with_a_note_and_ends_when_no_island_returns(
 @pytest.mark.timeout(240)
 def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  # noqa: F811
     e, run, out = local_endpoint(free_tcp_port()), "rs", tmp_path / "out"
-    limit = 1500
+    limit = (
+        3000  # island 0 must still be running when the resume check comes (a quiet machine is fast)
+    )
     coord_args = ["coordinator", PAPER, "--listen", e, "--run", run, "--islands", "2"]
     coord_args += ["--generations", str(limit), "--archive-size", "100000", "--out", str(out)]
     c1 = procs.start([*coord_args, "--quiet"], "coordinator")
