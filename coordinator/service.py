@@ -63,6 +63,7 @@ MERGE_MIN_S = 0.05  # merge island fronts into the archive at most this often
 RECONCILE_S = 2.0  # re-send pause/resume to an island whose stats disagree, at most this often
 RATE_WINDOW_S = 3.0  # evaluations per second over this window
 MAX_RESPAWNS = 3
+DRAIN_MAX = 2000  # messages decoded per inbox and tick: a flood delays, never starves, the rest
 REJOIN_GRACE_S = 2.0  # extra time for tokens to come back after the coordinator's link did
 RESPAWN_JOIN_S = 30.0  # a respawned island that has not joined by then has failed
 REJOIN_WAIT_S = 10.0  # a resumed coordinator waits this long for the islands to come back
@@ -704,7 +705,7 @@ class Coordinator:
                 )
 
     def _checkpoints(self) -> None:
-        for msg in self.inboxes["checkpoints"].drain():
+        for msg in self.inboxes["checkpoints"].drain(DRAIN_MAX):
             b = msg.body
             rec = self.record(b["island"])
             with self._lock:
@@ -716,7 +717,7 @@ class Coordinator:
 
     def _stats(self, now: float) -> None:
         names = self.problem.objective_names
-        for msg in self.inboxes["stats"].drain():
+        for msg in self.inboxes["stats"].drain(DRAIN_MAX):
             b = msg.body
             rec = self.record(b["island"])
             gen = b["gen"]
@@ -753,7 +754,7 @@ class Coordinator:
         """Merge the island fronts that arrived into the archive: one merge per island,
         at most every five times the last merge's cost (merging into a large archive is
         the coordinator's main work), always when ``force``."""
-        for msg in self.inboxes["fronts"].drain():
+        for msg in self.inboxes["fronts"].drain(DRAIN_MAX):
             b = msg.body
             rec = self.record(b["island"])
             rec.last_front = Population(b["X"], b["F"], b["V"], b["CV"])  # the latest sent
@@ -826,7 +827,7 @@ class Coordinator:
         )
 
     def _migrants(self) -> None:
-        for msg in self.inboxes["migrants"].drain():
+        for msg in self.inboxes["migrants"].drain(DRAIN_MAX):
             b = msg.body
             rec = self.record(b["src"])
             rec.batches_out += 1
