@@ -197,9 +197,10 @@ class _ReplayInbox:
         """Queue one recorded message for the next drain."""
         self.messages.append(msg)
 
-    def drain(self) -> list[codec.Message]:
-        """The queued messages, in order."""
-        out, self.messages = self.messages, []
+    def drain(self, max_items: int | None = None) -> list[codec.Message]:
+        """The queued messages, in order (at most ``max_items``)."""
+        n = len(self.messages) if max_items is None else max_items
+        out, self.messages = self.messages[:n], self.messages[n:]
         return out
 
     def drop(self, reason: str, detail: str = "") -> None:

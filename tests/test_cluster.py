@@ -372,3 +372,42 @@ def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster,
     events = json.loads((out / "events.json").read_text())
     assert not [e for e in events if e["event"] == "failed"], events
     assert any("verdicts deferred" in e["reason"] for e in events)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tmp_path):  # noqa: F811
+    """(d) Kill the coordinator (host 1) mid-run; the islands on hosts 2 and 3 evolve on;
+    `archipel coordinator --resume` from its log, on host 1 again, takes them back and the
+    run completes, with nothing merged before the kill lost and a new log beside the old."""
+    c = cluster
+    c.router(1)
+    out = tmp_path / "out"
+    limit = 6000
+    p = coordinator(c, out, "e", "--population", "40", "--generations", str(limit))
+    e = c.host(1).endpoint()
+    islands = [
+        c.start(["island", "--connect", e, "--mode", "client", "--run", "e", "--id", i], f"i{i}", h)
+        for i, h in (("0", 2), ("1", 3))
+    ]
+    w = c.watch(1, e, "e")
+    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 300, "both islands running")
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(10)
+    log = out / "bus.mcap"
+    before = [r for r in read_log(log).records() if r.kind == "coordinator_front"]
+    assert before, "nothing merged before the kill"
+    resume = ["coordinator", "--resume", str(log), "--connect", e, "--mode", "client"]
+    p2 = c.start([*resume, "--rejoin-wait", "30", "--quiet"], "resumed", 1)
+    assert finish(c, p2, timeout=120) == 0, c.output(p2)
+    for i in islands:
+        assert finish(c, i) == 0, c.output(i)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["termination"].startswith("generations"), summary["termination"]
+    for i in ("0", "1"):
+        assert summary["islands"][i]["state"] == "finished"
+        assert summary["islands"][i]["generations"] == limit
+    assert read_log(out / "bus.1.mcap", strict=True).complete
+    events = [(x["event"], x["island"]) for x in json.loads((out / "events.json").read_text())]
+    assert ("joined", "0") in events and ("joined", "1") in events
+    assert dominated_or_equal(front_of(before[-1].message.body), load_front(out / "front.json"))
