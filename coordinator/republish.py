@@ -265,39 +265,12 @@ class ReplayStatus:
             return "waiting"
         return "paused" if self.paused else "running"
 
-    @staticmethod
-    def island_row(rec: IslandRecord) -> dict[str, Any]:
-        """One island's row (the fields of ``Coordinator.island_status``)."""
-        last = rec.last or {}
-        return {
-            "id": rec.id,
-            "alive": rec.alive,
-            "state": rec.state,
-            "host": rec.host,
-            "pid": rec.pid,
-            "gen": rec.gen,
-            "evaluations": rec.evaluations,
-            "evals_per_s": round(rec.rate(), 1),
-            "front_size": last.get("front_size"),
-            "hv": last.get("hv"),
-            "pc1": last.get("pc1"),
-            "pc2": last.get("pc2"),
-            "feasible_share": last.get("feasible_share"),
-            "paused": last.get("paused"),
-            "last_migration": rec.last_consumed,
-            "last_sent": rec.last_sent,
-            "batches_in": rec.batches_in,
-            "batches_out": rec.batches_out,
-            "respawns": rec.respawns,
-            "dropped": dict(last.get("dropped") or {}),
-        }
-
     def snapshot(
         self, t: float, *, finished: bool = False, replay: Mapping[str, Any] | None = None
     ) -> dict[str, Any]:
         """The status map at recorded time ``t`` (``replay``: the extra ``replay`` entry)."""
         islands = [
-            self.island_row(r)
+            r.status_row()
             for _, r in sorted(self.islands.items(), key=lambda kv: natural_key(kv[0]))
             if r.joined_at is not None or r.last is not None
         ]

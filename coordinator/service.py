@@ -184,6 +184,32 @@ class IslandRecord:
         t0, e0 = next((t, e) for t, e in self.rates if t1 - t <= RATE_WINDOW_S)
         return (e1 - e0) / (t1 - t0) if t1 > t0 else 0.0
 
+    def status_row(self) -> dict[str, Any]:
+        """This island's row of the coordinator's status (plain data for the reply)."""
+        last = self.last or {}
+        return {
+            "id": self.id,
+            "alive": self.alive,
+            "state": self.state,
+            "host": self.host,
+            "pid": self.pid,
+            "gen": self.gen,
+            "evaluations": self.evaluations,
+            "evals_per_s": round(self.rate(), 1),
+            "front_size": last.get("front_size"),
+            "hv": last.get("hv"),
+            "pc1": last.get("pc1"),
+            "pc2": last.get("pc2"),
+            "feasible_share": last.get("feasible_share"),
+            "paused": last.get("paused"),
+            "last_migration": self.last_consumed,
+            "last_sent": self.last_sent,
+            "batches_in": self.batches_in,
+            "batches_out": self.batches_out,
+            "respawns": self.respawns,
+            "dropped": dict(last.get("dropped") or {}),
+        }
+
 
 class _ReplayInbox:
     """Stands in for an :class:`Inbox` while a log is replayed: the live handlers drain it
@@ -947,32 +973,6 @@ class Coordinator:
                 self.done = True
 
     # -- status --------------------------------------------------------------------------
-    def island_status(self, rec: IslandRecord) -> dict[str, Any]:
-        """One island's row of the status (plain data for the status reply)."""
-        last = rec.last or {}
-        return {
-            "id": rec.id,
-            "alive": rec.alive,
-            "state": rec.state,
-            "host": rec.host,
-            "pid": rec.pid,
-            "gen": rec.gen,
-            "evaluations": rec.evaluations,
-            "evals_per_s": round(rec.rate(), 1),
-            "front_size": last.get("front_size"),
-            "hv": last.get("hv"),
-            "pc1": last.get("pc1"),
-            "pc2": last.get("pc2"),
-            "feasible_share": last.get("feasible_share"),
-            "paused": last.get("paused"),
-            "last_migration": rec.last_consumed,
-            "last_sent": rec.last_sent,
-            "batches_in": rec.batches_in,
-            "batches_out": rec.batches_out,
-            "respawns": rec.respawns,
-            "dropped": dict(last.get("dropped") or {}),
-        }
-
     def state_name(self) -> str:
         """waiting, running, paused, stopping or finished."""
         if self.done:
@@ -992,7 +992,7 @@ class Coordinator:
 
     def _refresh_status(self, now: float) -> None:
         islands = [
-            self.island_status(r)
+            r.status_row()
             for _, r in sorted(self.islands.items(), key=lambda kv: natural_key(kv[0]))
             if r.joined_at is not None or r.last is not None
         ]

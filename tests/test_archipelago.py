@@ -69,6 +69,16 @@ class Procs:
         tag = p.tag  # type: ignore[attr-defined]
         return (self.tmp / f"{tag}.out").read_text() + (self.tmp / f"{tag}.err").read_text()
 
+    def out(self, p: subprocess.Popen) -> str:
+        """What ``p`` wrote to stdout so far."""
+        p.files[0].flush()  # type: ignore[attr-defined]
+        return (self.tmp / f"{p.tag}.out").read_text()  # type: ignore[attr-defined]
+
+    def err(self, p: subprocess.Popen) -> str:
+        """What ``p`` wrote to stderr so far."""
+        p.files[1].flush()  # type: ignore[attr-defined]
+        return (self.tmp / f"{p.tag}.err").read_text()  # type: ignore[attr-defined]
+
     def cleanup(self) -> None:
         for p in self.procs:
             for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):

@@ -11,7 +11,6 @@ a zenoh session: it only reads files.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import os
@@ -26,6 +25,7 @@ from typing import Any
 
 import pytest
 from mcap.reader import make_reader
+from test_archipelago import Procs, finish, procs  # noqa: F401 - the fixture
 
 from coordinator.republish import ReplayStatus, rename
 from coordinator.service import Coordinator, CoordinatorOptions, IslandRecord
@@ -41,94 +41,6 @@ SPEED = 0.25  # the watched replay's pace: slow enough for a loaded machine's ct
 WAIT = 60.0  # the longest any single step may take before a test gives up
 
 pytestmark = pytest.mark.slow
-
-
-# -- process bookkeeping (the pattern of tests/test_archipelago.py) --------------------------
-class Procs:
-    """Child processes of one test, each the leader of its own process group."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, args: list[str], tag: str) -> subprocess.Popen:
-        out = open(self.tmp / f"{tag}.out", "w")  # noqa: SIM115 - closed with the process
-        err = open(self.tmp / f"{tag}.err", "w")  # noqa: SIM115
-        p = subprocess.Popen(
-            [*CLI, *args],
-            cwd=ROOT,
-            stdout=out,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        p.tag, p.files = tag, (out, err)  # type: ignore[attr-defined]
-        self.procs.append(p)
-        return p
-
-    def out(self, p: subprocess.Popen) -> str:
-        p.files[0].flush()  # type: ignore[attr-defined]
-        return (self.tmp / f"{p.tag}.out").read_text()  # type: ignore[attr-defined]
-
-    def err(self, p: subprocess.Popen) -> str:
-        p.files[1].flush()  # type: ignore[attr-defined]
-        return (self.tmp / f"{p.tag}.err").read_text()  # type: ignore[attr-defined]
-
-    def cleanup(self) -> None:
-        for p in self.procs:
-            for sig in (signal.SIGTERM, signal.SIGKILL):
-                if not group_alive(p.pid):
-                    break
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, sig)
-                deadline = time.monotonic() + 5.0
-                while group_alive(p.pid) and time.monotonic() < deadline:
-                    with contextlib.suppress(subprocess.TimeoutExpired):
-                        p.wait(timeout=0.1)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(timeout=5)
-            for f in p.files:  # type: ignore[attr-defined]
-                f.close()
-
-
-def group_alive(pgid: int) -> bool:
-    """True while any process of the group exists, other than its unreaped leader."""
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == pgid and not (int(d.name) == pgid and fields[0] == "Z"):
-            return True
-    return False
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
-    pr = Procs(tmp_path)
-    try:
-        yield pr
-    finally:
-        pr.cleanup()
-
-
-def finish(procs: Procs, p: subprocess.Popen, timeout: float = WAIT) -> int:
-    """Wait for a command to exit; then its whole process group must be gone too."""
-    try:
-        code = p.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"{p.tag} did not exit in {timeout} s:\n{procs.err(p)[-3000:]}")  # type: ignore[attr-defined]
-    deadline = time.monotonic() + 15
-    while group_alive(p.pid) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not group_alive(p.pid), f"{p.tag} left processes behind"  # type: ignore[attr-defined]
-    return code
 
 
 def cli(*args: str, timeout: float = WAIT) -> subprocess.CompletedProcess:
@@ -232,7 +144,7 @@ def test_run_records_every_message_it_sent(paper_run):
 
 
 @pytest.mark.timeout(60)
-def test_no_record_writes_no_log(procs, tmp_path):
+def test_no_record_writes_no_log(procs, tmp_path):  # noqa: F811
     out = tmp_path / "out"
     p = procs.start(run_args(out, "rec-b", "--generations", "3", "--no-record"), "run")
     assert finish(procs, p) == 0, procs.err(p)[-3000:]
@@ -241,7 +153,7 @@ def test_no_record_writes_no_log(procs, tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_sigterm_mid_run_finishes_the_log_and_the_results(procs, tmp_path):
+def test_sigterm_mid_run_finishes_the_log_and_the_results(procs, tmp_path):  # noqa: F811
     out, e = tmp_path / "out", local_endpoint(free_tcp_port())
     p = procs.start(run_args(out, "rec-c", "--generations", "100000", endpoint=e), "run")
     wait_generation(e, "rec-c", 40, p)
@@ -263,7 +175,7 @@ def test_sigterm_mid_run_finishes_the_log_and_the_results(procs, tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_sigkill_of_the_run_leaves_a_log_that_replay_salvages(procs, tmp_path):
+def test_sigkill_of_the_run_leaves_a_log_that_replay_salvages(procs, tmp_path):  # noqa: F811
     out, e = tmp_path / "out", local_endpoint(free_tcp_port())
     p = procs.start(run_args(out, "rec-d", "--generations", "100000", endpoint=e), "run")
     wait_generation(e, "rec-d", 100, p)
@@ -287,7 +199,7 @@ def test_sigkill_of_the_run_leaves_a_log_that_replay_salvages(procs, tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_republish_puts_the_same_bytes_on_a_fresh_bus(paper_run, procs, tmp_path):
+def test_republish_puts_the_same_bytes_on_a_fresh_bus(paper_run, procs, tmp_path):  # noqa: F811
     src = paper_run / "bus.mcap"
     e, copy = local_endpoint(free_tcp_port()), tmp_path / "copy.mcap"
     args = ["record", "--listen", e, "--run", "again", "-o", str(copy), "--no-config"]
@@ -341,7 +253,7 @@ def test_republish_puts_the_same_bytes_on_a_fresh_bus(paper_run, procs, tmp_path
 
 
 @pytest.mark.timeout(120)
-def test_ctl_watch_follows_a_republished_run_at_a_quarter_of_its_pace(paper_run, procs):
+def test_ctl_watch_follows_a_republished_run_at_a_quarter_of_its_pace(paper_run, procs):  # noqa: F811
     src, e = paper_run / "bus.mcap", local_endpoint(free_tcp_port())
     rep = procs.start(
         ["replay", str(src), "--republish-listen", e, "--speed", str(SPEED), "--linger", "30"],

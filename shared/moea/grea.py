@@ -310,9 +310,7 @@ class GrEA(NSGA3):
         rng, pop = state.rng, state.pop
         n_pairs = (self.n + 1) // 2
         parents = grea_mating(pop.F, pop.CV, self.div, 2 * n_pairs, rng).reshape(n_pairs, 2)
-        C1, C2 = self.crossover(parents, state, (1.0, 1.0))
-        Q = np.concatenate([C1, C2])[: self.n]
-        return self.repair(self.mutate(Q, rng), rng), (1.0, 1.0)
+        return self.children(parents, state, (1.0, 1.0)), (1.0, 1.0)
 
     def step(
         self,
@@ -322,18 +320,14 @@ class GrEA(NSGA3):
     ) -> State:
         """One generation; ``pc_means`` is accepted and ignored (no dynamic crossover)."""
         Q, _ = self.offspring(state)
-        offspring = Population.evaluated(self.problem, Q)
-        parts = [state.pop, offspring]
-        if immigrants is not None and len(immigrants):
-            parts.append(immigrants)
-        pool = Population.concat(*parts)
+        pool, evaluations = self.pool(state, Q, immigrants)
         idx = grea_survival(pool.F, pool.CV, self.n, self.div)
         pop = pool.take(np.sort(idx))
         return replace(
             state,
             pop=pop,
             gen=state.gen + 1,
-            n_eval=state.n_eval + len(offspring),
+            n_eval=state.n_eval + evaluations,
             memory=self.update_memory(state.memory, pool, pop),
             means=reported_means(self.problem, pop.F),
             prev_means=state.means,

@@ -133,9 +133,22 @@ class NSGA3:
         pc = self.crossover_probabilities(state, pc_means)
         n_pairs = (self.n + 1) // 2
         parents = binary_tournament(state.pop.CV, 2 * n_pairs, rng).reshape(n_pairs, 2)
+        return self.children(parents, state, pc), pc
+
+    def children(self, parents: np.ndarray, state: State, pc: tuple[float, float]) -> np.ndarray:
+        """Crossover of the (pairs, 2) parent indices, mutation and repair: N children."""
         C1, C2 = self.crossover(parents, state, pc)
         Q = np.concatenate([C1, C2])[: self.n]
-        return self.repair(self.mutate(Q, rng), rng), pc
+        return self.repair(self.mutate(Q, state.rng), state.rng)
+
+    def pool(
+        self, state: State, Q: np.ndarray, immigrants: Population | None
+    ) -> tuple[Population, int]:
+        """The survival pool P + Q (+ immigrants), Q evaluated, and the evaluations made."""
+        parts = [state.pop, Population.evaluated(self.problem, Q)]
+        if immigrants is not None and len(immigrants):
+            parts.append(immigrants)
+        return Population.concat(*parts), len(Q)
 
     def step(
         self,
@@ -146,11 +159,7 @@ class NSGA3:
         """One generation. ``pc_means`` replaces this population's (current, previous)
         objective means for the dynamic crossover (pc_scope = global)."""
         Q, (pc1, pc2) = self.offspring(state, pc_means)
-        offspring = Population.evaluated(self.problem, Q)
-        parts = [state.pop, offspring]
-        if immigrants is not None and len(immigrants):
-            parts.append(immigrants)
-        pool = Population.concat(*parts)
+        pool, evaluations = self.pool(state, Q, immigrants)
         idx, memory = nsga3_survival(
             pool.F, pool.CV, self.n, self.ref_dirs, state.memory, state.rng
         )
@@ -159,7 +168,7 @@ class NSGA3:
             state,
             pop=pop,
             gen=state.gen + 1,
-            n_eval=state.n_eval + len(offspring),
+            n_eval=state.n_eval + evaluations,
             memory=memory,
             means=reported_means(self.problem, pop.F),
             prev_means=state.means,

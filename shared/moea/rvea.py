@@ -175,9 +175,7 @@ class RVEA(NSGA3):
         rng = state.rng
         n_pairs = (self.n + 1) // 2
         parents = rng.integers(0, len(state.pop), size=(n_pairs, 2))
-        C1, C2 = self.crossover(parents, state, (1.0, 1.0))
-        Q = np.concatenate([C1, C2])[: self.n]
-        return self.repair(self.mutate(Q, rng), rng), (1.0, 1.0)
+        return self.children(parents, state, (1.0, 1.0)), (1.0, 1.0)
 
     def step(
         self,
@@ -187,11 +185,7 @@ class RVEA(NSGA3):
     ) -> State:
         """One generation; ``pc_means`` is accepted and ignored (no dynamic crossover)."""
         Q, _ = self.offspring(state)
-        offspring = Population.evaluated(self.problem, Q)
-        parts = [state.pop, offspring]
-        if immigrants is not None and len(immigrants):
-            parts.append(immigrants)
-        pool = Population.concat(*parts)
+        pool, evaluations = self.pool(state, Q, immigrants)
         gen = state.gen + 1
         unit, gamma = self.vectors(state.memory)
         idx = apd_survival(pool.F, pool.CV, unit, gamma, self.theta(gen))
@@ -201,7 +195,7 @@ class RVEA(NSGA3):
             state,
             pop=pop,
             gen=gen,
-            n_eval=state.n_eval + len(offspring),
+            n_eval=state.n_eval + evaluations,
             memory=memory,
             means=reported_means(self.problem, pop.F),
             prev_means=state.means,
