@@ -829,12 +829,12 @@ def test_random_bytes_and_objects_as_every_kind(blob, kind):
     assert isinstance(result, DecodeError)
 
 
-@pytest.mark.xfail(strict=True, reason="codec bug: msgpack builds every object before checks")
 def test_a_payload_of_empty_lists_is_rejected_in_bounded_memory():
-    """1 MB of empty lists makes msgpack allocate ~65 MB (and ~1.5 s) before the codec's
-    item and depth checks run: a 64 MiB payload (Limits.max_payload) costs GBs."""
+    """1 MB of empty lists would make msgpack allocate ~65 MB (and ~1.5 s) before the
+    codec's checks run; the list length limit refuses it first."""
     payload = b"\xdd" + struct.pack(">I", 10**6) + b"\x90" * 10**6
-    decode_total(payload, memory=True)
+    result = decode_total(payload, memory=True)
+    assert isinstance(result, DecodeError) and result.reason == "too_many_items"
 
 
 class _Sample:

@@ -805,12 +805,21 @@ def _unpack(payload: bytes | bytearray | memoryview, limits: Limits) -> Any:
             strict_map_key=True,
             use_list=True,
             ext_hook=_hook(limits),
+            # refuse a long list or map before msgpack builds its items (1 MB of empty
+            # lists would otherwise cost ~65 MB before any check runs)
+            max_array_len=4 * limits.max_items,  # above max_items: _check names the field
+            max_map_len=4 * limits.max_items,
         )
     except DecodeError:
         raise
     except ValueError as e:  # ExtraData, FormatError, StackError, bad UTF-8 are ValueErrors
         if isinstance(e, msgpack.StackError) or "recursion limit" in str(e):
             raise DecodeError("too_deep", "nesting beyond msgpack's stack") from None
+        if "exceeds max_" in str(e):  # "<n> exceeds max_array_len(<limit>)"
+            n = int(str(e).split()[0]) if str(e).split()[0].isdigit() else 0
+            if n > len(payload):  # a length no payload of this size can hold
+                raise DecodeError("not_msgpack", f"a header claims {n} entries") from None
+            raise DecodeError("too_many_items", f"a list or map of {n} entries") from None
         raise DecodeError("not_msgpack", f"{type(e).__name__}: {str(e)[:200]}") from None
     except Exception as e:  # unhashable map keys (TypeError) and anything else msgpack raises
         raise DecodeError("not_msgpack", f"{type(e).__name__}: {str(e)[:200]}") from None
