@@ -444,7 +444,6 @@ def test_solve_cli_exits_2_with_one_line(tmp_path, name):
     assert not out.exists()
 
 
-@pytest.mark.xfail(strict=True, reason="loader bug: the unknown key is printed raw (load.py)")
 @pytest.mark.parametrize("key", [b'"a\\nb"', b'""'], ids=["newline", "empty"])
 def test_an_unknown_key_is_named_on_one_line(tmp_path, key):
     """A key with a newline, or an empty key, shows as such in a one-line message."""

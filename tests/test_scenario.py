@@ -289,7 +289,7 @@ BAD = [
     ),
     (("algorithm", "population"), 101, "algorithm.population: must be even, got 101"),
     (("algorithm", "population"), 2, "algorithm.population: must be >= 4, got 2"),
-    (("algorithm", "partitions"), 0, "algorithm.partitions: must be >= 1, got 0"),
+    (("algorithm", "partitions"), 0, "algorithm.partitions: must be in [1, 100], got 0"),
     (
         ("algorithm", "mutation_probability"),
         1.5,

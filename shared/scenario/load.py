@@ -58,7 +58,7 @@ Layout (grid coordinates (x, y, z); metric point (hs*x, hs*y, z); lengths/speeds
     [algorithm]                          # optional (paper defaults)
     population = 100                     # even integer >= 4
     generations = 1100                   # integer >= 1
-    partitions = 6                       # integer >= 1 (Das-Dennis p)
+    partitions = 6                       # integer 1..100 (Das-Dennis p)
     eta_c = 30                           # >= 0
     eta_m = 20                           # >= 0
     mutation_probability = 0.1           # in [0, 1]
@@ -283,7 +283,8 @@ class _Checker:
             self.fail(field, f"must be a table, got {_show(value)}")
         for key in value:
             if not isinstance(key, str) or key not in allowed:
-                name = key if isinstance(key, str) else _show(key)
+                shown = isinstance(key, str) and key.isprintable() and key.strip() == key != ""
+                name = key if shown else _show(key)
                 where = f"{field}.{name}" if field else name
                 close = (
                     difflib.get_close_matches(name, allowed, n=1) if isinstance(key, str) else []
@@ -569,7 +570,7 @@ def _algorithm(ck: _Checker, top: _Table) -> AlgorithmSettings:
     return AlgorithmSettings(
         population=population,
         generations=t.integer("generations", d.generations, ge=1),
-        partitions=t.integer("partitions", d.partitions, ge=1),
+        partitions=t.integer("partitions", d.partitions, ge=1, le=100),
         eta_c=t.number("eta_c", d.eta_c, ge=0),
         eta_m=t.number("eta_m", d.eta_m, ge=0),
         mutation_probability=t.number("mutation_probability", d.mutation_probability, ge=0, le=1),
