@@ -105,7 +105,13 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
             if dead:
                 failed_to_start.update(dead)
                 c.stop(f"islands: island {', '.join(dead)} exited before joining")
-        if c.stop_reason is None and not launcher.running():
+        # every process gone, and no verdict or respawn pending (a killed island is
+        # respawned even after the others finished)
+        pending = any(
+            r.gone_at is not None or r.state == "respawning" or (r.alive and not r.final)
+            for r in c.islands.values()
+        )  # (alive: its token not withdrawn yet, so no verdict yet either)
+        if c.stop_reason is None and not launcher.running() and not pending:
             c.stop("islands: every island process exited")
         progress(c)
 
