@@ -586,10 +586,12 @@ class Island:
         """Final front, statistics and checkpoint (the 'final' checkpoint tells the
         coordinator this island left on purpose). If no coordinator is reachable (its
         router is restarting, say), wait a little first so they are not lost."""
-        deadline = time.monotonic() + (
-            FINAL_WAIT_SIGNAL_S if self.stop_event.is_set() else FINAL_WAIT_S
-        )
-        while not self.coordinator_reachable() and time.monotonic() < deadline:
+        if self.parent_pid is not None and os.getppid() != self.parent_pid:
+            wait = 0.0  # our launcher, the coordinator's process, is gone: nobody to wait for
+        else:
+            wait = FINAL_WAIT_SIGNAL_S if self.stop_event.is_set() else FINAL_WAIT_S
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline and not self.coordinator_reachable():
             self.stop_event.wait(0.2)
         self.publish_front(state)
         self.publish_stats(state, [], self.paused)
