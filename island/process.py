@@ -60,8 +60,6 @@ HEARTBEAT_S = 1.0  # stats heartbeat while paused
 PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
 SYNC_WAIT_S = 0.001  # poll period while waiting at a sync epoch barrier
-FINAL_WAIT_S = 10.0  # longest wait for a reachable coordinator before the final messages
-FINAL_WAIT_SIGNAL_S = 1.0  # the same after SIGTERM
 SYNC_TIMEOUT_S = 60.0  # go on without an in-neighbour's batch after this long (counted)
 SETTABLE = {  # control `set` keys an island applies (the coordinator handles topology and k)
     "migration_interval": ("interval", 1),
@@ -571,28 +569,9 @@ class Island:
             self.publish_checkpoint(state, "periodic")
         return state
 
-    def coordinator_reachable(self) -> bool:
-        """Whether the coordinator's liveliness token is visible from here now."""
-        assert self.session is not None
-        key = bus_keys.alive_coordinator(self.run_name)
-        try:
-            replies = self.session.liveliness().get(key, timeout=1.0)
-            return any(r.ok is not None for r in replies)
-        except Exception as e:  # a closing session: do not wait on it
-            log.debug("island %s: liveliness query failed: %s", self.id, e)
-            return True
-
     def finish(self, state: State) -> None:
         """Final front, statistics and checkpoint (the 'final' checkpoint tells the
-        coordinator this island left on purpose). If no coordinator is reachable (its
-        router is restarting, say), wait a little first so they are not lost."""
-        if self.parent_pid is not None and os.getppid() != self.parent_pid:
-            wait = 0.0  # our launcher, the coordinator's process, is gone: nobody to wait for
-        else:
-            wait = FINAL_WAIT_SIGNAL_S if self.stop_event.is_set() else FINAL_WAIT_S
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline and not self.coordinator_reachable():
-            self.stop_event.wait(0.2)
+        coordinator this island left on purpose)."""
         self.publish_front(state)
         self.publish_stats(state, [], self.paused)
         self.publish_checkpoint(state, "final")

@@ -384,7 +384,8 @@ def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tm
     c.router(1)
     out = tmp_path / "out"
     limit = 6000
-    p = coordinator(c, out, "e", "--population", "40", "--generations", str(limit))
+    grow = ["--archive-size", "1000000"]  # unbounded: nothing merged may be trimmed either
+    p = coordinator(c, out, "e", "--population", "40", "--generations", str(limit), *grow)
     e = c.host(1).endpoint()
     islands = [
         c.start(["island", "--connect", e, "--mode", "client", "--run", "e", "--id", i], f"i{i}", h)
