@@ -814,7 +814,11 @@ class Coordinator:
     def _merge_in_order(self, force: bool) -> bool:
         """Sync mode: merge fronts one by one in (generation, island) order, each generation
         once every running island has sent a front that far, so the archive depends on the
-        seed alone and not on arrival times or merge batching."""
+        seed alone and not on arrival times or merge batching. Nothing is merged before the
+        start barrier lifts: until every expected island has joined, the set of islands whose
+        generation-0 fronts come first is not known."""
+        if not (force or self.started):
+            return False
         running = [r.front_gen for r in self.islands.values() if r.alive and not r.final]
         ready = float("inf") if force or not running else min(running)
         due = [
