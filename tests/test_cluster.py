@@ -11,6 +11,7 @@ the coordinator's run folder (summary.json, events.json, front.json) and its bus
 from __future__ import annotations
 
 import csv
+import filecmp
 import json
 import os
 import signal
@@ -210,7 +211,7 @@ def test_islands_on_two_hosts_give_the_front_a_local_run_gives(cluster, tmp_path
     assert all(s["state"] == "finished" for s in summary["islands"].values())
     ref = json.loads((tmp_path / "local" / "summary.json").read_text())
     assert summary["archive"]["hv"] == ref["archive"]["hv"] > 0
-    assert (out / "front.csv").read_bytes() == (tmp_path / "local" / "front.csv").read_bytes()
+    assert filecmp.cmp(out / "front.csv", tmp_path / "local" / "front.csv", shallow=False)
     crossed = [r for r in log_records(out) if r.kind == "migrants"]
     assert {(r.message.body["src"], r.message.body["dst"]) for r in crossed} == {
         ("0", "1"),

@@ -8,6 +8,7 @@ and check that the verification fails and names the island and generation where 
 from __future__ import annotations
 
 import csv
+import filecmp
 import json
 import subprocess
 import sys
@@ -216,10 +217,11 @@ def test_two_sync_runs_with_one_seed_produce_identical_fronts(procs, tmp_path): 
     for i in (1, 2):
         logs.append(paper_run(procs, tmp_path / f"s{i}", "--seed", "9", "--migration-mode", "sync"))
     a, b = tmp_path / "s1", tmp_path / "s2"
-    assert (a / "front.csv").read_bytes() == (b / "front.csv").read_bytes()
+    # filecmp, not ==: pytest's diff of two long byte strings outlasts the test's timeout
+    assert filecmp.cmp(a / "front.csv", b / "front.csv", shallow=False), "merged fronts differ"
     for island in ("0", "1", "2"):
         fa, fb = (d / "islands" / island / "front.csv" for d in (a, b))
-        assert fa.read_bytes() == fb.read_bytes()
+        assert filecmp.cmp(fa, fb, shallow=False), f"island {island}'s fronts differ"
         assert history(a, island) == history(b, island)
         assert any(row["consumed"] for row in history(a, island))  # migration did happen
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
