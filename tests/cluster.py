@@ -20,7 +20,6 @@ import json
 import os
 import shutil
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_archipelago import CLI, ROOT, WAIT, Procs, Watch
+from test_archipelago import CLI, ROOT, WAIT, WATCH_ARGS, Procs, Watch
 
 SCRIPT = ROOT / "deploy" / "netns" / "cluster.sh"
 ROUTER_PORT = 7447
@@ -156,22 +155,8 @@ class HostWatch(Watch):
     """:class:`test_archipelago.Watch` with its `ctl watch --json` inside a host."""
 
     def __init__(self, c: Cluster, i: int, endpoint: str, run: str, mode: str) -> None:
-        self.latest: dict[str, Any] | None = None
-        self.lines = 0
-        self.err = c.tmp / f"watch{c.n}.err"
         args = ["ctl", "--connect", endpoint, "--mode", mode, "--run", run, "--timeout", "30"]
-        self.p = subprocess.Popen(
-            c.command(i, [*args, "watch", "--json", "--interval", "0.2"]),
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=self.err.open("w"),
-            stdin=subprocess.DEVNULL,
-            text=True,
-            start_new_session=True,
-        )
-        self.p.tag, self.p.files = "watch", ()  # type: ignore[attr-defined]
-        c.procs.append(self.p)
-        threading.Thread(target=self._read, daemon=True).start()
+        self._start(c.command(i, args + WATCH_ARGS), c.tmp / f"watch{c.n}.err", c.procs)
 
 
 @contextlib.contextmanager

@@ -146,17 +146,23 @@ def finish(procs: Procs, p: subprocess.Popen, timeout: float = WAIT) -> int:
 
 
 # -- status through `archipel ctl watch --json` --------------------------------------------------
+WATCH_ARGS = ["watch", "--json", "--interval", "0.2"]
+
+
 class Watch:
     """The latest coordinator status, read from a background `ctl watch --json`."""
 
     def __init__(self, procs: Procs, endpoint: str, run: str) -> None:
+        args = CLI + ["ctl", "--connect", endpoint, "--run", run, "--timeout", "30"]
+        self._start(args + WATCH_ARGS, procs.tmp / "watch.err", procs.procs)
+
+    def _start(self, command: list[str], err: Path, registry: list[subprocess.Popen]) -> None:
+        """Start ``command`` (a `ctl ... watch --json`), registered for cleanup."""
         self.latest: dict[str, Any] | None = None
         self.lines = 0
-        self.err = procs.tmp / "watch.err"
-        args = CLI + ["ctl", "--connect", endpoint, "--run", run, "--timeout", "30"]
-        args += ["watch", "--json", "--interval", "0.2"]
+        self.err = err
         self.p = subprocess.Popen(
-            args,
+            command,
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=self.err.open("w"),
@@ -165,7 +171,7 @@ class Watch:
             start_new_session=True,
         )
         self.p.tag, self.p.files = "watch", ()  # type: ignore[attr-defined]
-        procs.procs.append(self.p)
+        registry.append(self.p)
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
