@@ -5,18 +5,18 @@ session opens)."""
 from __future__ import annotations
 
 import os
-import re
 import socket
 import time
 from typing import Any
 
 import zenoh
 
+from coordinator.errors import zenoh_error
 from shared.bus import codec
 from shared.bus import keys as bus_keys
 from shared.bus.session import close_session, make_config, open_session, query
 
-__all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient", "session_error"]
+__all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient"]
 
 
 class NoAnswer(RuntimeError):
@@ -29,12 +29,6 @@ class BadReply(RuntimeError):
 
 class BadEndpoint(ValueError):
     """zenoh refused the endpoints or the session settings (bad input, exit code 2)."""
-
-
-def session_error(e: BaseException) -> str:
-    """A zenoh error as one line, without the Rust source locations it carries."""
-    text = re.sub(r"\s+at /[^\s\]]+", "", str(e)).strip().rstrip(".")
-    return " ".join(text.split())[:300]
 
 
 class RunClient:
@@ -55,7 +49,7 @@ class RunClient:
         except ValueError as e:  # a bad zenoh config file, an endpoint without a protocol
             raise BadEndpoint(str(e)) from None
         except zenoh.ZError as e:
-            why = session_error(e)
+            why = zenoh_error(e)
             if "Unable to connect" in why:  # client mode: no router answered
                 raise NoAnswer(f"nothing answered on {where}: {why}") from None
             raise BadEndpoint(f"cannot open a zenoh session on {where}: {why}") from None

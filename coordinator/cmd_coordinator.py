@@ -13,7 +13,7 @@ from click.core import ParameterSource
 
 from coordinator.bus_options import mode_option, zenoh_config_option
 from coordinator.cmd_record import Unreachable, _wait_connected
-from coordinator.errors import InputError
+from coordinator.errors import InputError, zenoh_error
 from coordinator.run_folder import write_run_folder
 from coordinator.run_options import (
     Interrupts,
@@ -24,7 +24,6 @@ from coordinator.run_options import (
     log_summary,
     run_options,
     run_summary,
-    zenoh_error,
 )
 from coordinator.service import REJOIN_WAIT_S, Coordinator
 

@@ -19,8 +19,7 @@ from pathlib import Path
 import click
 
 from coordinator.bus_options import mode_option, zenoh_config_option
-from coordinator.client import session_error
-from coordinator.errors import InputError
+from coordinator.errors import InputError, zenoh_error
 
 EXIT_UNREACHABLE = 3
 EXIT_WRITE_FAILED = 1
@@ -169,7 +168,7 @@ def record(
         except ValueError as e:
             raise InputError(str(e)) from None
         except zenoh.ZError as e:  # a bad endpoint; client mode: no router answered in time
-            why = session_error(e)
+            why = zenoh_error(e)
             bad = Unreachable if "Unable to connect" in why else InputError
             raise bad(f"cannot open a zenoh session on {where}: {why}") from None
         try:

@@ -9,7 +9,6 @@ optimiser nor numpy, so a restarted router is back in a fraction of a second.
 from __future__ import annotations
 
 import json
-import re
 import signal
 import sys
 import threading
@@ -19,15 +18,9 @@ from typing import Any
 import click
 
 from coordinator.bus_options import zenoh_config_option
-from coordinator.errors import InputError
+from coordinator.errors import InputError, zenoh_error
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
-
-
-def _one_line(e: BaseException) -> str:
-    """A zenoh error as one line, without its Rust source locations (as
-    ``run_options.zenoh_error``, which would import the optimiser)."""
-    return " ".join(re.sub(r"\s+at /[^\s\]]+", "", str(e)).split()).rstrip(".")[:300]
 
 
 def _transport_event(event: Any) -> None:
@@ -118,7 +111,7 @@ def router(
         try:
             session = open_session(cfg)
         except zenoh.ZError as e:
-            raise InputError(f"cannot start the router: {_one_line(e)}") from None
+            raise InputError(f"cannot start the router: {zenoh_error(e)}") from None
         try:
             if verbose:
                 session.info.declare_transport_events_listener(_transport_event, history=True)

@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from coordinator.bus_options import zenoh_config_option
-from coordinator.errors import InputError
+from coordinator.errors import InputError, zenoh_error
 from coordinator.launcher import Launcher
 from coordinator.run_folder import write_run_folder
 from coordinator.run_options import (
@@ -21,7 +21,6 @@ from coordinator.run_options import (
     log_summary,
     run_options,
     run_summary,
-    zenoh_error,
 )
 from coordinator.service import Coordinator
 from shared.bus.session import free_tcp_port, local_endpoint

@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import re
+
 import click
 
 EXIT_BAD_INPUT = 2
+
+
+def zenoh_error(e: BaseException) -> str:
+    """A zenoh error as one line, without the Rust source locations it carries."""
+    text = re.sub(r"\s+at /[^\s\]]+", "", str(e)).strip().rstrip(".")
+    return " ".join(text.split())[:300]
 
 
 class InputError(click.ClickException):

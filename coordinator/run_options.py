@@ -38,7 +38,6 @@ __all__ = [
     "log_summary",
     "run_options",
     "run_summary",
-    "zenoh_error",
 ]
 
 
@@ -221,12 +220,6 @@ class RunSetup:
     scenario_path: Path | None
     title: str
     record: Path | None  # the bus log, or None with --no-record
-
-
-def zenoh_error(e: BaseException) -> str:
-    """A zenoh error as one line, without the Rust source locations it carries."""
-    text = re.sub(r"\s+at /[^\s\]]+", "", str(e)).strip().rstrip(".")
-    return " ".join(text.split())[:300]
 
 
 def _run_name(text: str) -> str:
