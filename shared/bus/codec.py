@@ -673,6 +673,9 @@ def _array_ext(a: np.ndarray, path: str) -> msgpack.ExtType:
 def _to_wire(obj: Any, path: str) -> Any:
     """Plain msgpack-able data: arrays and big ints to extensions, numpy scalars to Python,
     tuples to lists; anything else is an EncodeError."""
+    t = type(obj)
+    if t is float or t is str or t is bool:  # the common leaves, exactly (no subclasses)
+        return obj
     if obj is None or isinstance(obj, bool | str | float | bytes):
         return float(obj) if isinstance(obj, np.floating) else obj
     if isinstance(obj, int):

@@ -324,6 +324,7 @@ class BusWriter:
         self._seq_lock = threading.Lock()
         self._pub_lock = threading.Lock()
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._kinds: dict[str, tuple[str, ...]] = {}  # key -> the kinds that travel on it
         self._declared: list[Any] = []
 
     @property
@@ -370,10 +371,13 @@ class BusWriter:
     def put(self, key: str, kind: str, body: Mapping[str, Any]) -> int:
         """Publish one message on ``key``; returns the seq it carried. Encoding and
         publication happen under one lock, so this sender's seq order is its wire order."""
-        match = bus_keys.parse(key)
-        if match is None:
-            raise ValueError(f"{key!r} is not an archipel key")
-        if kind not in bus_keys.spec(match.kind).kinds:
+        kinds = self._kinds.get(key)
+        if kinds is None:  # parsed once per key: an island puts stats every generation
+            match = bus_keys.parse(key)
+            if match is None:
+                raise ValueError(f"{key!r} is not an archipel key")
+            kinds = self._kinds[key] = bus_keys.spec(match.kind).kinds
+        if kind not in kinds:
             raise ValueError(f"kind {kind!r} does not travel on {key!r}")
         pub = self.publisher(key)
         with self._seq_lock:
