@@ -35,7 +35,15 @@ from island.evolve import front_mask, generation_stats
 from island.migration import immigrant_population, select_emigrants
 from shared.bus import codec
 from shared.bus import keys as bus_keys
-from shared.bus.session import BusWriter, Inbox, close_session, make_config, open_session, query
+from shared.bus.session import (
+    BusWriter,
+    Inbox,
+    TokenPresence,
+    close_session,
+    make_config,
+    open_session,
+    query,
+)
 from shared.moea.nsga3 import State
 from shared.moea.population import Population
 from shared.runconfig import RunConfig
@@ -61,6 +69,8 @@ PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
 SYNC_WAIT_S = 0.001  # poll period while waiting at a sync epoch barrier
 SYNC_TIMEOUT_S = 60.0  # go on without an in-neighbour's batch after this long (counted)
+FINAL_WAIT_S = 10.0  # no coordinator in sight at the end: how long to wait to send again
+ROUTES_S = 1.0  # after the coordinator reappears: time for the routes to it to come up
 SETTABLE = {  # control `set` keys an island applies (the coordinator handles topology and k)
     "migration_interval": ("interval", 1),
     "interval": ("interval", 1),
@@ -140,6 +150,7 @@ class Island:
         self.session: zenoh.Session | None = None
         self.writer: BusWriter | None = None
         self.token: Any = None
+        self.coordinator: TokenPresence | None = None  # the coordinator's token, seen from here
         self.inboxes: list[Inbox] = []
         self.dropped: Counter[str] = Counter()  # island-level rejections (beyond the codec)
         # run state
@@ -480,6 +491,7 @@ class Island:
         else:
             state = self.algo.init(island_rng_for(rc.seed, self.index))
         self.token = session.liveliness().declare_token(bus_keys.alive_island(run, self.id))
+        self.coordinator = TokenPresence(session, bus_keys.alive_coordinator(run))
         self.publish_stats(state, [], self.paused)
         self.publish_front(state)
         log.debug("island %s: set up in %.2f s", self.id, time.monotonic() - t0)
@@ -571,7 +583,30 @@ class Island:
 
     def finish(self, state: State) -> None:
         """Final front, statistics and checkpoint (the 'final' checkpoint tells the
-        coordinator this island left on purpose)."""
+        coordinator this island left on purpose). When no coordinator is in sight (its
+        router is restarting, say), they would be lost: wait a while for it and send again.
+        Not after a signal, nor when the launching process (the coordinator's) is gone."""
+        self.publish_final(state)
+        launcher_gone = self.parent_pid is not None and os.getppid() != self.parent_pid
+        c = self.coordinator
+        if c is None or c.present or launcher_gone or self.stop_event.is_set():
+            return
+        log.warning(
+            "island %s: no coordinator in sight; waiting up to %.0f s to send the final "
+            "front, statistics and checkpoint again",
+            self.id,
+            FINAL_WAIT_S,
+        )
+        deadline = time.monotonic() + FINAL_WAIT_S
+        while not c.wait(0.2):  # a signal ends the wait too
+            if self.stop_event.is_set() or time.monotonic() > deadline:
+                return
+        time.sleep(ROUTES_S)
+        self.publish_final(state)
+        log.info("island %s: final messages sent again", self.id)
+
+    def publish_final(self, state: State) -> None:
+        """The final front, statistics and checkpoint, then a moment for them to drain."""
         self.publish_front(state)
         self.publish_stats(state, [], self.paused)
         self.publish_checkpoint(state, "final")
@@ -581,6 +616,9 @@ class Island:
         """Undeclare everything and close the session; never raises."""
         for box in self.inboxes:
             box.close()
+        if self.coordinator is not None:
+            self.coordinator.close()
+            self.coordinator = None
         if self.token is not None:
             try:
                 self.token.undeclare()

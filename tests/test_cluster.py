@@ -381,6 +381,50 @@ def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster,
 
 @pytest.mark.slow
 @pytest.mark.timeout(180)
+def test_islands_that_finish_while_the_only_router_is_down_send_their_final_front_again(
+    cluster,  # noqa: F811
+    tmp_path,
+):
+    """The only router dies shortly before the islands reach their limit: their final
+    front, statistics and checkpoint go nowhere. They wait for the coordinator's token to
+    come back and send them again, so the run ends with both islands finished, at their
+    limit, and nothing marked failed."""
+    c = cluster
+    r1 = c.router(1)
+    out = tmp_path / "out"
+    limit = 1500
+    p = coordinator(c, out, "f", "--population", "40", "--generations", str(limit))
+    islands = [island(c, 2, "f"), island(c, 3, "f")]
+    w = c.watch(2, c.host(1).endpoint(), "f")
+    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= limit - 400, "islands near")
+    os.killpg(r1.pid, signal.SIGKILL)
+    r1.wait(10)
+    waiting = "no coordinator in sight"
+    deadline = time.monotonic() + 60
+    while not all(waiting in c.output(i) for i in islands):
+        assert time.monotonic() < deadline, [c.output(i)[-1500:] for i in islands]
+        assert all(i.poll() is None for i in islands), [c.output(i)[-1500:] for i in islands]
+        time.sleep(0.2)
+    c.router(1, name="router1b")
+    assert finish(c, p, timeout=90) == 0, c.output(p)
+    for i in islands:
+        assert finish(c, i) == 0, c.output(i)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["termination"].startswith("generations"), summary["termination"]
+    assert {s["state"] for s in summary["islands"].values()} == {"finished"}
+    assert {s["generations"] for s in summary["islands"].values()} == {limit}
+    events = json.loads((out / "events.json").read_text())
+    assert not [e for e in events if e["event"] == "failed"], events
+    final = [
+        r.message.body["island"]
+        for r in log_records(out)
+        if r.kind == "checkpoint" and r.message.body["reason"] == "final"
+    ]
+    assert sorted(final) == sorted(summary["islands"])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
 def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tmp_path):  # noqa: F811
     """(d) Kill the coordinator (host 1) mid-run; the islands on hosts 2 and 3 evolve on;
     `archipel coordinator --resume` from its log, on host 1 again, takes them back and the

@@ -45,6 +45,7 @@ __all__ = [
     "AliveWatch",
     "BusWriter",
     "Inbox",
+    "TokenPresence",
     "close_session",
     "free_tcp_port",
     "is_cluster",
@@ -621,6 +622,35 @@ class AliveChange(NamedTuple):
     fields: dict[str, str]
     alive: bool
     received_ns: int
+
+
+class TokenPresence:
+    """Whether one liveliness token (say the coordinator's) is visible from this session
+    now, kept by a subscriber with history: no query is needed to ask."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._present = threading.Event()
+        self._sub = session.liveliness().declare_subscriber(key, self._callback, history=True)
+
+    def _callback(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._present.set()
+        else:
+            self._present.clear()
+
+    @property
+    def present(self) -> bool:
+        return self._present.is_set()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` seconds for the token; True once it is there."""
+        return self._present.wait(timeout)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception as e:
+            log.debug("undeclare failed: %s", e)
 
 
 class AliveWatch:
