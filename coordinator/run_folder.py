@@ -78,9 +78,7 @@ def write_run_folder(
             results.write_front(d, problem, r.last_front)
     results.write_history(out, coord.archive_history, name="archive")
     results._json_dump(coord.events, out / "events.json")
-    series = {
-        r.id: ([h["time_s"] for h in r.history], [h["hv"] for h in r.history]) for r in islands
-    }
+    series = {r.id: (r.history.column("time_s"), r.history.column("hv")) for r in islands}
     merged = (
         [0.0] + [a["time_s"] for a in coord.archive_history],
         [0.0] + [a["hv"] for a in coord.archive_history],

@@ -34,6 +34,7 @@ import numpy as np
 import zenoh
 
 from coordinator.archive import Archive
+from coordinator.history import History
 from coordinator.termination import Termination, TerminationRules
 from coordinator.topology import KINDS, Topology, build_topology, natural_key
 from island.evolve import hv_box
@@ -151,7 +152,7 @@ class IslandRecord:
     state: str = "expected"  # expected, running, finished, left, failed, respawning, away, lost
     joined_at: float | None = None
     gone_at: float | None = None  # liveliness DELETE time, awaiting the verdict
-    history: list[dict[str, Any]] = field(default_factory=list)
+    history: History = field(default_factory=History)
     last: dict[str, Any] | None = None  # latest stats body
     rates: deque = field(default_factory=lambda: deque(maxlen=256))
     last_consumed: dict[str, Any] | None = None
@@ -752,7 +753,7 @@ class Coordinator:
             rec.last = b
             rec.rates.append((now, b["evaluations"]))
             if gen < prev_gen:  # restarted from a checkpoint: history goes back with it
-                rec.history = [r for r in rec.history if r["gen"] < gen]
+                rec.history.drop_from(gen)
                 rec.rates.clear()
             if gen == prev_gen and rec.history:
                 continue  # a heartbeat or the final repeat
@@ -1160,9 +1161,9 @@ class Coordinator:
             r.boxes[box].put(msg)
         if msg.kind == "stats":
             rec = self.record(b["island"])
-            before = rec.history[-1] if rec.history else None
+            before = rec.history.appended
             self._stats(now)
-            if rec.history and rec.history[-1] is not before:
+            if rec.history.appended != before:
                 self.archive_at_gen[b["gen"]] = r.at
         elif msg.kind == "front":
             self._fronts(now)
