@@ -640,6 +640,7 @@ class TokenPresence:
 
     @property
     def present(self) -> bool:
+        """True while the token is in sight."""
         return self._present.is_set()
 
     def wait(self, timeout: float) -> bool:
