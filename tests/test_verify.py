@@ -252,7 +252,7 @@ def test_sync_merges_do_not_depend_on_which_island_joined_first():
             box.put(codec.Message(1, "front", island, n, 0, body))
             coord._merged_at = -1e9  # no merge throttle
             coord._fronts(0.0)
-        assert len(coord.archive) == 0  # held: not every expected island has joined yet
+        assert len(coord.archive) == 0  # held: the start barrier has not lifted yet
         coord.started = True  # what the start barrier does once all three are members
         coord._merged_at = -1e9
         coord._fronts(0.0)
