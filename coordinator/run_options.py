@@ -313,6 +313,7 @@ def log_summary(coord: Coordinator) -> dict[str, Any] | None:
         "bytes": st.bytes,
         "channels": len(st.channels),
         "dropped": st.dropped,
+        "late": st.late,
         "error": st.error,
     }
 

@@ -181,8 +181,10 @@ class _FastWriter(Writer):
 @dataclass(frozen=True)
 class RecorderStats:
     """What a recorder has done so far. ``channels`` maps each topic to (messages, payload
-    bytes) written; ``dropped`` counts messages lost to a full queue (or arriving after
-    close); ``durable`` is how many messages were in finished, flushed chunks at the last
+    bytes) written; ``dropped`` counts messages lost to a full queue or a writer failure;
+    ``late`` those zenoh delivered after :meth:`Recorder.close` began (callbacks already under
+    way when the subscribers went: after the end of the recording, not lost from it);
+    ``durable`` is how many messages were in finished, flushed chunks at the last
     flush (what survives a kill); ``error`` is the writer's failure, if any."""
 
     path: str
@@ -198,6 +200,7 @@ class RecorderStats:
     elapsed_s: float
     closed: bool
     error: str | None = None
+    late: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data (JSON-able)."""
@@ -294,6 +297,8 @@ class Recorder:
         self._dropped_by_key: Counter[str] = Counter()
         self._deletes = 0
         self._accepting = True
+        self._closing = False  # set by close(): later callbacks are late, not dropped
+        self._late = 0
         self._seen_keys: set[str] = set()  # touched by callbacks only (encoding on first use)
 
         # writer-thread state
@@ -373,6 +378,10 @@ class Recorder:
 
     # -- zenoh callbacks (zenoh threads: append and return) ----------------------------------
     def _enqueue(self, key: str, item: Any, size: int) -> None:
+        if self._closing:
+            with self._lock:
+                self._late += 1
+            return
         if (
             not self._accepting
             or len(self._queue) >= self.max_queue
@@ -576,6 +585,7 @@ class Recorder:
             elapsed_s=time.monotonic() - self._t0,
             closed=self._closed,
             error=self._error,
+            late=self._late,
         )
 
     def close(self) -> RecorderStats:
@@ -593,7 +603,7 @@ class Recorder:
             self._subs = []
             self._stop.set()
             self._thread.join()
-            self._accepting = False  # later callbacks count as dropped
+            self._closing = True  # later callbacks count as late
             if self._error is None:
                 try:
                     while self._queue:  # a callback that raced the undeclare
