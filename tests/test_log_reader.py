@@ -333,10 +333,10 @@ def test_recorder_counts_queue_overflow_and_late_messages(tmp_path):
         cb(FakeSample(keys.stats(RUN, "0"), b"x" * 100))  # bigger than the whole queue
     cb(FakeSample(keys.stats(RUN, "1"), b"ok"))
     st = rec.close()
-    cb(FakeSample(keys.stats(RUN, "1"), b"late"))  # after close: counted, not written
-    assert st.messages == 1 and st.dropped == 3
-    assert rec.stats().dropped == 4
-    assert rec.stats().dropped_by_key == {keys.stats(RUN, "0"): 3, keys.stats(RUN, "1"): 1}
+    cb(FakeSample(keys.stats(RUN, "1"), b"late"))  # after close: counted as late, not written
+    assert st.messages == 1 and st.dropped == 3 and st.late == 0
+    assert (rec.stats().dropped, rec.stats().late) == (3, 1)
+    assert rec.stats().dropped_by_key == {keys.stats(RUN, "0"): 3}
     assert read_log(tmp_path / "full.mcap", strict=True).message_count == 1
     assert rec.close().messages == 1  # idempotent
     with pytest.raises(FileExistsError):

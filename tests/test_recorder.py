@@ -38,7 +38,7 @@ from shared.bus.session import (
     open_session,
 )
 from shared.log.reader import LogError, read_log, summarise
-from shared.log.recorder import Recorder, liveliness_topic
+from shared.log.recorder import liveliness_topic
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = "rec-test"
@@ -477,21 +477,3 @@ def test_replay_reports_salvage_and_bad_files(recorded, tmp_path):
     res = CliRunner().invoke(main, ["replay", str(junk)])
     assert res.exit_code == 2
     assert res.output.strip() == "error: junk.mcap: not an MCAP file (bad magic)"
-
-
-def test_a_sample_delivered_after_close_began_is_late_not_dropped(tmp_path):
-    """zenoh may still run a callback that was under way when close() undeclared the
-    subscribers: it is counted as late (after the end of the recording), not as a loss."""
-    s = open_session(make_config("peer"))
-    try:
-        rec = Recorder(s, RUN, tmp_path / "bus.mcap")
-        key = keys.stats(RUN, "0")
-        rec._enqueue(key, (key, b"\x90", time.time_ns(), None, None), 1)  # recorded
-        st = rec.close()
-        rec._enqueue(key, (key, b"\x90", time.time_ns(), None, None), 1)  # a late callback
-        after = rec.stats()
-    finally:
-        close_session(s)
-    assert (st.messages, st.dropped, st.late) == (1, 0, 0)
-    assert (after.messages, after.dropped, after.late) == (1, 0, 1)
-    assert read_log(tmp_path / "bus.mcap", strict=True).message_count == 1
