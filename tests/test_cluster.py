@@ -351,6 +351,22 @@ def test_a_restarted_core_router_is_rejoined_and_migration_resumes(cluster, tmp_
     print(f"reconnected {t_s(again[0]) - back:.2f} s after the router was started again")
 
 
+def finished_without_failures(
+    c: Cluster, p: subprocess.Popen, islands: list[subprocess.Popen], out: Path
+) -> tuple[dict, list[dict]]:
+    """Wait for the coordinator and the islands to exit 0; the run ended on the generations
+    rule with every island finished and none ever failed. Its summary and events."""
+    assert finish(c, p, timeout=90) == 0, c.output(p)
+    for i in islands:
+        assert finish(c, i) == 0, c.output(i)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["termination"].startswith("generations"), summary["termination"]
+    assert {s["state"] for s in summary["islands"].values()} == {"finished"}
+    events = json.loads((out / "events.json").read_text())
+    assert not [e for e in events if e["event"] == "failed"], events
+    return summary, events
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(150)
 def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster, tmp_path):  # noqa: F811
@@ -368,14 +384,7 @@ def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster,
     r1.wait(10)
     time.sleep(LEASE_S + FAIL_GRACE_S + 1.0)  # longer than the lease plus the fail grace
     c.router(1, "-v", name="router1b")
-    assert finish(c, p, timeout=90) == 0, c.output(p)
-    for i in islands:
-        assert finish(c, i) == 0, c.output(i)
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["termination"].startswith("generations"), summary["termination"]
-    assert {s["state"] for s in summary["islands"].values()} == {"finished"}
-    events = json.loads((out / "events.json").read_text())
-    assert not [e for e in events if e["event"] == "failed"], events
+    _, events = finished_without_failures(c, p, islands, out)
     assert any("verdicts deferred" in e["reason"] for e in events)
 
 
@@ -406,21 +415,16 @@ def test_islands_that_finish_while_the_only_router_is_down_send_their_final_fron
         assert all(i.poll() is None for i in islands), [c.output(i)[-1500:] for i in islands]
         time.sleep(0.2)
     c.router(1, name="router1b")
-    assert finish(c, p, timeout=90) == 0, c.output(p)
-    for i in islands:
-        assert finish(c, i) == 0, c.output(i)
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["termination"].startswith("generations"), summary["termination"]
-    assert {s["state"] for s in summary["islands"].values()} == {"finished"}
+    summary, _ = finished_without_failures(c, p, islands, out)
     assert {s["generations"] for s in summary["islands"].values()} == {limit}
-    events = json.loads((out / "events.json").read_text())
-    assert not [e for e in events if e["event"] == "failed"], events
-    final = [
+    # every island's final checkpoint reached the log (twice when the first one got through
+    # just before the router died: the coordinator takes a repeated final as the same)
+    final = {
         r.message.body["island"]
         for r in log_records(out)
         if r.kind == "checkpoint" and r.message.body["reason"] == "final"
-    ]
-    assert sorted(final) == sorted(summary["islands"])
+    }
+    assert final == set(summary["islands"])
 
 
 @pytest.mark.slow
