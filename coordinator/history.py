@@ -65,7 +65,7 @@ class History:
             return np.empty(0)
         return self._data[: self._n, self._num.index(key)].copy()
 
-    def row(self, i: int) -> dict[str, Any]:
+    def __getitem__(self, i: int) -> dict[str, Any]:
         """Row ``i`` (negative counts from the end) as the dict it was appended as."""
         if not -self._n <= i < self._n:
             raise IndexError(f"history row {i} of {self._n}")
@@ -80,8 +80,5 @@ class History:
                 out[k] = int(v) if k in INTS else v
         return out
 
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        return self.row(i)
-
     def __iter__(self) -> Iterator[dict[str, Any]]:
-        return (self.row(i) for i in range(self._n))
+        return (self[i] for i in range(self._n))
