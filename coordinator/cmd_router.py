@@ -9,6 +9,7 @@ optimiser nor numpy, so a restarted router is back in a fraction of a second.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import threading
@@ -21,6 +22,12 @@ from coordinator.bus_options import zenoh_config_option
 from coordinator.errors import InputError, zenoh_error
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
+# zenoh's receive runtime has 2 threads. A router forwards from the receive task of the
+# sender's link, so each sender whose publication waits on the full queue of a host that
+# stopped reading holds one; with none spare, nothing else is read or closed (not even the
+# dead link) and the live nodes' leases expire too (zenoh issue #1876).
+RX_THREADS = 8
+RUNTIME_ENV = "ZENOH_RUNTIME"
 
 
 def _transport_event(event: Any) -> None:
@@ -68,6 +75,15 @@ def _for_router(cfg: Any, key: str) -> list[str]:
     default=None,
     help="Link lease: a silent node is declared gone after this long [default: 2000].",
 )
+@click.option(
+    "--rx-threads",
+    type=click.IntRange(2, 512),
+    default=None,
+    help=f"Zenoh receive threads [default: {RX_THREADS}]: spare ones keep the router "
+    "serving live nodes while a link to a host that stopped reading blocks others; give "
+    "about one per island behind this router on large runs. Not with the "
+    f"{RUNTIME_ENV} environment variable, which then decides.",
+)
 @zenoh_config_option
 @click.option("--verbose", "-v", count=True, help="Print every node that connects or leaves.")
 def router(
@@ -75,6 +91,7 @@ def router(
     connect: tuple[str, ...],
     multicast: bool,
     lease_ms: int | None,
+    rx_threads: int | None,
     verbose: int,
 ) -> None:
     """Run a Zenoh router until SIGINT or SIGTERM, then close it cleanly.
@@ -106,6 +123,11 @@ def router(
     def on_signal(signum: int, frame: FrameType | None) -> None:
         stop.set()
 
+    if RUNTIME_ENV in os.environ:
+        if rx_threads is not None:
+            raise InputError(f"--rx-threads: {RUNTIME_ENV} is set and decides the threads")
+    else:  # read by zenoh when its first session opens
+        os.environ[RUNTIME_ENV] = f"(rx: (worker_threads: {rx_threads or RX_THREADS}))"
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:

@@ -24,10 +24,19 @@ from typing import Any
 import numpy as np
 import pytest
 from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
-from test_archipelago import DTLZ, finish, gens, load_front, procs  # noqa: F401
+from test_archipelago import CLI, DTLZ, finish, gens, load_front, procs  # noqa: F401
 
 from coordinator.archive import dominated_or_equal
-from shared.bus.session import CLUSTER, free_tcp_port, is_cluster, local_endpoint, make_config
+from coordinator.cmd_router import RX_THREADS
+from shared.bus.session import (
+    BLOCK_WAIT_KEY,
+    CLUSTER,
+    free_tcp_port,
+    is_cluster,
+    local_endpoint,
+    make_config,
+    opened,
+)
 from shared.log.reader import Record, read_log
 from shared.moea.population import Population
 
@@ -60,13 +69,25 @@ def test_cluster_settings_go_to_routers_clients_and_sessions_off_loopback(tmp_pa
         cfg = make_config(mode, connect=[endpoint])
         assert _at(cfg, lease) == (2000 if want else 10000), (mode, endpoint)
         assert (_at(cfg, retry) is not None) is want
+        # a blocked publication gives up within half a lease on clusters (zenoh: 5 s)
+        assert _at(cfg, BLOCK_WAIT_KEY) == (1_000_000 if want else 5_000_000), (mode, endpoint)
     assert _at(make_config("client", connect=["tcp/h:1"], lease_ms=3000), lease) == 3000
+    for ms, wait in ((3000, 1_000_000), (1000, 500_000)):  # never more than half the lease
+        cfg = make_config("client", connect=["tcp/h:1"], lease_ms=ms)
+        assert _at(cfg, BLOCK_WAIT_KEY) == wait, ms
+    assert _at(make_config("peer", lease_ms=4000), BLOCK_WAIT_KEY) == 2_000_000
     assert _at(make_config("client", connect=["tcp/h:1"], cluster=False), lease) == 10000
     f = tmp_path / "z.json5"
     f.write_text("{transport: {link: {tx: {lease: 5000}}}}")
     cfg = make_config("client", connect=["tcp/h:1"], config_file=str(f))
     assert _at(cfg, lease) == 5000  # the file's own value wins
     assert _at(cfg, retry) == CLUSTER["connect/retry"]  # where it says nothing, CLUSTER
+
+
+def _threads(pid: int, prefix: str) -> int:
+    """How many threads of process ``pid`` have a name starting with ``prefix``."""
+    tasks = Path(f"/proc/{pid}/task").iterdir()
+    return sum((t / "comm").read_text().startswith(prefix) for t in tasks)
 
 
 @pytest.mark.timeout(60)
@@ -78,6 +99,12 @@ def test_router_listens_stops_cleanly_on_sigterm_and_refuses_a_busy_port(procs):
         assert p.poll() is None and time.monotonic() < deadline, procs.output(p)
         time.sleep(0.05)
     assert f"listening on {endpoint} (lease 2000 ms, multicast off)" in procs.output(p)
+    # spare receive threads: a link to a host that stopped reading must not stall the rest
+    with opened(make_config("client", connect=[endpoint])):  # zenoh starts rx threads lazily
+        deadline = time.monotonic() + 10
+        while (rx := _threads(p.pid, "rx-")) < RX_THREADS and time.monotonic() < deadline:
+            time.sleep(0.05)
+    assert rx == RX_THREADS
     busy = procs.start(["router", "--listen", endpoint], "busy")
     assert finish(procs, busy, timeout=30) == 2
     assert "error: cannot start the router:" in procs.output(busy)
@@ -86,6 +113,15 @@ def test_router_listens_stops_cleanly_on_sigterm_and_refuses_a_busy_port(procs):
     os.kill(p.pid, signal.SIGTERM)
     assert finish(procs, p, timeout=30) == 0
     assert procs.output(p).rstrip().endswith("router stopped")
+
+
+def test_router_rx_threads_leave_a_zenoh_runtime_from_the_environment_alone():
+    env = {**os.environ, "ZENOH_RUNTIME": "(rx: (worker_threads: 3))"}
+    r = subprocess.run(
+        [*CLI, "router", "--rx-threads", "4"], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 2, r.stderr
+    assert "--rx-threads: ZENOH_RUNTIME is set" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_cluster_sh_builds_isolated_hosts_and_cut_heal_down_are_idempotent(cluster):  # noqa: F811

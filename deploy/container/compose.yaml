@@ -25,6 +25,10 @@ services:
     image: eclipse/zenoh:1.10.2
     init: true
     command: ["--no-multicast-scouting", "--listen", "tcp/0.0.0.0:7447"]
+    environment:
+      # spare receive threads: a host that stops reading must not stall the rest
+      # (deploy/README.md, "Cluster settings and reconnection")
+      ZENOH_RUNTIME: "(rx: (worker_threads: 8))"
     ports:
       - "7447:7447/tcp"
     restart: unless-stopped

@@ -38,6 +38,7 @@ from shared.bus import codec
 from shared.bus import keys as bus_keys
 
 __all__ = [
+    "BLOCK_WAIT_KEY",
     "CLUSTER",
     "LOCAL_DEFAULTS",
     "MSGPACK",
@@ -68,16 +69,23 @@ LOCAL_DEFAULTS: Mapping[str, Any] = MappingProxyType(
     {"mode": "peer", "multicast": False, "timestamping": True, "host": "127.0.0.1"}
 )
 
+BLOCK_WAIT_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+
 # Sessions that cross machines (a router, a client of one, any endpoint off loopback): a
 # silent host is declared gone after 2 s (zenoh's default lease is 10 s; a peer's *own*
 # lease decides how fast others notice it), keep-alives every 500 ms, and a lost router or
 # connect endpoint is retried after 0.2 s, then at most every 1 s (zenoh: 1 s, then up to
 # 4 s). Clients and peers reconnect by themselves (see deploy/README.md); this only makes
 # them quick. Loopback runs keep zenoh's defaults.
+# A BLOCK publication that finds a link's queue full waits at most half a lease (zenoh:
+# 5 s), then that link is closed: a router forwarding to a host that stopped reading
+# (unplugged, frozen) does so from the receive task of the sender's link, so a longer wait
+# starves the links of live nodes until their own leases expire (zenoh issue #1876).
 CLUSTER: Mapping[str, Any] = MappingProxyType(
     {
         "transport/link/tx/lease": 2000,
         "transport/link/tx/keep_alive": 4,
+        BLOCK_WAIT_KEY: 1_000_000,  # microseconds
         "connect/retry": {
             "period_init_ms": 200,
             "period_max_ms": 1000,
@@ -158,7 +166,8 @@ def make_config(
 
     Values go through ``insert_json5(key, json.dumps(value))``: zenoh wants JSON5 *text*.
     ``lease_ms`` sets ``transport/link/tx/lease`` (about 2000 on clusters, so a lost host is
-    noticed within ~2 s); ``extra`` maps further config paths to JSON-able values.
+    noticed within ~2 s) and caps the wait of a blocked publication at half of it;
+    ``extra`` maps further config paths to JSON-able values.
 
     ``cluster`` applies :data:`CLUSTER` (short lease, quick reconnection) first, so
     ``lease_ms`` and ``extra`` still win; None decides with :func:`is_cluster`, which keeps
@@ -199,6 +208,10 @@ def make_config(
         if int(lease_ms) <= 0:
             raise ValueError(f"lease_ms must be positive, got {lease_ms}")
         c.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
+        half = int(lease_ms) * 500  # a blocked publication never outlasts half a lease
+        wait = _json_at(c, BLOCK_WAIT_KEY)
+        if wait is None or wait > half:
+            c.insert_json5(BLOCK_WAIT_KEY, json.dumps(half))
     c.insert_json5("timestamping/enabled", json.dumps(bool(timestamping)))
     for path, value in (extra or {}).items():
         c.insert_json5(path, json.dumps(value))
