@@ -208,6 +208,7 @@ class IslandRecord:
             "batches_in": self.batches_in,
             "batches_out": self.batches_out,
             "respawns": self.respawns,
+            "final": self.final,
             "dropped": dict(last.get("dropped") or {}),
         }
 

@@ -69,8 +69,8 @@ PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
 SYNC_WAIT_S = 0.001  # poll period while waiting at a sync epoch barrier
 SYNC_TIMEOUT_S = 60.0  # go on without an in-neighbour's batch after this long (counted)
-FINAL_WAIT_S = 10.0  # no coordinator in sight at the end: how long to wait to send again
-ROUTES_S = 1.0  # after the coordinator reappears: time for the routes to it to come up
+FINAL_WAIT_S = 10.0  # at the end: how long to wait for the coordinator to confirm the final
+RESEND_S = 1.0  # ... sending the final messages again this often while it has not
 SETTABLE = {  # control `set` keys an island applies (the coordinator handles topology and k)
     "migration_interval": ("interval", 1),
     "interval": ("interval", 1),
@@ -504,7 +504,7 @@ class Island:
             self.poll()
             if self.stop_event.is_set() and self.stop_reason is None:
                 self.stop_reason = "signal"
-            if self.parent_pid is not None and os.getppid() != self.parent_pid:
+            if self.launcher_gone():
                 self.stop_reason = self.stop_reason or "parent process gone"
             if self.want_checkpoint:
                 self.want_checkpoint = False
@@ -583,27 +583,62 @@ class Island:
 
     def finish(self, state: State) -> None:
         """Final front, statistics and checkpoint (the 'final' checkpoint tells the
-        coordinator this island left on purpose). When no coordinator is in sight (its
-        router is restarting, say), they would be lost: wait a while for it and send again.
-        Not after a signal, nor when the launching process (the coordinator's) is gone."""
+        coordinator this island left on purpose), sent again every RESEND_S until the
+        coordinator's status shows them, for at most FINAL_WAIT_S: they can be lost on the
+        way (a router held up by a host that stopped reading, or restarting) and the island
+        must not withdraw its token before they are in. Not after a signal, nor when the
+        launching process (the coordinator's) is gone."""
         self.publish_final(state)
-        launcher_gone = self.parent_pid is not None and os.getppid() != self.parent_pid
         c = self.coordinator
-        if c is None or c.present or launcher_gone or self.stop_event.is_set():
+        if c is None:
             return
-        log.warning(
-            "island %s: no coordinator in sight; waiting up to %.0f s to send the final "
-            "front, statistics and checkpoint again",
-            self.id,
-            FINAL_WAIT_S,
-        )
         deadline = time.monotonic() + FINAL_WAIT_S
-        while not c.wait(0.2):  # a signal ends the wait too
-            if self.stop_event.is_set() or time.monotonic() > deadline:
+        sent, warned = time.monotonic(), False
+        while not self.stop_event.is_set() and not self.launcher_gone():
+            if c.present:
+                if self.final_confirmed(state.gen):
+                    return
+                if time.monotonic() - sent >= RESEND_S:
+                    self.publish_final(state)
+                    sent = time.monotonic()
+                    log.info("island %s: final messages sent again", self.id)
+            elif not warned:
+                warned = True
+                log.warning(
+                    "island %s: no coordinator in sight; waiting up to %.0f s to send the "
+                    "final front, statistics and checkpoint again",
+                    self.id,
+                    FINAL_WAIT_S,
+                )
+            if time.monotonic() > deadline:
+                log.warning(
+                    "island %s: the coordinator did not confirm the final checkpoint within %.0f s",
+                    self.id,
+                    FINAL_WAIT_S,
+                )
                 return
-        time.sleep(ROUTES_S)
-        self.publish_final(state)
-        log.info("island %s: final messages sent again", self.id)
+            self.stop_event.wait(0.2)  # a signal ends the wait
+
+    def launcher_gone(self) -> bool:
+        """True when the process that launched this island (``parent_pid``) has exited."""
+        return self.parent_pid is not None and os.getppid() != self.parent_pid
+
+    def final_confirmed(self, gen: int) -> bool:
+        """True once the coordinator's status shows this island's final checkpoint and its
+        statistics up to ``gen``."""
+        assert self.session is not None
+        key = bus_keys.coordinator_status(self.run_name)
+        try:
+            replies = query(self.session, key, expect="status", timeout=1.0)
+        except (ValueError, codec.DecodeError):  # a timeout, an error reply, a bad reply
+            return False
+        for r in replies:
+            rows = r.body["status"].get("islands")
+            for row in rows if isinstance(rows, list) else ():
+                if isinstance(row, dict) and row.get("id") == self.id:
+                    got = row.get("gen")
+                    return bool(row.get("final")) and isinstance(got, int) and got >= gen
+        return False
 
     def publish_final(self, state: State) -> None:
         """The final front, statistics and checkpoint, then a moment for them to drain."""

@@ -83,6 +83,11 @@ DEFAULT_FLUSH_INTERVAL = 1.0  # seconds: the most a killed recorder can lose
 DEFAULT_MAX_QUEUE = 1_000_000  # messages waiting for the writer before drops start
 DEFAULT_MAX_QUEUE_BYTES = 1 << 30  # payload bytes waiting for the writer before drops start
 _IDLE_SLEEP = 0.005  # writer thread poll period when the queue is empty
+# close() first waits for the bus to be quiet this long (at most SETTLE_MAX_S): zenoh runs
+# the callbacks of a session's own publications on its own threads, so what the coordinator
+# published just before (its last 'left' events) would otherwise arrive after the close
+SETTLE_S = 0.1
+SETTLE_MAX_S = 1.0
 _BATCH = 4096  # items the writer takes between checks of the flush timer
 _MAX_CHANNELS = 65535
 _PUT = zenoh.SampleKind.PUT
@@ -313,7 +318,7 @@ class Recorder:
         self._stop = threading.Event()
         self._closed = False
         self._close_lock = threading.Lock()
-        self._t0 = time.monotonic()
+        self._t0 = self._last_rx = time.monotonic()
         self._started_ns = time.time_ns()
 
         self._file: IO[bytes] = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115
@@ -393,6 +398,7 @@ class Recorder:
             return
         self._queue.append(item)
         self._in_bytes += size
+        self._last_rx = time.monotonic()
 
     def _callback_failed(self) -> None:
         with contextlib.suppress(Exception), self._lock:
@@ -589,12 +595,16 @@ class Recorder:
         )
 
     def close(self) -> RecorderStats:
-        """Stop recording and finish the file: undeclare the subscribers, write what is
-        queued, add the ``archipel.recorder`` counts, write summary and footer, fsync and
-        close. Idempotent; never raises for a writer failure (see :attr:`error`)."""
+        """Stop recording and finish the file: once the bus has been quiet SETTLE_S (at
+        most SETTLE_MAX_S), undeclare the subscribers, write what is queued, add the
+        ``archipel.recorder`` counts, write summary and footer, fsync and close. Idempotent;
+        never raises for a writer failure (see :attr:`error`)."""
         with self._close_lock:
             if self._closed:
                 return self.stats()
+            deadline = time.monotonic() + SETTLE_MAX_S
+            while time.monotonic() - self._last_rx < SETTLE_S and time.monotonic() < deadline:
+                time.sleep(0.01)
             for sub in getattr(self, "_subs", []):
                 try:
                     sub.undeclare()
