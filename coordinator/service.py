@@ -786,6 +786,10 @@ class Coordinator:
         for msg in self.inboxes["fronts"].drain(DRAIN_MAX):
             b = msg.body
             rec = self.record(b["island"])
+            if b["gen"] == rec.front_gen:
+                # the final front repeats the one of its generation (and may be sent again):
+                # merging a population twice changes a truncated archive, by arrival order
+                continue
             rec.last_front = Population(b["X"], b["F"], b["V"], b["CV"])  # the latest sent
             rec.front_gen = b["gen"]
             self._pending_fronts.setdefault(b["island"], []).append(b)

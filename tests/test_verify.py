@@ -261,6 +261,39 @@ def test_sync_merges_do_not_depend_on_which_island_joined_first():
     assert archives[0] == archives[1] == archives[2]
 
 
+def test_sync_merges_do_not_depend_on_when_a_repeated_final_front_arrives():
+    """An island's final front repeats its last periodic one (and is sent again until the
+    coordinator confirms it): the repeat is not merged again, so two arrival orders of
+    the same four messages give one truncated archive."""
+    cfg = RunConfig(
+        problem={"kind": "builtin", "name": "dtlz2", "n_obj": 4},
+        population=8,
+        migration={"mode": "sync"},
+    )
+    rng = np.random.default_rng(5)
+    bodies = {}
+    for island in ("0", "1"):
+        f = np.abs(rng.normal(size=(8, 4)))  # on the sphere: all 16 mutually non-dominated
+        f /= np.linalg.norm(f, axis=1, keepdims=True)
+        body = {"island": island, "gen": 150, "X": rng.random((8, 13)), "F": f}
+        bodies[island] = body | {"V": np.zeros((8, 0)), "CV": np.zeros(8)}
+    archives = []
+    for batches in ((("0", "1"), ("0", "1")), (("0", "0", "1"), ("1",))):
+        coord = Coordinator(CoordinatorOptions("s", cfg, expected=2, archive_capacity=10))
+        coord.started = True
+        box = coord.inboxes["fronts"] = _ReplayInbox()
+        for island in ("0", "1"):
+            coord.record(island).alive = True
+        for n, batch in enumerate(batches):
+            for island in batch:
+                box.put(codec.Message(1, "front", island, n, 0, bodies[island]))
+            coord._merged_at = -1e9  # no merge throttle
+            coord._fronts(0.0)
+        assert not box.dropped and len(coord.archive) == 10  # truncated: order matters
+        archives.append((coord.archive.version, coord.archive.population.F.tobytes()))
+    assert archives[0] == archives[1]
+
+
 def test_compare_reports_the_first_differing_element():
     a = np.zeros((3, 4))
     b = a.copy()
