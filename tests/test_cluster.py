@@ -117,9 +117,8 @@ def test_router_listens_stops_cleanly_on_sigterm_and_refuses_a_busy_port(procs):
 
 def test_router_rx_threads_leave_a_zenoh_runtime_from_the_environment_alone():
     env = {**os.environ, "ZENOH_RUNTIME": "(rx: (worker_threads: 3))"}
-    r = subprocess.run(
-        [*CLI, "router", "--rx-threads", "4"], cwd=ROOT, env=env, capture_output=True, text=True
-    )
+    argv = [*CLI, "router", "--rx-threads", "4"]
+    r = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=30)
     assert r.returncode == 2, r.stderr
     assert "--rx-threads: ZENOH_RUNTIME is set" in r.stderr and "Traceback" not in r.stderr
 
