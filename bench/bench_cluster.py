@@ -53,7 +53,7 @@ import numpy as np  # noqa: E402
 from _common import ROOT, Machine, Summary, table, write_json  # noqa: E402
 
 SCRIPT = ROOT / "deploy" / "netns" / "cluster.sh"
-CLI = [sys.executable, "-m", "coordinator.cli"]
+CLI = [sys.executable, "-m", "archipel"]
 PORT = 7447
 RUN = "bench"
 PROBE_KEY = "archipel-bench/probe"  # outside archipel's key space: a plain sample stream
@@ -305,7 +305,7 @@ def emit(**d: Any) -> None:
 @contextlib.contextmanager
 def probe_session(a: argparse.Namespace) -> Iterator[Any]:
     """The probe's zenoh session: archipel's config factory, with or without CLUSTER."""
-    from shared.bus.session import make_config, opened
+    from archipel.shared.bus.session import make_config, opened
 
     cfg = make_config(a.mode, listen=a.listen, connect=a.connect, cluster=a.profile == "cluster")
     with opened(cfg) as s:
@@ -331,9 +331,9 @@ def probe(a: argparse.Namespace) -> None:
                     emit(event="open", t=time.time())
                     return
             time.sleep(0.002)
-    from shared.bus import codec
-    from shared.bus import keys as bus_keys
-    from shared.bus.session import AliveWatch, BusWriter, Inbox
+    from archipel.shared.bus import codec
+    from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.bus.session import AliveWatch, BusWriter, Inbox
 
     stop = until_signal()
     with probe_session(a) as s:

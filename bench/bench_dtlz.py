@@ -49,12 +49,11 @@ from typing import Any  # noqa: E402
 import moocore  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import Machine, Summary, rotated, table, write_json  # noqa: E402
-
-from island.solve import island_rng  # noqa: E402
-from shared.moea.indicators import igd, igd_plus, normalised_hypervolume  # noqa: E402
-from shared.moea.nsga3 import make_algorithm  # noqa: E402
-from shared.problems.dtlz import DTLZ, make_dtlz  # noqa: E402
-from shared.scenario.model import AlgorithmSettings  # noqa: E402
+from archipel.island.solve import island_rng  # noqa: E402
+from archipel.shared.moea.indicators import igd, igd_plus, normalised_hypervolume  # noqa: E402
+from archipel.shared.moea.nsga3 import make_algorithm  # noqa: E402
+from archipel.shared.problems.dtlz import DTLZ, make_dtlz  # noqa: E402
+from archipel.shared.scenario.model import AlgorithmSettings  # noqa: E402
 
 CONTENDERS = ("archipel-nsga3", "pymoo-nsga3", "pygmo-nsga3")
 EXTRA = ("archipel-rvea", "pymoo-rvea", "archipel-grea")

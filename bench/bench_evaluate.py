@@ -17,8 +17,8 @@ import numpy as np
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core (before numpy loads BLAS)
 
-from shared.problems.uav import UAVProblem  # noqa: E402
-from shared.scenario import load_scenario  # noqa: E402
+from archipel.shared.problems.uav import UAVProblem  # noqa: E402
+from archipel.shared.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

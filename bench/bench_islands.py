@@ -115,7 +115,7 @@ def percentile(values: Sequence[float], q: float) -> float:
 # -- child processes --------------------------------------------------------------------------
 def archipel(*args: str) -> list[str]:
     """The argv of an ``archipel`` command run by this interpreter."""
-    return [sys.executable, "-m", "coordinator.cli", *args]
+    return [sys.executable, "-m", "archipel", *args]
 
 
 class Child:
@@ -493,7 +493,7 @@ class BusTimers:
 def timed_island_class() -> type:
     """An :class:`island.process.Island` subclass whose bus calls and computations are timed
     into ``self.timers`` from its first generation after the start to the end of its loop."""
-    from island.process import Island
+    from archipel.island.process import Island
 
     class TimedIsland(Island):
         def __init__(self, *args: Any, **kw: Any) -> None:
@@ -555,7 +555,7 @@ def timed_island_class() -> type:
 @contextlib.contextmanager
 def patched_island_functions(timers: BusTimers) -> Iterator[None]:
     """Time the module-level helpers island.process calls (restored on exit)."""
-    import island.process as ip
+    import archipel.island.process as ip
 
     names = ("generation_stats", "select_emigrants", "immigrant_population", "front_mask")
     saved = {n: getattr(ip, n) for n in names}
@@ -570,7 +570,7 @@ def patched_island_functions(timers: BusTimers) -> Iterator[None]:
 
 def bus_once(a: argparse.Namespace, work: Path, r: int) -> dict[str, Any]:
     """One instrumented island next to a coordinator and a second island process."""
-    from shared.bus.session import free_tcp_port, local_endpoint
+    from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
     seed = a.seed + r
     port = free_tcp_port()
@@ -612,7 +612,7 @@ def bus_once(a: argparse.Namespace, work: Path, r: int) -> dict[str, Any]:
         coord.wait(60.0)
         # the cross-check: solve with the same configuration, same core, right after (it
         # starts from island 0's stream, whichever id the instrumented island got)
-        from island.solve import solve
+        from archipel.island.solve import solve
 
         built = island.config.build()
         marks: dict[int, tuple[float, float]] = {}
@@ -683,7 +683,7 @@ def message_costs(bodies: dict[str, Any], limits: Any, reps: int = 200) -> dict[
     """Per message kind: payload bytes and the thread-CPU microseconds of ``codec.encode``
     with and without validation (validation decodes the payload again) and of ``decode``
     (median of 5 rounds of ``reps`` calls)."""
-    from shared.bus import codec
+    from archipel.shared.bus import codec
 
     def cost(fn: Callable[[], Any]) -> float:
         rounds = []
@@ -837,9 +837,9 @@ def _latency_receiver(
     timeout: float,
 ) -> None:
     """Spawned: subscribe to migrants for island 1, record (t, arrival, drained, batch)."""
-    from shared.bus import codec
-    from shared.bus import keys as bus_keys
-    from shared.bus.session import Inbox, close_session, make_config, open_session
+    from archipel.shared.bus import codec
+    from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.bus.session import Inbox, close_session, make_config, open_session
 
     session = open_session(make_config("peer", listen=[endpoint]))
     try:
@@ -858,10 +858,10 @@ def _latency_receiver(
         sub = session.declare_subscriber(bus_keys.migrants_to(run, "1"), callback)
         step = None
         if mode == "busy":
-            from island.solve import island_rng
-            from shared.moea.nsga3 import make_algorithm
-            from shared.problems.uav import UAVProblem
-            from shared.scenario import load_scenario
+            from archipel.island.solve import island_rng
+            from archipel.shared.moea.nsga3 import make_algorithm
+            from archipel.shared.problems.uav import UAVProblem
+            from archipel.shared.scenario import load_scenario
 
             sc = load_scenario(scenario)
             algo = make_algorithm("dsnsga3", UAVProblem(sc), sc.algorithm, 100)
@@ -906,9 +906,9 @@ def _latency_sender(
     done: Any,
 ) -> None:
     """Spawned: publish ``count`` migrant batches, one every ``period`` seconds."""
-    from shared.bus import codec
-    from shared.bus import keys as bus_keys
-    from shared.bus.session import BusWriter, close_session, make_config, open_session
+    from archipel.shared.bus import codec
+    from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.bus.session import BusWriter, close_session, make_config, open_session
 
     session = open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[endpoint]))
     try:
@@ -934,11 +934,11 @@ def _latency_sender(
 def emigrant_arrays(scenario: str, size: int) -> tuple[dict[str, np.ndarray], tuple[int, ...]]:
     """``size`` emigrants of a scenario's population after 20 generations (as an island
     selects them), and the problem's (n_var, n_obj, n_con)."""
-    from island.migration import select_emigrants
-    from island.solve import island_rng
-    from shared.moea.nsga3 import make_algorithm
-    from shared.problems.uav import UAVProblem
-    from shared.scenario import load_scenario
+    from archipel.island.migration import select_emigrants
+    from archipel.island.solve import island_rng
+    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.problems.uav import UAVProblem
+    from archipel.shared.scenario import load_scenario
 
     sc = load_scenario(scenario)
     problem = UAVProblem(sc)
@@ -958,7 +958,7 @@ def latency_once(
     a: argparse.Namespace, mode: str, arrays: dict[str, np.ndarray], dims: tuple[int, ...]
 ) -> dict[str, Any]:
     """One sender and one receiver process; latencies of the batches after the warm-up."""
-    from shared.bus.session import free_tcp_port, local_endpoint, mp_context
+    from archipel.shared.bus.session import free_tcp_port, local_endpoint, mp_context
 
     ctx = mp_context()
     endpoint, run = local_endpoint(free_tcp_port()), f"bench-latency-{os.getpid()}-{mode}"
@@ -1008,7 +1008,7 @@ def latency_once(
 
 def measure_latency(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Migrant batch latency between two processes for each receiver mode."""
-    from shared.bus import codec
+    from archipel.shared.bus import codec
 
     arrays, dims = emigrant_arrays(a.scenario, a.size)
     payload = codec.encode(

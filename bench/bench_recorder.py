@@ -45,7 +45,7 @@ MARK = 0xC0FFEE11  # the envelope seq of the template; patched per message (uniq
 
 def small_payload(seq: int) -> bytes:
     """A realistic stats message (~300 bytes)."""
-    from shared.bus.codec import encode
+    from archipel.shared.bus.codec import encode
 
     body = {
         "island": "3", "gen": 100 + seq, "evaluations": 10_000 + 100 * seq,
@@ -59,7 +59,7 @@ def small_payload(seq: int) -> bytes:
 
 def large_payload(seq: int) -> bytes:
     """A realistic migrant batch (~15 KB: 12 individuals of 150 variables)."""
-    from shared.bus.codec import encode
+    from archipel.shared.bus.codec import encode
 
     r = np.random.default_rng(seq)
     k = 12
@@ -72,8 +72,8 @@ def large_payload(seq: int) -> bytes:
 
 def recorder_main(port: int, path: str, out: Any) -> None:
     """Record until SIGTERM, then report the recorder's counts."""
-    from shared.bus.session import close_session, local_endpoint, make_config, open_session
-    from shared.log.recorder import Recorder, stop_on_signals
+    from archipel.shared.bus.session import close_session, local_endpoint, make_config, open_session
+    from archipel.shared.log.recorder import Recorder, stop_on_signals
 
     s = open_session(make_config("peer", listen=[local_endpoint(port)]))
     try:
@@ -106,8 +106,7 @@ def publisher_main(
     with a session timestamp; keep the session open until ``done`` (closing it at once can
     drop what is still queued for sending)."""
     import zenoh
-
-    from shared.bus.session import (
+    from archipel.shared.bus.session import (
         MSGPACK,
         close_session,
         local_endpoint,
@@ -141,9 +140,9 @@ def publisher_main(
 
 def one(ctx: Any, size: str, n: int, workdir: Path) -> dict[str, Any]:
     """One repeat: record n messages of one size; the figures."""
-    from shared.bus import keys
-    from shared.bus.session import free_tcp_port
-    from shared.log.reader import read_log
+    from archipel.shared.bus import keys
+    from archipel.shared.bus.session import free_tcp_port
+    from archipel.shared.log.reader import read_log
 
     port = free_tcp_port()
     path = workdir / f"{size}.mcap"
@@ -232,7 +231,7 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="write the figures here")
     args = ap.parse_args()
 
-    from shared.bus.session import mp_context
+    from archipel.shared.bus.session import mp_context
 
     machine = Machine()
     ctx = mp_context()

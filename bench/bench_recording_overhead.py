@@ -47,7 +47,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from _common import PAPER, ROOT, Machine, Summary, table, write_json  # noqa: E402
 
-CLI = [sys.executable, "-m", "coordinator.cli"]
+CLI = [sys.executable, "-m", "archipel"]
 TIMEOUT_S = 600.0
 TICKS = os.sysconf("SC_CLK_TCK")
 

@@ -136,9 +136,9 @@ class CpuSampler:
 def log_rates(path: Path) -> dict[str, Any]:
     """Messages/s and bytes/s per key kind and generations/s per island, over the steady
     window of a run's bus log; the mean size of each kind."""
-    from shared.bus import codec
-    from shared.bus import keys as bus_keys
-    from shared.log.reader import read_log
+    from archipel.shared.bus import codec
+    from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.log.reader import read_log
 
     records = []
     first_gen = {}
@@ -238,9 +238,9 @@ def print_procs(rows: list[dict[str, Any]]) -> None:
 # -- 2. simulated islands ---------------------------------------------------------------------
 def dtlz_state(n_var: int, population: int) -> Any:
     """A DSNSGA-III state on DTLZ2 after a few generations."""
-    from island.solve import island_rng
-    from shared.moea.nsga3 import make_algorithm
-    from shared.problems.dtlz import make_dtlz
+    from archipel.island.solve import island_rng
+    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.problems.dtlz import make_dtlz
 
     algo = make_algorithm("dsnsga3", make_dtlz("dtlz2", N_OBJ, n_var), population=population)
     state = algo.init(island_rng(1))
@@ -251,9 +251,9 @@ def dtlz_state(n_var: int, population: int) -> Any:
 
 def sim_worker(a: argparse.Namespace) -> None:
     """Publish as K islands at G generations/s for S seconds; JSON of what was sent."""
-    from shared.bus import codec
-    from shared.bus import keys as bus_keys
-    from shared.bus.session import close_session, make_config, open_session
+    from archipel.shared.bus import codec
+    from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.bus.session import close_session, make_config, open_session
 
     rng = np.random.default_rng(a.islands)
     n_var, rows = a.variables, a.population
@@ -264,7 +264,7 @@ def sim_worker(a: argparse.Namespace) -> None:
     run, k_isl = a.run, a.islands
     ids = [str(i) for i in range(k_isl)]
     tokens = [s.liveliness().declare_token(bus_keys.alive_island(run, i)) for i in ids]
-    from shared.bus.session import BusWriter
+    from archipel.shared.bus.session import BusWriter
 
     writers = [BusWriter(s, i, validate=False) for i in ids]
     time.sleep(1.0)  # let the coordinator see the tokens and publish its topology
@@ -332,7 +332,7 @@ def status_of(endpoint: str, run: str) -> dict[str, Any]:
 
 def measure_sim(a: argparse.Namespace, work: Path) -> list[dict[str, Any]]:
     """A coordinator process and a simulator process per (K, G)."""
-    from shared.bus.session import free_tcp_port, local_endpoint
+    from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
     out = []
     for n, spec in enumerate(a.sim):
@@ -425,9 +425,9 @@ def print_sim(rows: list[dict[str, Any]]) -> None:
 # -- 3. merge cost ----------------------------------------------------------------------------
 def measure_merge(a: argparse.Namespace) -> list[dict[str, Any]]:
     """Median time of Archive.add at capacity A with k incoming DTLZ2 front points."""
-    from coordinator.archive import Archive
-    from shared.moea.population import Population
-    from shared.moea.refpoints import RefDirs, das_dennis
+    from archipel.coordinator.archive import Archive
+    from archipel.shared.moea.population import Population
+    from archipel.shared.moea.refpoints import RefDirs, das_dennis
 
     rng = np.random.default_rng(0)
     refs = RefDirs(das_dennis(N_OBJ, 6))
@@ -457,13 +457,13 @@ def measure_merge(a: argparse.Namespace) -> list[dict[str, Any]]:
 # -- 4. message sizes and generation rate of the paper scenario -------------------------------
 def measure_sizes() -> dict[str, Any]:
     """Encoded bytes per kind for the paper scenario at N = 100; generations/s on one core."""
-    from island.evolve import front_mask, generation_stats
-    from island.migration import select_emigrants
-    from island.solve import island_rng
-    from shared.bus import codec
-    from shared.moea.nsga3 import make_algorithm
-    from shared.problems.uav import UAVProblem
-    from shared.scenario import load_scenario
+    from archipel.island.evolve import front_mask, generation_stats
+    from archipel.island.migration import select_emigrants
+    from archipel.island.solve import island_rng
+    from archipel.shared.bus import codec
+    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.problems.uav import UAVProblem
+    from archipel.shared.scenario import load_scenario
 
     problem = UAVProblem(load_scenario(PAPER))
     algo = make_algorithm("dsnsga3", problem, population=100)

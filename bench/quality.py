@@ -43,14 +43,13 @@ from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 from _common import PAPER, Machine, Summary, table, write_json  # noqa: E402
-
-from shared.scenario import (  # noqa: E402
+from archipel.shared.scenario import (  # noqa: E402
     ScenarioError,
     load_scenario,
     scenario_from_dict,
     scenario_to_dict,
 )
-from shared.scenario.model import AlgorithmSettings, Scenario  # noqa: E402
+from archipel.shared.scenario.model import AlgorithmSettings, Scenario  # noqa: E402
 
 ALGORITHMS = ("dsnsga3", "nsga3")
 COLUMNS = ("best_dist", "zero_thr", "hv", "feasible", "first_feas", "wall_s", "rss_mib")
@@ -85,9 +84,9 @@ def with_overrides(scenario: Scenario, overrides: dict[str, Any]) -> Scenario:
 
 def run_one(job: dict[str, Any]) -> dict[str, Any]:
     """One solve in this (fresh) process; the row of figures for it."""
-    from island.solve import solve
-    from shared.moea.nsga3 import make_algorithm
-    from shared.problems.uav import UAVProblem
+    from archipel.island.solve import solve
+    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.problems.uav import UAVProblem
 
     t0 = time.perf_counter()
     scenario = with_overrides(load_scenario(job["scenario"]), job["overrides"])

@@ -11,12 +11,11 @@ rebuilds the same archive).
 from __future__ import annotations
 
 import numpy as np
-
-from shared.moea.indicators import normalised_hypervolume
-from shared.moea.population import Population
-from shared.moea.ranking import constrained_nondominated
-from shared.moea.refpoints import RefDirs, as_ref_dirs
-from shared.moea.survival import nsga3_survival
+from archipel.shared.moea.indicators import normalised_hypervolume
+from archipel.shared.moea.population import Population
+from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.moea.refpoints import RefDirs, as_ref_dirs
+from archipel.shared.moea.survival import nsga3_survival
 
 __all__ = ["Archive", "dominated_or_equal"]
 

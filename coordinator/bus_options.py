@@ -7,8 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import click
-
-from shared.bus.session import ZENOH_CONFIG_ENV
+from archipel.shared.bus.session import ZENOH_CONFIG_ENV
 
 mode_option = click.option(
     "--mode",

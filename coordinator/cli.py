@@ -11,16 +11,16 @@ import importlib
 import click
 
 COMMANDS: dict[str, str] = {
-    "solve": "coordinator.cmd_solve:solve",
-    "evaluate": "coordinator.cmd_evaluate:evaluate",
-    "run": "coordinator.cmd_run:run",
-    "coordinator": "coordinator.cmd_coordinator:coordinator",
-    "island": "coordinator.cmd_island:island",
-    "ctl": "coordinator.cmd_ctl:ctl",
-    "record": "coordinator.cmd_record:record",
-    "replay": "coordinator.cmd_replay:replay",
-    "experiment": "coordinator.cmd_experiment:experiment",
-    "router": "coordinator.cmd_router:router",
+    "solve": "archipel.coordinator.cmd_solve:solve",
+    "evaluate": "archipel.coordinator.cmd_evaluate:evaluate",
+    "run": "archipel.coordinator.cmd_run:run",
+    "coordinator": "archipel.coordinator.cmd_coordinator:coordinator",
+    "island": "archipel.coordinator.cmd_island:island",
+    "ctl": "archipel.coordinator.cmd_ctl:ctl",
+    "record": "archipel.coordinator.cmd_record:record",
+    "replay": "archipel.coordinator.cmd_replay:replay",
+    "experiment": "archipel.coordinator.cmd_experiment:experiment",
+    "router": "archipel.coordinator.cmd_router:router",
 }
 
 

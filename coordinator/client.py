@@ -10,11 +10,10 @@ import time
 from typing import Any
 
 import zenoh
-
-from coordinator.errors import zenoh_error
-from shared.bus import codec
-from shared.bus import keys as bus_keys
-from shared.bus.session import close_session, make_config, open_session, query
+from archipel.coordinator.errors import zenoh_error
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.session import close_session, make_config, open_session, query
 
 __all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient"]
 

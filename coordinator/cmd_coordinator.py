@@ -9,13 +9,11 @@ from pathlib import Path
 from typing import Any
 
 import click
-from click.core import ParameterSource
-
-from coordinator.bus_options import mode_option, zenoh_config_option
-from coordinator.cmd_record import Unreachable, _wait_connected
-from coordinator.errors import InputError, zenoh_error
-from coordinator.run_folder import write_run_folder
-from coordinator.run_options import (
+from archipel.coordinator.bus_options import mode_option, zenoh_config_option
+from archipel.coordinator.cmd_record import Unreachable, _wait_connected
+from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.coordinator.run_folder import write_run_folder
+from archipel.coordinator.run_options import (
     Interrupts,
     Progress,
     RunSetup,
@@ -25,7 +23,8 @@ from coordinator.run_options import (
     run_options,
     run_summary,
 )
-from coordinator.service import REJOIN_WAIT_S, Coordinator
+from archipel.coordinator.service import REJOIN_WAIT_S, Coordinator
+from click.core import ParameterSource
 
 
 @click.command(short_help="A run's coordinator; islands join from elsewhere.")
@@ -209,7 +208,7 @@ def _resume(
 ) -> tuple[RunSetup, Coordinator, list[str]]:
     """Rebuild the coordinator from the log at ``path`` and say what was read; a run the
     log shows terminated gets its result folder (unless there is one) and comes back done."""
-    from coordinator.resume import describe, resume
+    from archipel.coordinator.resume import describe, resume
 
     t = time.perf_counter()
     try:

@@ -8,10 +8,9 @@ import time
 from typing import Any, NoReturn
 
 import click
-
-from coordinator.bus_options import mode_option, zenoh_config_option
-from coordinator.client import BadEndpoint, BadReply, NoAnswer, RunClient
-from coordinator.errors import InputError
+from archipel.coordinator.bus_options import mode_option, zenoh_config_option
+from archipel.coordinator.client import BadEndpoint, BadReply, NoAnswer, RunClient
+from archipel.coordinator.errors import InputError
 
 EXIT_NO_ANSWER = 3
 

@@ -14,10 +14,9 @@ from typing import Any
 
 import click
 import numpy as np
-
-from coordinator.errors import InputError
-from shared.problems.uav import UAVProblem
-from shared.scenario import ScenarioError, load_scenario
+from archipel.coordinator.errors import InputError
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario import ScenarioError, load_scenario
 
 _TOL = 1e-6  # grid units: how far x may be from its slice, start/target from the scenario's
 _KEYS = ("trajectories", "speeds")

@@ -9,10 +9,9 @@ from pathlib import Path
 from typing import Any
 
 import click
-
-from coordinator.errors import InputError
-from experiment.protocol import PARTS, Job, build_plan
-from shared.scenario import ScenarioError, load_scenario
+from archipel.coordinator.errors import InputError
+from archipel.experiment.protocol import PARTS, Job, build_plan
+from archipel.shared.scenario import ScenarioError, load_scenario
 
 
 def _parts(values: tuple[str, ...]) -> tuple[str, ...]:
@@ -96,9 +95,9 @@ def paper(
 
     Exit codes: 0 done, 1 some runs failed, 2 bad input, 130 interrupted (finished runs kept).
     """
-    from experiment.analysis import analyse
-    from experiment.report import write_report
-    from experiment.runner import Interrupted, Progress, pending_jobs, run_jobs
+    from archipel.experiment.analysis import analyse
+    from archipel.experiment.report import write_report
+    from archipel.experiment.runner import Interrupted, Progress, pending_jobs, run_jobs
 
     try:
         sc = load_scenario(scenario)

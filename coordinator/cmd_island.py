@@ -7,13 +7,12 @@ import sys
 import time
 
 import click
-
-from coordinator.bus_options import mode_option, zenoh_config_option
-from coordinator.client import BadReply, NoAnswer, RunClient
-from coordinator.errors import InputError
-from coordinator.launcher import Launcher
-from coordinator.run_options import Interrupts
-from shared.bus import keys as bus_keys
+from archipel.coordinator.bus_options import mode_option, zenoh_config_option
+from archipel.coordinator.client import BadReply, NoAnswer, RunClient
+from archipel.coordinator.errors import InputError
+from archipel.coordinator.launcher import Launcher
+from archipel.coordinator.run_options import Interrupts
+from archipel.shared.bus import keys as bus_keys
 
 EXIT_NO_COORDINATOR = 3
 EXIT_CANNOT_RESUME = 4  # as island.process.EXIT_NO_CHECKPOINT
@@ -145,7 +144,7 @@ def _one(
     connect: list[str], run: str, island_id: str | None, mode: str, timeout: float, resume: bool
 ) -> None:
     """One island in this process; SIGINT/SIGTERM stop it cleanly."""
-    from island.process import IslandError, run_island
+    from archipel.island.process import IslandError, run_island
 
     with Interrupts() as ints:
         try:

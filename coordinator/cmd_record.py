@@ -17,9 +17,8 @@ import time
 from pathlib import Path
 
 import click
-
-from coordinator.bus_options import mode_option, zenoh_config_option
-from coordinator.errors import InputError, zenoh_error
+from archipel.coordinator.bus_options import mode_option, zenoh_config_option
+from archipel.coordinator.errors import InputError, zenoh_error
 
 EXIT_UNREACHABLE = 3
 EXIT_WRITE_FAILED = 1
@@ -130,7 +129,7 @@ def record(
 ) -> None:
     """Record run NAME's bus (archipel/NAME/**) into an MCAP file until SIGINT/SIGTERM or
     --duration, then finish the file and print the counts. Read it with `archipel replay`."""
-    from shared.bus import keys as bus_keys
+    from archipel.shared.bus import keys as bus_keys
 
     try:
         run = bus_keys.check_name(run_name, "run name")
@@ -146,9 +145,8 @@ def record(
         raise InputError(f"{output.parent}: no such folder")
 
     import zenoh
-
-    from shared.bus.session import close_session, make_config, open_session, query
-    from shared.log.recorder import Recorder, RecorderStats, stop_on_signals
+    from archipel.shared.bus.session import close_session, make_config, open_session, query
+    from archipel.shared.log.recorder import Recorder, RecorderStats, stop_on_signals
 
     def progress(st: RecorderStats) -> None:
         if not quiet:

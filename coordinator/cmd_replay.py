@@ -19,9 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import click
-
-from coordinator.bus_options import mode_option, zenoh_config_option
-from coordinator.errors import InputError
+from archipel.coordinator.bus_options import mode_option, zenoh_config_option
+from archipel.coordinator.errors import InputError
 
 PICTURES = ("migration_graph.png", "hypervolume.png", "front.png")
 
@@ -119,9 +118,8 @@ def summary_text(s: dict[str, Any]) -> str:
 def plot_migration_graph(summary: dict[str, Any], path: Path) -> None:
     """Islands as nodes on a circle, one arrow per src -> dst pair, labelled and thickened
     by its batch count (pairs in both directions bend apart)."""
+    from archipel.shared.plots import COLOURS, PNG_META, plt
     from matplotlib.patches import FancyArrowPatch
-
-    from shared.plots import COLOURS, PNG_META, plt
 
     islands = list(summary["islands"])
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
@@ -183,8 +181,7 @@ def plot_migration_graph(summary: dict[str, Any], path: Path) -> None:
 def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
     """The three pictures of a summary, in ``out`` (created); returns their paths."""
     import numpy as np
-
-    from shared.plots import plot_hypervolume, plot_parallel
+    from archipel.shared.plots import plot_hypervolume, plot_parallel
 
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / p for p in PICTURES]
@@ -315,7 +312,7 @@ def replay(
     With --republish (or --republish-listen), put the recorded messages back on a bus at
     --speed times the recorded pace instead, serving the run's status for `archipel ctl`.
     Exit codes: 0 done, 2 bad input, 3 nothing answered on ENDPOINT, 130 interrupted."""
-    from shared.log.reader import LogError, export_json, read_log, summarise
+    from archipel.shared.log.reader import LogError, export_json, read_log, summarise
 
     if not file.is_file():
         raise InputError(f"{file}: no such file")
@@ -329,7 +326,7 @@ def replay(
         verify_command(lg, verify_islands or None, as_json)
         return
     if republish_to is not None or republish_listen is not None:
-        from coordinator.republish import RepublishOptions, run_republish
+        from archipel.coordinator.republish import RepublishOptions, run_republish
 
         opts = RepublishOptions(
             connect=(republish_to,) if republish_to else (),
@@ -375,7 +372,7 @@ def replay(
 
 def verify_command(lg: Any, islands: tuple[str, ...] | None, as_json: bool) -> None:
     """``replay --verify``: re-execute, print the verdicts, exit 1 unless all agree."""
-    from island.verify import verify_log
+    from archipel.island.verify import verify_log
 
     if lg.salvaged:
         click.echo(f"warning: {lg.note}", err=True)

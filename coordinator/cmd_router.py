@@ -17,9 +17,8 @@ from types import FrameType
 from typing import Any
 
 import click
-
-from coordinator.bus_options import zenoh_config_option
-from coordinator.errors import InputError, zenoh_error
+from archipel.coordinator.bus_options import zenoh_config_option
+from archipel.coordinator.errors import InputError, zenoh_error
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 # zenoh's receive runtime has 2 threads. A router forwards from the receive task of the
@@ -104,8 +103,12 @@ def router(
     Exit codes: 0 stopped by a signal, 2 bad input or an endpoint it cannot listen on.
     """
     import zenoh
-
-    from shared.bus.session import close_session, make_config, open_session, zenoh_config_file
+    from archipel.shared.bus.session import (
+        close_session,
+        make_config,
+        open_session,
+        zenoh_config_file,
+    )
 
     if not listen and zenoh_config_file() is None:  # with a file, its endpoints
         listen = (DEFAULT_LISTEN,)

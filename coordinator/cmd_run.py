@@ -8,12 +8,11 @@ import sys
 from typing import Any
 
 import click
-
-from coordinator.bus_options import zenoh_config_option
-from coordinator.errors import InputError, zenoh_error
-from coordinator.launcher import Launcher
-from coordinator.run_folder import write_run_folder
-from coordinator.run_options import (
+from archipel.coordinator.bus_options import zenoh_config_option
+from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.coordinator.launcher import Launcher
+from archipel.coordinator.run_folder import write_run_folder
+from archipel.coordinator.run_options import (
     Interrupts,
     Progress,
     build_run,
@@ -22,8 +21,8 @@ from coordinator.run_options import (
     run_options,
     run_summary,
 )
-from coordinator.service import Coordinator
-from shared.bus.session import free_tcp_port, local_endpoint
+from archipel.coordinator.service import Coordinator
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
 log = logging.getLogger("archipel.run")
 

@@ -7,13 +7,12 @@ import sys
 from pathlib import Path
 
 import click
-
-from coordinator.errors import InputError
-from coordinator.problem_spec import build_problem
-from island.evolve import GenerationStats, hv_box
-from island.solve import solve as run_solve
-from shared.moea.nsga3 import ALGORITHMS, make_algorithm
-from shared.report import write_result_folder
+from archipel.coordinator.errors import InputError
+from archipel.coordinator.problem_spec import build_problem
+from archipel.island.evolve import GenerationStats, hv_box
+from archipel.island.solve import solve as run_solve
+from archipel.shared.moea.nsga3 import ALGORITHMS, make_algorithm
+from archipel.shared.report import write_result_folder
 
 
 class Progress:

@@ -16,7 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
 
-from shared.bus.session import mp_context
+from archipel.shared.bus.session import mp_context
 
 __all__ = ["Launcher"]
 
@@ -54,7 +54,9 @@ class Launcher:
         self._ctx = mp_context()
 
     def _spawn(self, island: str | None) -> BaseProcess:
-        from island.process import island_main  # the launcher composes; islands import shared
+        from archipel.island.process import (
+            island_main,  # the launcher composes; islands import shared
+        )
 
         p = self._ctx.Process(
             target=island_main,

@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from coordinator.errors import InputError
-from shared.problems.base import Problem
-from shared.problems.dtlz import make_dtlz
-from shared.problems.uav import UAVProblem
-from shared.scenario import ScenarioError, load_scenario
-from shared.scenario.model import AlgorithmSettings, Scenario
+from archipel.coordinator.errors import InputError
+from archipel.shared.problems.base import Problem
+from archipel.shared.problems.dtlz import make_dtlz
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario import ScenarioError, load_scenario
+from archipel.shared.scenario.model import AlgorithmSettings, Scenario
 
 
 @dataclass(frozen=True)

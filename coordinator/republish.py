@@ -35,14 +35,13 @@ from typing import Any
 import click
 import numpy as np
 import zenoh
-
-from coordinator.cmd_record import Unreachable, _wait_connected
-from coordinator.errors import InputError
-from coordinator.service import IslandRecord
-from coordinator.topology import natural_key
-from shared.bus import keys as bus_keys
-from shared.bus.session import MSGPACK, BusWriter, close_session, make_config, open_session
-from shared.log.reader import Log, LogError, Record, read_log
+from archipel.coordinator.cmd_record import Unreachable, _wait_connected
+from archipel.coordinator.errors import InputError
+from archipel.coordinator.service import IslandRecord
+from archipel.coordinator.topology import natural_key
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.session import MSGPACK, BusWriter, close_session, make_config, open_session
+from archipel.shared.log.reader import Log, LogError, Record, read_log
 
 __all__ = ["RepublishOptions", "RepublishResult", "ReplayStatus", "republish", "run_republish"]
 
@@ -123,7 +122,7 @@ class ReplayStatus:
         if not isinstance(problem, Mapping):
             return None, None
         try:
-            from shared.problems.registry import problem_from_config
+            from archipel.shared.problems.registry import problem_from_config
 
             p, _ = problem_from_config(dict(problem))
         except Exception:
@@ -246,7 +245,7 @@ class ReplayStatus:
         F, CV = np.asarray(f["F"], float), np.asarray(f["CV"], float).reshape(-1)
         hv = 0.0
         if self.box is not None and len(F) and F.shape[1] == self.box[0].shape[0]:
-            from shared.moea.indicators import normalised_hypervolume
+            from archipel.shared.moea.indicators import normalised_hypervolume
 
             feasible = F[CV <= 0]
             hv = float(normalised_hypervolume(feasible, *self.box)) if len(feasible) else 0.0
@@ -512,7 +511,7 @@ def _open(opts: RepublishOptions) -> zenoh.Session:
 def run_republish(file: Path, opts: RepublishOptions, *, strict: bool = False) -> None:
     """The ``replay --republish`` command: read FILE (salvaging an unfinished one unless
     ``strict``), republish it, report on stderr; exit 130 when interrupted."""
-    from shared.log.recorder import stop_on_signals
+    from archipel.shared.log.recorder import stop_on_signals
 
     if opts.run is not None:
         try:

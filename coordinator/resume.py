@@ -32,15 +32,15 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from coordinator.problem_spec import ProblemSpec
-from coordinator.run_options import RunSetup
-from coordinator.service import Coordinator, CoordinatorOptions
-from coordinator.termination import TerminationRules
-from coordinator.topology import natural_key
-from shared.bus import codec
-from shared.bus import keys as bus_keys
-from shared.log.reader import Log, LogError, read_log
-from shared.runconfig import RunConfig, settings_from_dict
+from archipel.coordinator.problem_spec import ProblemSpec
+from archipel.coordinator.run_options import RunSetup
+from archipel.coordinator.service import Coordinator, CoordinatorOptions
+from archipel.coordinator.termination import TerminationRules
+from archipel.coordinator.topology import natural_key
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.log.reader import Log, LogError, read_log
+from archipel.shared.runconfig import RunConfig, settings_from_dict
 
 __all__ = ["LogChain", "check_options", "describe", "next_log_path", "read_chain", "resume"]
 

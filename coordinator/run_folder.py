@@ -13,11 +13,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from coordinator.service import Coordinator
-from coordinator.topology import natural_key
-from island.process import island_index
-from shared import plots, results
-from shared.report import write_result_folder
+from archipel.coordinator.service import Coordinator
+from archipel.coordinator.topology import natural_key
+from archipel.island.process import island_index
+from archipel.shared import plots, results
+from archipel.shared.report import write_result_folder
 
 __all__ = ["RUN_FILES", "write_run_folder"]
 

@@ -19,16 +19,15 @@ from types import FrameType
 from typing import Any
 
 import click
-
-from coordinator.errors import InputError
-from coordinator.problem_spec import ProblemSpec, build_problem
-from coordinator.service import Coordinator, CoordinatorOptions
-from coordinator.termination import TerminationRules
-from coordinator.topology import KINDS
-from island.evolve import hv_box
-from shared.moea.nsga3 import ALGORITHMS
-from shared.problems.registry import builtin_problem_config, scenario_problem_config
-from shared.runconfig import RunConfig
+from archipel.coordinator.errors import InputError
+from archipel.coordinator.problem_spec import ProblemSpec, build_problem
+from archipel.coordinator.service import Coordinator, CoordinatorOptions
+from archipel.coordinator.termination import TerminationRules
+from archipel.coordinator.topology import KINDS
+from archipel.island.evolve import hv_box
+from archipel.shared.moea.nsga3 import ALGORITHMS
+from archipel.shared.problems.registry import builtin_problem_config, scenario_problem_config
+from archipel.shared.runconfig import RunConfig
 
 __all__ = [
     "Interrupts",

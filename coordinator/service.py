@@ -32,15 +32,14 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from coordinator.archive import Archive
-from coordinator.history import History
-from coordinator.termination import Termination, TerminationRules
-from coordinator.topology import KINDS, Topology, build_topology, natural_key
-from island.evolve import hv_box
-from shared.bus import codec
-from shared.bus import keys as bus_keys
-from shared.bus.session import (
+from archipel.coordinator.archive import Archive
+from archipel.coordinator.history import History
+from archipel.coordinator.termination import Termination, TerminationRules
+from archipel.coordinator.topology import KINDS, Topology, build_topology, natural_key
+from archipel.island.evolve import hv_box
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.session import (
     MSGPACK,
     AliveWatch,
     BusWriter,
@@ -49,10 +48,10 @@ from shared.bus.session import (
     make_config,
     open_session,
 )
-from shared.log.recorder import Recorder, RecorderStats
-from shared.moea.indicators import normalised_hypervolume
-from shared.moea.population import Population
-from shared.runconfig import RunConfig
+from archipel.shared.log.recorder import Recorder, RecorderStats
+from archipel.shared.moea.indicators import normalised_hypervolume
+from archipel.shared.moea.population import Population
+from archipel.shared.runconfig import RunConfig
 
 __all__ = ["Coordinator", "CoordinatorOptions", "IslandRecord", "parse_set"]
 

@@ -17,15 +17,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from experiment.protocol import PROPOSED, Contender, Job, Plan, paper_contender
-from experiment.runner import RunRecord, fingerprint, load_run, run_path
-from experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum
-from island.evolve import hv_box
-from shared.moea.indicators import igd_plus, normalised_hypervolume
-from shared.moea.ranking import nondominated_mask
-from shared.problems.uav import UAVProblem
-from shared.scenario.model import Scenario
+from archipel.experiment.protocol import PROPOSED, Contender, Job, Plan, paper_contender
+from archipel.experiment.runner import RunRecord, fingerprint, load_run, run_path
+from archipel.experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum
+from archipel.island.evolve import hv_box
+from archipel.shared.moea.indicators import igd_plus, normalised_hypervolume
+from archipel.shared.moea.ranking import nondominated_mask
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario.model import Scenario
 
 ALPHA = 0.05  # significance level (Holm-adjusted where a claim covers several tests)
 CONVERGENCE_TOL = 0.05  # converged: within 5% of the sweep's span of the last point's value

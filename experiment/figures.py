@@ -6,10 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from experiment.analysis import BY_NAME, Analysis, converged_at
-from shared import plots
-from shared.plots import COLOURS, PNG_META, plt
+from archipel.experiment.analysis import BY_NAME, Analysis, converged_at
+from archipel.shared import plots
+from archipel.shared.plots import COLOURS, PNG_META, plt
 
 
 def _save(fig: plt.Figure, path: Path) -> None:

@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-from shared.moea.nsga3 import ALGORITHMS
-from shared.scenario.model import AlgorithmSettings
+from archipel.shared.moea.nsga3 import ALGORITHMS
+from archipel.shared.scenario.model import AlgorithmSettings
 
 PARTS = ("protocol", "ablation", "fig4", "fig3", "islands")  # the order they run in
 PAPER_ALGORITHMS = ("dsnsga3", "nsga3", "rvea", "grea")

@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from experiment.analysis import (
+from archipel.experiment.analysis import (
     ALPHA,
     MEASURES,
     PAPER_TABLE2,
@@ -23,9 +22,9 @@ from experiment.analysis import (
     table1,
     table2,
 )
-from experiment.figures import all_figures
-from experiment.stats import Summary
-from island.evolve import hv_box
+from archipel.experiment.figures import all_figures
+from archipel.experiment.stats import Summary
+from archipel.island.evolve import hv_box
 
 COMPARED = ["best_distance", "best_time", "best_threat", "best_coordination", "hv", "igd_plus"]
 ABLATION_MEASURES = ["hv", "hv_quarter", "igd_plus", "best_distance", "best_threat"]

@@ -27,16 +27,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from experiment.protocol import Job
-from island.evolve import GenerationStats, evolve, generation_stats
-from island.solve import island_rng
-from shared.bus.session import mp_context
-from shared.moea.nsga3 import State, make_algorithm
-from shared.moea.ranking import constrained_nondominated
-from shared.problems.uav import UAVProblem
-from shared.scenario import load_scenario, scenario_to_dict
-from shared.scenario.model import Scenario
+from archipel.experiment.protocol import Job
+from archipel.island.evolve import GenerationStats, evolve, generation_stats
+from archipel.island.solve import island_rng
+from archipel.shared.bus.session import mp_context
+from archipel.shared.moea.nsga3 import State, make_algorithm
+from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario import load_scenario, scenario_to_dict
+from archipel.shared.scenario.model import Scenario
 
 HISTORY_BASE = ("gen", "evaluations", "hv", "feasible_share", "pc1", "pc2")
 FORMAT = 1  # bump when the stored arrays change meaning
@@ -166,7 +165,7 @@ def _islands(job: Job, scenario_path: str, problem: UAVProblem) -> dict[str, np.
         cmd = [
             sys.executable,
             "-m",
-            "coordinator.cli",
+            "archipel",
             "run",
             scenario_path,
             "--algorithm",

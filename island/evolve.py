@@ -6,11 +6,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-from shared.moea.indicators import normalised_hypervolume
-from shared.moea.nsga3 import NSGA3, State
-from shared.moea.ranking import constrained_nondominated
-from shared.problems.base import Problem
+from archipel.shared.moea.indicators import normalised_hypervolume
+from archipel.shared.moea.nsga3 import NSGA3, State
+from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.problems.base import Problem
 
 
 @dataclass(frozen=True)

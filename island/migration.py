@@ -12,11 +12,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from shared.moea.population import Population
-from shared.moea.ranking import constrained_nondominated
-from shared.moea.refpoints import RefDirs, as_ref_dirs
-from shared.moea.survival import Normalisation, associate, normalise
+from archipel.shared.moea.population import Population
+from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.moea.refpoints import RefDirs, as_ref_dirs
+from archipel.shared.moea.survival import Normalisation, associate, normalise
 
 __all__ = [
     "MIGRATION_MODES",

@@ -30,12 +30,11 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from island.evolve import front_mask, generation_stats
-from island.migration import immigrant_population, select_emigrants
-from shared.bus import codec
-from shared.bus import keys as bus_keys
-from shared.bus.session import (
+from archipel.island.evolve import front_mask, generation_stats
+from archipel.island.migration import immigrant_population, select_emigrants
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.session import (
     BusWriter,
     Inbox,
     TokenPresence,
@@ -44,9 +43,9 @@ from shared.bus.session import (
     open_session,
     query,
 )
-from shared.moea.nsga3 import State
-from shared.moea.population import Population
-from shared.runconfig import RunConfig
+from archipel.shared.moea.nsga3 import State
+from archipel.shared.moea.population import Population
+from archipel.shared.runconfig import RunConfig
 
 __all__ = [
     "EXIT_BAD_CONFIG",

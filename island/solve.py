@@ -8,9 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from island.evolve import GenerationStats, evolve, generation_stats
-from shared.moea.nsga3 import NSGA3, State
+from archipel.island.evolve import GenerationStats, evolve, generation_stats
+from archipel.shared.moea.nsga3 import NSGA3, State
 
 
 def island_rng(seed: int, island: int = 0) -> np.random.Generator:

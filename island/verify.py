@@ -20,16 +20,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from island.evolve import front_mask, generation_stats
-from island.migration import immigrant_population, select_emigrants
-from island.process import island_index, island_rng_for
-from shared.bus import codec
-from shared.bus import keys as bus_keys
-from shared.log.reader import Log
-from shared.moea.nsga3 import State
-from shared.moea.population import Population
-from shared.runconfig import RunConfig
+from archipel.island.evolve import front_mask, generation_stats
+from archipel.island.migration import immigrant_population, select_emigrants
+from archipel.island.process import island_index, island_rng_for
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.log.reader import Log
+from archipel.shared.moea.nsga3 import State
+from archipel.shared.moea.population import Population
+from archipel.shared.runconfig import RunConfig
 
 __all__ = ["Difference", "IslandVerdict", "VerifyReport", "verify_log"]
 

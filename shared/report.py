@@ -7,12 +7,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from shared import plots, results
-from shared.moea.population import Population
-from shared.moea.ranking import constrained_nondominated
-from shared.problems.base import Problem
-from shared.scenario.model import Scenario
+from archipel.shared import plots, results
+from archipel.shared.moea.population import Population
+from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.problems.base import Problem
+from archipel.shared.scenario.model import Scenario
 
 
 def final_front(pop: Population) -> Population:

@@ -14,9 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from shared.moea.population import Population
-from shared.problems.base import Problem
+from archipel.shared.moea.population import Population
+from archipel.shared.problems.base import Problem
 
 
 def _json_dump(obj: Any, path: Path) -> None:

@@ -12,10 +12,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from shared.moea.nsga3 import ALGORITHMS, NSGA3, make_algorithm
-from shared.problems.base import Problem
-from shared.problems.registry import problem_from_config
-from shared.scenario.model import AlgorithmSettings, Scenario
+from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, make_algorithm
+from archipel.shared.problems.base import Problem
+from archipel.shared.problems.registry import problem_from_config
+from archipel.shared.scenario.model import AlgorithmSettings, Scenario
 
 __all__ = [
     "MIGRATION_DEFAULTS",

@@ -4,7 +4,7 @@ archipel processes started inside them.
 ``with running_cluster(3, tmp_path) as c:`` (or the ``cluster`` fixture, 3 hosts) builds
 hosts ``<prefix>-h1..h3`` with addresses 10.77.0.1..3 behind a bridge in its own namespace,
 under a prefix unique to the test, so tests may run side by side. ``c.start(host, args)``
-runs ``python -m coordinator.cli ARGS`` in a host's namespace as the leader of its own
+runs ``python -m archipel ARGS`` in a host's namespace as the leader of its own
 process group; at the end every group is killed and reaped (``Procs.cleanup``), then the
 namespaces are removed, also when the test failed. Without root or ``ip netns`` the tests
 that use it are skipped, with the reason.

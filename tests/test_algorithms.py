@@ -4,14 +4,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from island.solve import island_rng, solve
-from shared.moea.indicators import igd
-from shared.moea.nsga3 import make_algorithm
-from shared.moea.population import Population
-from shared.problems.dtlz import make_dtlz
-from shared.problems.uav import UAVProblem
-from shared.scenario import load_scenario
+from archipel.island.solve import island_rng, solve
+from archipel.shared.moea.indicators import igd
+from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.moea.population import Population
+from archipel.shared.problems.dtlz import make_dtlz
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,7 +27,7 @@ def test_same_seed_same_bits(name):
 
 def _ideal_igd(problem, n_refs_partitions: int) -> tuple[float, np.ndarray]:
     """IGD that the reference-point-projected points themselves reach against a dense front."""
-    from shared.moea.refpoints import das_dennis
+    from archipel.shared.moea.refpoints import das_dennis
 
     W = das_dennis(problem.n_obj, n_refs_partitions)
     ideal_set = W / np.linalg.norm(W, axis=1, keepdims=True)  # DTLZ2: the unit sphere

@@ -1,6 +1,6 @@
 """The archipelago end to end: real processes, real zenoh sessions on loopback, no mocks.
 
-Every command runs as ``python -m coordinator.cli ...`` in its own session (process group),
+Every command runs as ``python -m archipel ...`` in its own session (process group),
 and the ``procs`` fixture kills each group and reaps each child at teardown, also when a test
 fails; the tests themselves check that a run leaves no process behind when it ends. The
 pytest process never opens a zenoh session. Status comes from ``archipel ctl watch --json``
@@ -25,13 +25,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-
-from coordinator.archive import dominated_or_equal
-from shared.bus.session import free_tcp_port, local_endpoint
-from shared.moea.population import Population
+from archipel.coordinator.archive import dominated_or_equal
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
+from archipel.shared.moea.population import Population
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "coordinator.cli"]
+CLI = [sys.executable, "-m", "archipel"]
 WAIT = 60.0  # the longest any single step may take before a test gives up
 
 pytestmark = pytest.mark.slow
@@ -316,8 +315,8 @@ def test_respawn_restarts_a_killed_island_from_its_checkpoint(procs, tmp_path):
     assert summary["islands"]["1"]["respawns"] == 1
     assert summary["islands"]["1"]["generations"] == 1500
     # the log re-executes both lives of island 1, the second from the checkpoint it resumed
-    from island.verify import verify_log
-    from shared.log.reader import read_log
+    from archipel.island.verify import verify_log
+    from archipel.shared.log.reader import read_log
 
     report = verify_log(read_log(out / "bus.mcap"), ["1"])
     (v,) = report.islands
@@ -393,8 +392,8 @@ GARBAGE = textwrap.dedent(
     """
     import sys, time
     import msgpack, numpy as np
-    from shared.bus import codec, keys
-    from shared.bus.session import close_session, make_config, open_session
+    from archipel.shared.bus import codec, keys
+    from archipel.shared.bus.session import close_session, make_config, open_session
     endpoint, run = sys.argv[1], sys.argv[2]
     s = open_session(make_config("peer", connect=[endpoint]))
     time.sleep(1.0)  # let the routes form
@@ -489,9 +488,9 @@ def test_malformed_messages_on_every_key_are_dropped_counted_and_harmless(procs,
 
 @pytest.mark.timeout(150)
 def test_paper_scenario_run_writes_the_solve_files_and_the_run_files(procs, tmp_path):
-    from shared.problems.uav import UAVProblem
-    from shared.results import write_front
-    from shared.scenario import load_scenario
+    from archipel.shared.problems.uav import UAVProblem
+    from archipel.shared.results import write_front
+    from archipel.shared.scenario import load_scenario
 
     out = tmp_path / "out"
     p = procs.start(

@@ -5,7 +5,7 @@ time; and the bounds do not break the commands when the endpoint is right.
 The endpoints: bad syntax (`tcp/`), an unknown protocol, a loopback port nobody listens on,
 an unroutable address (10.255.255.1, packets vanish), each in peer and in client mode; and a
 live coordinator asked for a run it does not serve. Exit codes: 2 bad input (zenoh refuses
-the endpoint), 3 nothing answered. Every process is a real `python -m coordinator.cli`; the
+the endpoint), 3 nothing answered. Every process is a real `python -m archipel`; the
 pytest process opens no zenoh session.
 """
 
@@ -18,10 +18,9 @@ import time
 from pathlib import Path
 
 import pytest
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from test_archipelago import CLI, ROOT, finish, procs  # noqa: F401 - procs is the fixture
 from test_log_reader import build_log
-
-from shared.bus.session import free_tcp_port, local_endpoint
 
 pytestmark = pytest.mark.slow
 
@@ -164,7 +163,7 @@ def test_the_commands_document_their_exit_codes():
     """`--help` of each command names the exit code 3 the tests above rely on."""
     for which, codes in HELP.items():
         r = subprocess.run(
-            [sys.executable, "-m", "coordinator.cli", which, "--help"],
+            [sys.executable, "-m", "archipel", which, "--help"],
             cwd=ROOT, capture_output=True, text=True, timeout=60,
         )  # fmt: skip
         assert r.returncode == 0 and codes in " ".join(r.stdout.split()), (which, r.stdout)

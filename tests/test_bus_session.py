@@ -21,10 +21,9 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
-
-from shared.bus import keys
-from shared.bus.codec import Limits, encode
-from shared.bus.session import (
+from archipel.shared.bus import keys
+from archipel.shared.bus.codec import Limits, encode
+from archipel.shared.bus.session import (
     LOCAL_DEFAULTS,
     MSGPACK,
     AliveWatch,
@@ -123,7 +122,7 @@ def test_inbox_decodes_and_counts_drops(caplog):
     inbox = Inbox("test", expect="migrants", limits=LIMITS, maxsize=5, log_interval=60.0)
     key = keys.migrants(RUN, "a", "b")
     good = encode("migrants", "a", 0, migrants_body())
-    with caplog.at_level(logging.WARNING, logger="shared.bus.session"):
+    with caplog.at_level(logging.WARNING, logger="archipel.shared.bus.session"):
         inbox.callback(FakeSample(key, RuntimeError("boom")))  # the callback must not raise
         inbox.callback(FakeSample(key, good))
         inbox.callback(FakeSample(key, b"\xc1 garbage"))
@@ -308,7 +307,7 @@ def test_two_processes_exchange_migrants_and_queries(spawn):
 def test_forgotten_session_with_callback_subscriber_does_not_hang_exit():
     code = textwrap.dedent(
         """
-        from shared.bus.session import open_session
+        from archipel.shared.bus.session import open_session
         s = open_session()
         s.declare_subscriber("archipel/x/**", lambda sample: None)
         print("open", flush=True)
@@ -330,7 +329,7 @@ def test_forgotten_session_with_callback_subscriber_does_not_hang_exit():
 def test_drop_log_reports_what_it_suppressed(caplog):
     inbox = Inbox("rl", log_interval=0.05)
     key = keys.migrants(RUN, "a", "b")
-    with caplog.at_level(logging.WARNING, logger="shared.bus.session"):
+    with caplog.at_level(logging.WARNING, logger="archipel.shared.bus.session"):
         for _ in range(3):
             inbox.callback(FakeSample(key, b"\xc1"))
             inbox.drain()

@@ -23,12 +23,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
-from test_archipelago import CLI, DTLZ, finish, gens, load_front, procs  # noqa: F401
-
-from coordinator.archive import dominated_or_equal
-from coordinator.cmd_router import RX_THREADS
-from shared.bus.session import (
+from archipel.coordinator.archive import dominated_or_equal
+from archipel.coordinator.cmd_router import RX_THREADS
+from archipel.shared.bus.session import (
     BLOCK_WAIT_KEY,
     CLUSTER,
     free_tcp_port,
@@ -37,8 +34,10 @@ from shared.bus.session import (
     make_config,
     opened,
 )
-from shared.log.reader import Record, read_log
-from shared.moea.population import Population
+from archipel.shared.log.reader import Record, read_log
+from archipel.shared.moea.population import Population
+from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
+from test_archipelago import CLI, DTLZ, finish, gens, load_front, procs  # noqa: F401
 
 LEASE_S = CLUSTER["transport/link/tx/lease"] / 1000
 FAIL_GRACE_S = 1.0  # CoordinatorOptions.fail_grace: a vanished island's time to say goodbye

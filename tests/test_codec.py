@@ -15,12 +15,9 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from island.solve import island_rng
-from shared.bus import codec
-from shared.bus.codec import (
+from archipel.island.solve import island_rng
+from archipel.shared.bus import codec
+from archipel.shared.bus.codec import (
     REASONS,
     SCHEMA,
     DecodeError,
@@ -31,8 +28,10 @@ from shared.bus.codec import (
     state_from_body,
     state_to_body,
 )
-from shared.moea.nsga3 import make_algorithm
-from shared.problems.dtlz import make_dtlz
+from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.problems.dtlz import make_dtlz
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
 N_VAR, N_OBJ, N_CON = 7, 3, 2
@@ -655,7 +654,8 @@ def test_large_payload_decodes_fast():
 def test_protocol_doc_is_generated_from_the_code():
     doc = (ROOT / "docs" / "protocol.md").read_text(encoding="utf-8")
     assert doc == codec.protocol_markdown(), (
-        "docs/protocol.md is stale: python -m shared.bus.codec --markdown > docs/protocol.md"
+        "docs/protocol.md is stale: "
+        "python -m archipel.shared.bus.codec --markdown > docs/protocol.md"
     )
 
 
@@ -671,7 +671,7 @@ def test_protocol_doc_covers_every_key_and_kind():
 
 def test_markdown_cli():
     out = subprocess.run(
-        [sys.executable, "-m", "shared.bus.codec", "--markdown"],
+        [sys.executable, "-m", "archipel.shared.bus.codec", "--markdown"],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -11,13 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from coordinator.cli import main
-from experiment.analysis import converged_at
-from experiment.protocol import ABLATION, PARTS, Job, build_plan, paper_contender
-from experiment.runner import fingerprint, load_run, run_job, run_path
-from experiment.stats import (
+from archipel.coordinator.cli import main
+from archipel.experiment.analysis import converged_at
+from archipel.experiment.protocol import ABLATION, PARTS, Job, build_plan, paper_contender
+from archipel.experiment.runner import fingerprint, load_run, run_job, run_path
+from archipel.experiment.stats import (
     Summary,
     a12,
     a12_magnitude,
@@ -26,9 +24,10 @@ from experiment.stats import (
     holm,
     rank_sum,
 )
-from shared.moea.nsga3 import make_algorithm
-from shared.problems.uav import UAVProblem
-from shared.scenario import load_scenario
+from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario import load_scenario
+from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -172,7 +171,7 @@ def test_bad_input_names_the_problem(tmp_path):
 @pytest.mark.timeout(180)
 def test_ctrl_c_keeps_the_finished_runs(tmp_path):
     out = tmp_path / "exp"
-    cmd = [sys.executable, "-m", "coordinator.cli", "experiment", "paper", str(PAPER)]
+    cmd = [sys.executable, "-m", "archipel", "experiment", "paper", str(PAPER)]
     cmd += ["--only", "protocol", "--runs", "20", "--generations", "200", "--population", "16"]
     cmd += ["--jobs", "2", "--out", str(out)]
     proc = subprocess.Popen(

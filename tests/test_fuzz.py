@@ -36,21 +36,15 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from test_archipelago import DTLZ, ROOT, WAIT, Watch, finish, procs, run_args  # noqa: F401
-from test_log_reader import build_log
-
-from coordinator.archive import Archive
-from coordinator.cli import main as cli_main
-from coordinator.topology import build_topology
-from island.evolve import front_mask, generation_stats
-from island.migration import select_emigrants
-from island.solve import island_rng
-from shared.bus import codec
-from shared.bus import keys as bus_keys
-from shared.bus.codec import (
+from archipel.coordinator.archive import Archive
+from archipel.coordinator.cli import main as cli_main
+from archipel.coordinator.topology import build_topology
+from archipel.island.evolve import front_mask, generation_stats
+from archipel.island.migration import select_emigrants
+from archipel.island.solve import island_rng
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.codec import (
     REASONS,
     SCHEMA,
     Arr,
@@ -70,14 +64,19 @@ from shared.bus.codec import (
     decode,
     encode,
 )
-from shared.bus.session import Inbox, free_tcp_port, local_endpoint
-from shared.log.reader import LogError, read_log, summarise
-from shared.moea.nsga3 import make_algorithm
-from shared.problems.dtlz import make_dtlz
-from shared.problems.registry import scenario_problem_config
-from shared.problems.uav import UAVProblem
-from shared.runconfig import RunConfig
-from shared.scenario import Scenario, ScenarioError, dump_toml, load_scenario
+from archipel.shared.bus.session import Inbox, free_tcp_port, local_endpoint
+from archipel.shared.log.reader import LogError, read_log, summarise
+from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.problems.dtlz import make_dtlz
+from archipel.shared.problems.registry import scenario_problem_config
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.runconfig import RunConfig
+from archipel.shared.scenario import Scenario, ScenarioError, dump_toml, load_scenario
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_archipelago import DTLZ, ROOT, WAIT, Watch, finish, procs, run_args  # noqa: F401
+from test_log_reader import build_log
 
 SCENARIOS = ROOT / "scenarios"
 SOURCES = {"paper": SCENARIOS / "paper.toml", "contested": SCENARIOS / "contested.toml"}
@@ -1105,8 +1104,8 @@ FLOODER = textwrap.dedent(
     """
     import sys, time
     import msgpack, zenoh
-    from shared.bus import keys
-    from shared.bus.session import close_session, make_config, open_session
+    from archipel.shared.bus import keys
+    from archipel.shared.bus.session import close_session, make_config, open_session
     endpoint, run, corpus = sys.argv[1], sys.argv[2], sys.argv[3]
     items = msgpack.unpackb(open(corpus, "rb").read())
     s = open_session(make_config("peer", connect=[endpoint]))

@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from shared.moea.indicators import hypervolume, igd, igd_plus, normalised_hypervolume
-from shared.moea.refpoints import das_dennis
+from archipel.shared.moea.indicators import hypervolume, igd, igd_plus, normalised_hypervolume
+from archipel.shared.moea.refpoints import das_dennis
 
 
 def test_hv_single_point() -> None:

@@ -2,11 +2,10 @@
 
 import pytest
 import zenoh
+from archipel.shared.bus import keys
+from archipel.shared.bus.codec import SCHEMA
 from hypothesis import given
 from hypothesis import strategies as st
-
-from shared.bus import keys
-from shared.bus.codec import SCHEMA
 
 NAMES = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=keys.MAX_NAME)
 

@@ -5,11 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from shared.moea import operators as op
-from shared.moea.operators import (
+from archipel.shared.moea import operators as op
+from archipel.shared.moea.operators import (
     binary_tournament,
     block_sbx,
     pair_mask,
@@ -17,6 +14,8 @@ from shared.moea.operators import (
     sbx,
     segmented_mask,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pymoo_sbx = pytest.importorskip("pymoo.operators.crossover.sbx")
 pymoo_pm = pytest.importorskip("pymoo.operators.mutation.pm")

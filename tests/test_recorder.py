@@ -1,6 +1,6 @@
 """The recorder on a real bus: a recorder process and a publisher process over loopback.
 
-Every zenoh session lives in a child process (``spawn``, or a ``python -m coordinator.cli``
+Every zenoh session lives in a child process (``spawn``, or a ``python -m archipel``
 subprocess); fixtures terminate, kill and join every child even when a test fails. Covered:
 SIGTERM finishes a file that passes a full CRC-validated read with exactly the messages sent;
 SIGKILL mid-run leaves a file whose complete chunks are salvaged; ``archipel record`` records
@@ -24,11 +24,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-from mcap.reader import make_reader
-
-from shared.bus import keys
-from shared.bus.session import (
+from archipel.shared.bus import keys
+from archipel.shared.bus.session import (
     BusWriter,
     close_session,
     free_tcp_port,
@@ -37,8 +34,10 @@ from shared.bus.session import (
     mp_context,
     open_session,
 )
-from shared.log.reader import LogError, read_log, summarise
-from shared.log.recorder import liveliness_topic
+from archipel.shared.log.reader import LogError, read_log, summarise
+from archipel.shared.log.recorder import liveliness_topic
+from click.testing import CliRunner
+from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = "rec-test"
@@ -172,7 +171,7 @@ def _recorder_main(
     port: int, path: str, run: str, out: Any, flush_interval: float, chunk_size: int
 ) -> None:
     """The recorder process: listens, records until SIGTERM, reports progress and counts."""
-    from shared.log.recorder import Recorder, stop_on_signals
+    from archipel.shared.log.recorder import Recorder, stop_on_signals
 
     logging.basicConfig(level=logging.WARNING)
     s = open_session(make_config("peer", listen=[local_endpoint(port)]))
@@ -217,7 +216,7 @@ class Children:
     def popen(self, *args: str) -> subprocess.Popen:
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
         p = subprocess.Popen(
-            [sys.executable, "-m", "coordinator.cli", *args],
+            [sys.executable, "-m", "archipel", *args],
             cwd=ROOT,
             env=env,
             stdout=subprocess.PIPE,
@@ -417,7 +416,7 @@ def test_record_command_fails_fast_on_a_dead_endpoint(children, tmp_path):
 
 @pytest.mark.timeout(90)
 def test_replay_prints_the_summary_and_draws_it(recorded, tmp_path):
-    from coordinator.cli import main
+    from archipel.coordinator.cli import main
 
     path, info = recorded
     out = tmp_path / "pics"
@@ -458,7 +457,7 @@ def test_replay_prints_the_summary_and_draws_it(recorded, tmp_path):
 
 @pytest.mark.timeout(90)
 def test_replay_reports_salvage_and_bad_files(recorded, tmp_path):
-    from coordinator.cli import main
+    from archipel.coordinator.cli import main
 
     path, _ = recorded
     data = path.read_bytes()

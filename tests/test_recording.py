@@ -3,7 +3,7 @@ finishes it on SIGTERM, leaves a salvageable file when killed, and ``archipel re
 --republish`` puts a recording back on a bus that ``archipel record`` and ``archipel ctl``
 see like the live run.
 
-Every command runs as ``python -m coordinator.cli ...`` in its own session (process group);
+Every command runs as ``python -m archipel ...`` in its own session (process group);
 the ``procs`` fixture kills each group and reaps each child at teardown, also when a test
 fails, and the tests check that no process is left behind. The pytest process never opens
 a zenoh session: it only reads files.
@@ -24,17 +24,16 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from archipel.coordinator.republish import ReplayStatus, rename
+from archipel.coordinator.service import Coordinator, CoordinatorOptions, IslandRecord
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
+from archipel.shared.log.reader import Log, read_log
+from archipel.shared.runconfig import RunConfig
 from mcap.reader import make_reader
 from test_archipelago import Procs, finish, procs  # noqa: F401 - the fixture
 
-from coordinator.republish import ReplayStatus, rename
-from coordinator.service import Coordinator, CoordinatorOptions, IslandRecord
-from shared.bus.session import free_tcp_port, local_endpoint
-from shared.log.reader import Log, read_log
-from shared.runconfig import RunConfig
-
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "coordinator.cli"]
+CLI = [sys.executable, "-m", "archipel"]
 SCENARIO = ROOT / "scenarios" / "paper.toml"
 GENERATIONS = 30
 SPEED = 0.25  # the watched replay's pace: slow enough for a loaded machine's ctl to see it

@@ -8,12 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from coordinator.cli import main
-from island.solve import island_rng, solve
-from shared.bus.codec import state_from_body, state_to_body
-from shared.moea.grea import (
+from archipel.coordinator.cli import main
+from archipel.island.solve import island_rng, solve
+from archipel.shared.bus.codec import state_from_body, state_to_body
+from archipel.shared.moea.grea import (
     grea_mating,
     grea_survival,
     grid_crowding,
@@ -23,14 +21,15 @@ from shared.moea.grea import (
     grid_point_distance,
     last_front_selection,
 )
-from shared.moea.indicators import igd
-from shared.moea.nsga3 import ALGORITHMS, make_algorithm
-from shared.moea.population import Population
-from shared.moea.refpoints import das_dennis
-from shared.moea.rvea import RVEA, adapted_vectors, apd_survival, vector_gamma
-from shared.problems.base import Evaluation
-from shared.problems.dtlz import make_dtlz
-from shared.scenario.model import AlgorithmSettings
+from archipel.shared.moea.indicators import igd
+from archipel.shared.moea.nsga3 import ALGORITHMS, make_algorithm
+from archipel.shared.moea.population import Population
+from archipel.shared.moea.refpoints import das_dennis
+from archipel.shared.moea.rvea import RVEA, adapted_vectors, apd_survival, vector_gamma
+from archipel.shared.problems.base import Evaluation
+from archipel.shared.problems.dtlz import make_dtlz
+from archipel.shared.scenario.model import AlgorithmSettings
+from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 S2 = 2.0**-0.5

@@ -33,11 +33,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from archipel.shared.bus.session import free_tcp_port
+from archipel.shared.log.reader import read_log
 from cluster import Cluster, running_cluster, unavailable
 from test_archipelago import CLI, ROOT, WAIT, Procs, finish
-
-from shared.bus.session import free_tcp_port
-from shared.log.reader import read_log
 
 pytestmark = [
     pytest.mark.slow,
@@ -177,7 +176,7 @@ def net(tmp_path: Path) -> Iterator[Net]:
 FORGER = textwrap.dedent(
     """
     import json, sys, time
-    from shared.bus.session import close_session, make_config, open_session
+    from archipel.shared.bus.session import close_session, make_config, open_session
     cfg, endpoint, run, marker = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4].encode()
     keys = json.loads(sys.argv[5])
     s = open_session(make_config("client", connect=[endpoint], config_file=cfg))
@@ -204,7 +203,7 @@ FORGER = textwrap.dedent(
 SPY = textwrap.dedent(
     """
     import json, os, sys, time
-    from shared.bus.session import close_session, make_config, open_session
+    from archipel.shared.bus.session import close_session, make_config, open_session
     cfg, endpoint, run, marker, stop = sys.argv[1:6]
     keys, tokens = set(), set()
     def on_sample(s):

@@ -20,9 +20,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
-from shared.bus.session import free_tcp_port
-from shared.log.reader import read_log
+from archipel.shared.bus.session import free_tcp_port
+from archipel.shared.log.reader import read_log
 
 ROOT = Path(__file__).resolve().parents[1]
 SLURM = ROOT / "deploy" / "slurm"

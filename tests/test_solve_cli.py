@@ -10,9 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
+from archipel.coordinator.cli import main
 from click.testing import CliRunner
-
-from coordinator.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = {
@@ -135,7 +134,7 @@ def test_ctrl_c_writes_what_was_computed(tmp_path):
         [
             sys.executable,
             "-m",
-            "coordinator.cli",
+            "archipel",
             "solve",
             "--problem",
             "dtlz2",

@@ -6,10 +6,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from coordinator.topology import (
+from archipel.coordinator.topology import (
     KINDS,
     Topology,
     build_topology,
@@ -19,7 +16,9 @@ from coordinator.topology import (
     ring,
     unconnected,
 )
-from island.migration import TOPOLOGY_KINDS
+from archipel.island.migration import TOPOLOGY_KINDS
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def ids(n: int) -> list[str]:

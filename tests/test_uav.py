@@ -17,15 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from coordinator.cmd_evaluate import evaluate as evaluate_cmd
-from shared.problems.terrain import TerrainModel
-from shared.problems.uav import UAVProblem
-from shared.scenario import dump_toml, load_scenario, scenario_to_dict
-from shared.scenario.model import (
+from archipel.coordinator.cmd_evaluate import evaluate as evaluate_cmd
+from archipel.shared.problems.terrain import TerrainModel
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario import dump_toml, load_scenario, scenario_to_dict
+from archipel.shared.scenario.model import (
     Constraints,
     Indicators,
     Peak,
@@ -36,6 +32,9 @@ from shared.scenario.model import (
     UAVs,
     Weather,
 )
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"

@@ -18,17 +18,16 @@ from typing import Any
 
 import numpy as np
 import pytest
+from archipel.coordinator.service import Coordinator, CoordinatorOptions, _ReplayInbox
+from archipel.island.verify import Difference, _compare, _Mismatch, verify_log
+from archipel.shared.bus import codec
+from archipel.shared.log.reader import Record, read_log
+from archipel.shared.runconfig import RunConfig
 from mcap.writer import CompressionType, Writer
 from test_archipelago import finish, procs  # noqa: F401 - the fixture
 
-from coordinator.service import Coordinator, CoordinatorOptions, _ReplayInbox
-from island.verify import Difference, _compare, _Mismatch, verify_log
-from shared.bus import codec
-from shared.log.reader import Record, read_log
-from shared.runconfig import RunConfig
-
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "coordinator.cli"]
+CLI = [sys.executable, "-m", "archipel"]
 PAPER = str(ROOT / "scenarios" / "paper.toml")
 
 pytestmark = pytest.mark.slow

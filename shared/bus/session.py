@@ -33,9 +33,8 @@ from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import zenoh
-
-from shared.bus import codec
-from shared.bus import keys as bus_keys
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
 
 __all__ = [
     "BLOCK_WAIT_KEY",

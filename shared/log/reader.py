@@ -41,6 +41,8 @@ from typing import IO, Any
 import msgpack
 import numpy as np
 import zstandard
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
@@ -64,9 +66,6 @@ from mcap.records import (
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, Writer
-
-from shared.bus import codec
-from shared.bus import keys as bus_keys
 
 __all__ = [
     "MAGIC",
@@ -691,7 +690,7 @@ def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
     if not config or not isinstance(config.get("problem"), Mapping):
         return None
     try:
-        from shared.problems.registry import problem_from_config
+        from archipel.shared.problems.registry import problem_from_config
 
         problem, _ = problem_from_config(dict(config["problem"]))
         return {
@@ -709,7 +708,7 @@ def _feasible(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
 
 
 def _hv(F: np.ndarray, ideal: np.ndarray, reference: np.ndarray) -> float:
-    from shared.moea.indicators import normalised_hypervolume
+    from archipel.shared.moea.indicators import normalised_hypervolume
 
     if len(F) == 0 or F.shape[1] != ideal.shape[0]:
         return 0.0

@@ -38,13 +38,12 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-
-from shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
-from shared.moea.population import Population
-from shared.moea.ranking import pareto_ranks
-from shared.moea.survival import Normalisation, update_ideal_worst
-from shared.problems.base import Problem
-from shared.scenario.model import AlgorithmSettings
+from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
+from archipel.shared.moea.population import Population
+from archipel.shared.moea.ranking import pareto_ranks
+from archipel.shared.moea.survival import Normalisation, update_ideal_worst
+from archipel.shared.problems.base import Problem
+from archipel.shared.scenario.model import AlgorithmSettings
 
 __all__ = [
     "GrEA",

@@ -12,9 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-
-from shared.moea.dynamic_pc import segment_probabilities
-from shared.moea.operators import (
+from archipel.shared.moea.dynamic_pc import segment_probabilities
+from archipel.shared.moea.operators import (
     binary_tournament,
     block_sbx,
     pair_mask,
@@ -22,11 +21,11 @@ from shared.moea.operators import (
     sbx,
     segmented_mask,
 )
-from shared.moea.population import Population
-from shared.moea.refpoints import RefDirs, das_dennis
-from shared.moea.survival import Normalisation, nsga3_survival
-from shared.problems.base import Problem
-from shared.scenario.model import AlgorithmSettings
+from archipel.shared.moea.population import Population
+from archipel.shared.moea.refpoints import RefDirs, das_dennis
+from archipel.shared.moea.survival import Normalisation, nsga3_survival
+from archipel.shared.problems.base import Problem
+from archipel.shared.scenario.model import AlgorithmSettings
 
 
 @dataclass(frozen=True)
@@ -256,5 +255,5 @@ def make_algorithm(
 
 # RVEA and GrEA subclass NSGA3 and add themselves to ALGORITHMS when their modules load;
 # importing them here gives every importer of this module all four, in either import order.
-from shared.moea import grea as _grea  # noqa: E402, F401
-from shared.moea import rvea as _rvea  # noqa: E402, F401
+from archipel.shared.moea import grea as _grea  # noqa: E402, F401
+from archipel.shared.moea import rvea as _rvea  # noqa: E402, F401

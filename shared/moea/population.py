@@ -5,8 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from shared.problems.base import Evaluation, Problem
+from archipel.shared.problems.base import Evaluation, Problem
 
 
 @dataclass(frozen=True)

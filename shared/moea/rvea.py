@@ -40,13 +40,12 @@ from dataclasses import replace
 from math import ceil
 
 import numpy as np
-
-from shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
-from shared.moea.population import Population
-from shared.moea.refpoints import RefDirs, das_dennis, n_das_dennis
-from shared.moea.survival import Normalisation, update_ideal_worst
-from shared.problems.base import Problem
-from shared.scenario.model import AlgorithmSettings
+from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
+from archipel.shared.moea.population import Population
+from archipel.shared.moea.refpoints import RefDirs, das_dennis, n_das_dennis
+from archipel.shared.moea.survival import Normalisation, update_ideal_worst
+from archipel.shared.problems.base import Problem
+from archipel.shared.scenario.model import AlgorithmSettings
 
 __all__ = ["RVEA", "adapted_vectors", "apd_survival", "vector_gamma"]
 

@@ -13,9 +13,8 @@ from __future__ import annotations
 from math import comb
 
 import numpy as np
-
-from shared.moea.refpoints import das_dennis
-from shared.problems.base import Evaluation
+from archipel.shared.moea.refpoints import das_dennis
+from archipel.shared.problems.base import Evaluation
 
 __all__ = ["DTLZ", "DTLZ1", "DTLZ2", "DTLZ3", "DTLZ4", "make_dtlz"]
 

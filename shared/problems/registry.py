@@ -9,11 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from shared.problems.base import Problem
-from shared.problems.dtlz import make_dtlz
-from shared.problems.uav import UAVProblem
-from shared.scenario import scenario_from_dict, scenario_to_dict
-from shared.scenario.model import Scenario
+from archipel.shared.problems.base import Problem
+from archipel.shared.problems.dtlz import make_dtlz
+from archipel.shared.problems.uav import UAVProblem
+from archipel.shared.scenario import scenario_from_dict, scenario_to_dict
+from archipel.shared.scenario.model import Scenario
 
 
 def scenario_problem_config(scenario: Scenario) -> dict[str, Any]:

@@ -11,8 +11,7 @@ same attributes, and the bounds here (``raster_box_max``) to skip samples that c
 from __future__ import annotations
 
 import numpy as np
-
-from shared.scenario.model import Space, Terrain
+from archipel.shared.scenario.model import Space, Terrain
 
 
 class TerrainModel:

@@ -40,11 +40,10 @@ import math
 from collections import OrderedDict
 
 import numpy as np
-
-from shared.problems.base import Evaluation
-from shared.problems.terrain import SliceTerrain, TerrainModel
-from shared.problems.uav_sampling import smooth_paths
-from shared.scenario.model import Scenario
+from archipel.shared.problems.base import Evaluation
+from archipel.shared.problems.terrain import SliceTerrain, TerrainModel
+from archipel.shared.problems.uav_sampling import smooth_paths
+from archipel.shared.scenario.model import Scenario
 
 OBJECTIVE_NAMES = ("distance", "time", "threat", "coordination")
 CONSTRAINT_NAMES = ("clearance", "length", "safety", "time_window")

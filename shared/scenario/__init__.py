@@ -1,13 +1,13 @@
 """Scenario files: TOML -> frozen, validated model; errors name the file and field."""
 
-from shared.scenario.load import (
+from archipel.shared.scenario.load import (
     ScenarioError,
     dump_toml,
     load_scenario,
     scenario_from_dict,
     scenario_to_dict,
 )
-from shared.scenario.model import (
+from archipel.shared.scenario.model import (
     AlgorithmSettings,
     Constraints,
     Indicators,

@@ -92,8 +92,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
-
-from shared.scenario.model import (
+from archipel.shared.scenario.model import (
     AlgorithmSettings,
     Constraints,
     Indicators,

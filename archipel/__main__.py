@@ -1,0 +1,6 @@
+"""``python -m archipel``: the command line."""
+
+from archipel.coordinator.cli import main
+
+if __name__ == "__main__":
+    main(prog_name="archipel")
