@@ -106,6 +106,7 @@ def publisher_main(
     with a session timestamp; keep the session open until ``done`` (closing it at once can
     drop what is still queued for sending)."""
     import zenoh
+
     from archipel.shared.bus.session import (
         MSGPACK,
         close_session,

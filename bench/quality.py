@@ -43,6 +43,7 @@ from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 from _common import PAPER, Machine, Summary, table, write_json  # noqa: E402
+
 from archipel.shared.scenario import (  # noqa: E402
     ScenarioError,
     load_scenario,

@@ -11,6 +11,7 @@ rebuilds the same archive).
 from __future__ import annotations
 
 import numpy as np
+
 from archipel.shared.moea.indicators import normalised_hypervolume
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated

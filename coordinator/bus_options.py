@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+
 from archipel.shared.bus.session import ZENOH_CONFIG_ENV
 
 mode_option = click.option(

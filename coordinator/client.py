@@ -10,6 +10,7 @@ import time
 from typing import Any
 
 import zenoh
+
 from archipel.coordinator.errors import zenoh_error
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys

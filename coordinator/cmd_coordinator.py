@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Any
 
 import click
+from click.core import ParameterSource
+
 from archipel.coordinator.bus_options import mode_option, zenoh_config_option
 from archipel.coordinator.cmd_record import Unreachable, _wait_connected
 from archipel.coordinator.errors import InputError, zenoh_error
@@ -24,7 +26,6 @@ from archipel.coordinator.run_options import (
     run_summary,
 )
 from archipel.coordinator.service import REJOIN_WAIT_S, Coordinator
-from click.core import ParameterSource
 
 
 @click.command(short_help="A run's coordinator; islands join from elsewhere.")

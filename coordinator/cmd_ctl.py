@@ -8,6 +8,7 @@ import time
 from typing import Any, NoReturn
 
 import click
+
 from archipel.coordinator.bus_options import mode_option, zenoh_config_option
 from archipel.coordinator.client import BadEndpoint, BadReply, NoAnswer, RunClient
 from archipel.coordinator.errors import InputError

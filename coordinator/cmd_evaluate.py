@@ -14,6 +14,7 @@ from typing import Any
 
 import click
 import numpy as np
+
 from archipel.coordinator.errors import InputError
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.scenario import ScenarioError, load_scenario

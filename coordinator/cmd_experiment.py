@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+
 from archipel.coordinator.errors import InputError
 from archipel.experiment.protocol import PARTS, Job, build_plan
 from archipel.shared.scenario import ScenarioError, load_scenario

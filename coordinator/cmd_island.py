@@ -7,6 +7,7 @@ import sys
 import time
 
 import click
+
 from archipel.coordinator.bus_options import mode_option, zenoh_config_option
 from archipel.coordinator.client import BadReply, NoAnswer, RunClient
 from archipel.coordinator.errors import InputError

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import click
+
 from archipel.coordinator.bus_options import mode_option, zenoh_config_option
 from archipel.coordinator.errors import InputError, zenoh_error
 
@@ -145,6 +146,7 @@ def record(
         raise InputError(f"{output.parent}: no such folder")
 
     import zenoh
+
     from archipel.shared.bus.session import close_session, make_config, open_session, query
     from archipel.shared.log.recorder import Recorder, RecorderStats, stop_on_signals
 

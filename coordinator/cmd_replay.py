@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+
 from archipel.coordinator.bus_options import mode_option, zenoh_config_option
 from archipel.coordinator.errors import InputError
 
@@ -118,8 +119,9 @@ def summary_text(s: dict[str, Any]) -> str:
 def plot_migration_graph(summary: dict[str, Any], path: Path) -> None:
     """Islands as nodes on a circle, one arrow per src -> dst pair, labelled and thickened
     by its batch count (pairs in both directions bend apart)."""
-    from archipel.shared.plots import COLOURS, PNG_META, plt
     from matplotlib.patches import FancyArrowPatch
+
+    from archipel.shared.plots import COLOURS, PNG_META, plt
 
     islands = list(summary["islands"])
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
@@ -181,6 +183,7 @@ def plot_migration_graph(summary: dict[str, Any], path: Path) -> None:
 def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
     """The three pictures of a summary, in ``out`` (created); returns their paths."""
     import numpy as np
+
     from archipel.shared.plots import plot_hypervolume, plot_parallel
 
     out.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ from types import FrameType
 from typing import Any
 
 import click
+
 from archipel.coordinator.bus_options import zenoh_config_option
 from archipel.coordinator.errors import InputError, zenoh_error
 
@@ -103,6 +104,7 @@ def router(
     Exit codes: 0 stopped by a signal, 2 bad input or an endpoint it cannot listen on.
     """
     import zenoh
+
     from archipel.shared.bus.session import (
         close_session,
         make_config,

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 import click
+
 from archipel.coordinator.bus_options import zenoh_config_option
 from archipel.coordinator.errors import InputError, zenoh_error
 from archipel.coordinator.launcher import Launcher

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import click
+
 from archipel.coordinator.errors import InputError
 from archipel.coordinator.problem_spec import build_problem
 from archipel.island.evolve import GenerationStats, hv_box

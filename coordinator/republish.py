@@ -35,6 +35,7 @@ from typing import Any
 import click
 import numpy as np
 import zenoh
+
 from archipel.coordinator.cmd_record import Unreachable, _wait_connected
 from archipel.coordinator.errors import InputError
 from archipel.coordinator.service import IslandRecord

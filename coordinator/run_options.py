@@ -19,6 +19,7 @@ from types import FrameType
 from typing import Any
 
 import click
+
 from archipel.coordinator.errors import InputError
 from archipel.coordinator.problem_spec import ProblemSpec, build_problem
 from archipel.coordinator.service import Coordinator, CoordinatorOptions

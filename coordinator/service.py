@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
+
 from archipel.coordinator.archive import Archive
 from archipel.coordinator.history import History
 from archipel.coordinator.termination import Termination, TerminationRules

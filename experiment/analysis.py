@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from archipel.experiment.protocol import PROPOSED, Contender, Job, Plan, paper_contender
 from archipel.experiment.runner import RunRecord, fingerprint, load_run, run_path
 from archipel.experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum

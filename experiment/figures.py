@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
 from archipel.experiment.analysis import BY_NAME, Analysis, converged_at
 from archipel.shared import plots
 from archipel.shared.plots import COLOURS, PNG_META, plt

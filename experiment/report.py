@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from archipel.experiment.analysis import (
     ALPHA,
     MEASURES,

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from archipel.experiment.protocol import Job
 from archipel.island.evolve import GenerationStats, evolve, generation_stats
 from archipel.island.solve import island_rng

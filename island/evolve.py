@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
 from archipel.shared.moea.indicators import normalised_hypervolume
 from archipel.shared.moea.nsga3 import NSGA3, State
 from archipel.shared.moea.ranking import constrained_nondominated

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated
 from archipel.shared.moea.refpoints import RefDirs, as_ref_dirs

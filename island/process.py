@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
+
 from archipel.island.evolve import front_mask, generation_stats
 from archipel.island.migration import immigrant_population, select_emigrants
 from archipel.shared.bus import codec

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from archipel.island.evolve import GenerationStats, evolve, generation_stats
 from archipel.shared.moea.nsga3 import NSGA3, State
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from archipel.island.evolve import front_mask, generation_stats
 from archipel.island.migration import immigrant_population, select_emigrants
 from archipel.island.process import island_index, island_rng_for

@@ -14,8 +14,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from archipel.shared.scenario.model import Scenario  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
+
+from archipel.shared.scenario.model import Scenario  # noqa: E402
 
 PNG_META = {"Software": None}  # no version string: same bytes across matplotlib builds
 COLOURS = plt.get_cmap("tab10").colors

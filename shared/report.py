@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from archipel.shared import plots, results
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated

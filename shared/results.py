@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from archipel.shared.moea.population import Population
 from archipel.shared.problems.base import Problem
 

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from archipel.island.solve import island_rng, solve
 from archipel.shared.moea.indicators import igd
 from archipel.shared.moea.nsga3 import make_algorithm

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from archipel.coordinator.archive import dominated_or_equal
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.moea.population import Population

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from archipel.coordinator.archive import Archive, dominated_or_equal
 from archipel.shared.moea.indicators import normalised_hypervolume
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated
 from archipel.shared.moea.refpoints import RefDirs, das_dennis
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 REFS = RefDirs(das_dennis(2, 12))
 

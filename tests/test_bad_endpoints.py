@@ -18,9 +18,10 @@ import time
 from pathlib import Path
 
 import pytest
-from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from test_archipelago import CLI, ROOT, finish, procs  # noqa: F401 - procs is the fixture
 from test_log_reader import build_log
+
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
 pytestmark = pytest.mark.slow
 

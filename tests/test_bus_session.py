@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
+
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import Limits, encode
 from archipel.shared.bus.session import (

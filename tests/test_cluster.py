@@ -23,6 +23,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
+from test_archipelago import CLI, DTLZ, finish, gens, load_front, procs  # noqa: F401
+
 from archipel.coordinator.archive import dominated_or_equal
 from archipel.coordinator.cmd_router import RX_THREADS
 from archipel.shared.bus.session import (
@@ -36,8 +39,6 @@ from archipel.shared.bus.session import (
 )
 from archipel.shared.log.reader import Record, read_log
 from archipel.shared.moea.population import Population
-from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
-from test_archipelago import CLI, DTLZ, finish, gens, load_front, procs  # noqa: F401
 
 LEASE_S = CLUSTER["transport/link/tx/lease"] / 1000
 FAIL_GRACE_S = 1.0  # CoordinatorOptions.fail_grace: a vanished island's time to say goodbye

@@ -15,6 +15,9 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from archipel.island.solve import island_rng
 from archipel.shared.bus import codec
 from archipel.shared.bus.codec import (
@@ -30,8 +33,6 @@ from archipel.shared.bus.codec import (
 )
 from archipel.shared.moea.nsga3 import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
 N_VAR, N_OBJ, N_CON = 7, 3, 2

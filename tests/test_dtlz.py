@@ -6,6 +6,7 @@ from math import comb
 
 import numpy as np
 import pytest
+
 from archipel.shared.problems.dtlz import DTLZ1, DTLZ2, DTLZ3, DTLZ4, make_dtlz
 
 pymoo_problems = pytest.importorskip("pymoo.problems")

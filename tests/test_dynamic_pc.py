@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from archipel.shared.moea.dynamic_pc import dynamic_pc, mean_ratios, segment_probabilities
 
 PC_OBJ = ((2, 1), (0, 3))  # (threat, time) -> pc1; (distance, coordination) -> pc2

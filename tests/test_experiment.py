@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
+
 from archipel.coordinator.cli import main
 from archipel.experiment.analysis import converged_at
 from archipel.experiment.protocol import ABLATION, PARTS, Job, build_plan, paper_contender
@@ -27,7 +29,6 @@ from archipel.experiment.stats import (
 from archipel.shared.moea.nsga3 import make_algorithm
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.scenario import load_scenario
-from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"

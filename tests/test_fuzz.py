@@ -36,6 +36,12 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_archipelago import DTLZ, ROOT, WAIT, Watch, finish, procs, run_args  # noqa: F401
+from test_log_reader import build_log
+
 from archipel.coordinator.archive import Archive
 from archipel.coordinator.cli import main as cli_main
 from archipel.coordinator.topology import build_topology
@@ -72,11 +78,6 @@ from archipel.shared.problems.registry import scenario_problem_config
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.runconfig import RunConfig
 from archipel.shared.scenario import Scenario, ScenarioError, dump_toml, load_scenario
-from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from test_archipelago import DTLZ, ROOT, WAIT, Watch, finish, procs, run_args  # noqa: F401
-from test_log_reader import build_log
 
 SCENARIOS = ROOT / "scenarios"
 SOURCES = {"paper": SCENARIOS / "paper.toml", "contested": SCENARIOS / "contested.toml"}

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from archipel.coordinator.history import History
 from hypothesis import given
 from hypothesis import strategies as st
+
+from archipel.coordinator.history import History
 
 
 def row(gen: int, hv: float = 0.25, consumed: str = "") -> dict:

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from archipel.shared.moea.indicators import hypervolume, igd, igd_plus, normalised_hypervolume
 from archipel.shared.moea.refpoints import das_dennis
 

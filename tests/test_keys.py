@@ -2,10 +2,11 @@
 
 import pytest
 import zenoh
-from archipel.shared.bus import keys
-from archipel.shared.bus.codec import SCHEMA
 from hypothesis import given
 from hypothesis import strategies as st
+
+from archipel.shared.bus import keys
+from archipel.shared.bus.codec import SCHEMA
 
 NAMES = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=keys.MAX_NAME)
 

@@ -24,17 +24,18 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from archipel.shared.bus import keys
-from archipel.shared.bus.codec import encode
-from archipel.shared.log.reader import LogError, export_json, read_log, summarise
-from archipel.shared.log.recorder import Recorder, liveliness_topic, stop_on_signals
-from archipel.shared.moea.indicators import normalised_hypervolume
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.data_stream import ReadDataStream
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import CRCValidationError, breakup_chunk
+
+from archipel.shared.bus import keys
+from archipel.shared.bus.codec import encode
+from archipel.shared.log.reader import LogError, export_json, read_log, summarise
+from archipel.shared.log.recorder import Recorder, liveliness_topic, stop_on_signals
+from archipel.shared.moea.indicators import normalised_hypervolume
 
 RUN = "log-test"
 N_VAR, N_OBJ = 6, 3
@@ -534,8 +535,9 @@ def test_fast_message_path_writes_what_mcap_writes():
     the state it relies on without the fallback noticing."""
     import io
 
-    from archipel.shared.log.recorder import _FastWriter
     from mcap.writer import Writer
+
+    from archipel.shared.log.recorder import _FastWriter
 
     def build(fast: bool) -> bytes:
         buf = io.BytesIO()

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from archipel.island.migration import MigrationSettings, immigrant_population, select_emigrants
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated
 from archipel.shared.moea.refpoints import RefDirs, das_dennis
 from archipel.shared.moea.survival import Normalisation, associate, normalise
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 def population(F: np.ndarray, CV: np.ndarray | None = None, n_var: int = 3) -> Population:

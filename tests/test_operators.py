@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from archipel.shared.moea import operators as op
 from archipel.shared.moea.operators import (
     binary_tournament,
@@ -14,8 +17,6 @@ from archipel.shared.moea.operators import (
     sbx,
     segmented_mask,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 pymoo_sbx = pytest.importorskip("pymoo.operators.crossover.sbx")
 pymoo_pm = pytest.importorskip("pymoo.operators.mutation.pm")

@@ -5,14 +5,15 @@ from __future__ import annotations
 import moocore
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from archipel.shared.moea.ranking import (
     constrained_nondominated,
     constrained_ranks,
     nondominated_mask,
     pareto_ranks,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 def brute_force_ranks(F: np.ndarray, CV: np.ndarray) -> np.ndarray:

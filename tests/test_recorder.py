@@ -24,6 +24,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
+from mcap.reader import make_reader
+
 from archipel.shared.bus import keys
 from archipel.shared.bus.session import (
     BusWriter,
@@ -36,8 +39,6 @@ from archipel.shared.bus.session import (
 )
 from archipel.shared.log.reader import LogError, read_log, summarise
 from archipel.shared.log.recorder import liveliness_topic
-from click.testing import CliRunner
-from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = "rec-test"

@@ -24,13 +24,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mcap.reader import make_reader
+from test_archipelago import Procs, finish, procs  # noqa: F401 - the fixture
+
 from archipel.coordinator.republish import ReplayStatus, rename
 from archipel.coordinator.service import Coordinator, CoordinatorOptions, IslandRecord
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import Log, read_log
 from archipel.shared.runconfig import RunConfig
-from mcap.reader import make_reader
-from test_archipelago import Procs, finish, procs  # noqa: F401 - the fixture
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "archipel"]

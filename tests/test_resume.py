@@ -19,13 +19,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from archipel.coordinator.archive import dominated_or_equal
-from archipel.coordinator.resume import next_log_path, read_chain
-from archipel.coordinator.service import Coordinator, CoordinatorOptions
-from archipel.shared import results
-from archipel.shared.bus.session import free_tcp_port, local_endpoint
-from archipel.shared.log.reader import read_log
-from archipel.shared.moea.population import Population
 from test_archipelago import (  # noqa: F401 - procs is the fixture
     CLI,
     ROOT,
@@ -37,6 +30,14 @@ from test_archipelago import (  # noqa: F401 - procs is the fixture
     load_front,
     procs,
 )
+
+from archipel.coordinator.archive import dominated_or_equal
+from archipel.coordinator.resume import next_log_path, read_chain
+from archipel.coordinator.service import Coordinator, CoordinatorOptions
+from archipel.shared import results
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
+from archipel.shared.log.reader import read_log
+from archipel.shared.moea.population import Population
 
 PAPER = str(ROOT / "scenarios" / "paper.toml")
 

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
+
 from archipel.coordinator.cli import main
 from archipel.island.solve import island_rng, solve
 from archipel.shared.bus.codec import state_from_body, state_to_body
@@ -29,7 +31,6 @@ from archipel.shared.moea.rvea import RVEA, adapted_vectors, apd_survival, vecto
 from archipel.shared.problems.base import Evaluation
 from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.scenario.model import AlgorithmSettings
-from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 S2 = 2.0**-0.5

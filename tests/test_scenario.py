@@ -14,6 +14,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from archipel.shared.scenario import (
     Peak,
     Radar,
@@ -24,8 +27,6 @@ from archipel.shared.scenario import (
     scenario_from_dict,
     scenario_to_dict,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 PAPER = SCENARIOS / "paper.toml"

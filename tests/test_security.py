@@ -33,10 +33,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from archipel.shared.bus.session import free_tcp_port
-from archipel.shared.log.reader import read_log
 from cluster import Cluster, running_cluster, unavailable
 from test_archipelago import CLI, ROOT, WAIT, Procs, finish
+
+from archipel.shared.bus.session import free_tcp_port
+from archipel.shared.log.reader import read_log
 
 pytestmark = [
     pytest.mark.slow,

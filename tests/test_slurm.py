@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
 from archipel.shared.bus.session import free_tcp_port
 from archipel.shared.log.reader import read_log
 

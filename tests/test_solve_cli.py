@@ -10,8 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
-from archipel.coordinator.cli import main
 from click.testing import CliRunner
+
+from archipel.coordinator.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = {

@@ -7,6 +7,9 @@ from math import comb
 import moocore
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from archipel.shared.moea.refpoints import RefDirs, das_dennis, das_dennis_two_layer, n_das_dennis
 from archipel.shared.moea.survival import (
     Normalisation,
@@ -19,8 +22,6 @@ from archipel.shared.moea.survival import (
     update_ideal_worst,
     update_normalisation,
 )
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 pytest.importorskip("pymoo")
 from pymoo.algorithms.moo import nsga3 as pm_nsga3  # noqa: E402

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from archipel.coordinator.termination import Termination, TerminationRules
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from archipel.coordinator.termination import Termination, TerminationRules
 
 
 def test_no_rules_never_stop():

@@ -6,6 +6,9 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from archipel.coordinator.topology import (
     KINDS,
     Topology,
@@ -17,8 +20,6 @@ from archipel.coordinator.topology import (
     unconnected,
 )
 from archipel.island.migration import TOPOLOGY_KINDS
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 def ids(n: int) -> list[str]:

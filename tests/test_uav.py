@@ -17,6 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from archipel.coordinator.cmd_evaluate import evaluate as evaluate_cmd
 from archipel.shared.problems.terrain import TerrainModel
 from archipel.shared.problems.uav import UAVProblem
@@ -32,9 +36,6 @@ from archipel.shared.scenario.model import (
     UAVs,
     Weather,
 )
-from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"

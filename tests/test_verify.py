@@ -18,13 +18,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+from mcap.writer import CompressionType, Writer
+from test_archipelago import finish, procs  # noqa: F401 - the fixture
+
 from archipel.coordinator.service import Coordinator, CoordinatorOptions, _ReplayInbox
 from archipel.island.verify import Difference, _compare, _Mismatch, verify_log
 from archipel.shared.bus import codec
 from archipel.shared.log.reader import Record, read_log
 from archipel.shared.runconfig import RunConfig
-from mcap.writer import CompressionType, Writer
-from test_archipelago import finish, procs  # noqa: F401 - the fixture
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "archipel"]

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import msgpack
 import numpy as np
+
 from archipel.shared.bus import keys as _keys
 
 if TYPE_CHECKING:

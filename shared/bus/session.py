@@ -33,6 +33,7 @@ from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import zenoh
+
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 

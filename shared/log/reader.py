@@ -41,8 +41,6 @@ from typing import IO, Any
 import msgpack
 import numpy as np
 import zstandard
-from archipel.shared.bus import codec
-from archipel.shared.bus import keys as bus_keys
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
@@ -66,6 +64,9 @@ from mcap.records import (
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, Writer
+
+from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
 
 __all__ = [
     "MAGIC",

@@ -49,11 +49,12 @@ from typing import IO, Any
 
 import msgpack
 import zenoh
-from archipel.shared.bus import keys as bus_keys
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, Writer
+
+from archipel.shared.bus import keys as bus_keys
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",

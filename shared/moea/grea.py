@@ -38,6 +38,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+
 from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import pareto_ranks

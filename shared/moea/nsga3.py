@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+
 from archipel.shared.moea.dynamic_pc import segment_probabilities
 from archipel.shared.moea.operators import (
     binary_tournament,

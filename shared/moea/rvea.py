@@ -40,6 +40,7 @@ from dataclasses import replace
 from math import ceil
 
 import numpy as np
+
 from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.refpoints import RefDirs, das_dennis, n_das_dennis

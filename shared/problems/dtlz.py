@@ -13,6 +13,7 @@ from __future__ import annotations
 from math import comb
 
 import numpy as np
+
 from archipel.shared.moea.refpoints import das_dennis
 from archipel.shared.problems.base import Evaluation
 

@@ -11,6 +11,7 @@ same attributes, and the bounds here (``raster_box_max``) to skip samples that c
 from __future__ import annotations
 
 import numpy as np
+
 from archipel.shared.scenario.model import Space, Terrain
 
 

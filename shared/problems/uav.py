@@ -40,6 +40,7 @@ import math
 from collections import OrderedDict
 
 import numpy as np
+
 from archipel.shared.problems.base import Evaluation
 from archipel.shared.problems.terrain import SliceTerrain, TerrainModel
 from archipel.shared.problems.uav_sampling import smooth_paths

@@ -92,6 +92,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
+
 from archipel.shared.scenario.model import (
     AlgorithmSettings,
     Constraints,
