@@ -6,7 +6,7 @@ north-south ridge at x ~ 32 with a pass near y = 58, and seeded Gaussian hills. 
 
 The check builds an explicit witness trajectory for every UAV (straight in plan view, a
 constant cruise altitude per UAV, stacked 40 m apart so they are separated at the shared
-target) with one constant speed per UAV, and evaluates every SCENARIO.md constraint on it:
+target) with one constant speed per UAV, and evaluates every constraint of docs/scenario.md on it:
 clearance on bilinear terrain, length, pairwise safety, time window (weather halves speed).
 
 Run from the repository root: ``python scenarios/make_contested_terrain.py [--check]``.

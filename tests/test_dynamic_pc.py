@@ -1,4 +1,4 @@
-"""The dynamic crossover probabilities of DSNSGA-III (SCENARIO.md, eqs. 11-14)."""
+"""The dynamic crossover probabilities of DSNSGA-III (docs/scenario.md, eqs. 11-14)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Scenario loader: the shipped files encode SCENARIO.md, bad input gives one exact message."""
+"""Scenario loader: the shipped files encode docs/scenario.md, bad input gives one exact message."""
 
 from __future__ import annotations
 
@@ -107,7 +107,7 @@ def test_paper_indicator_box_bounds_the_problem() -> None:
         )
         for p in s.uavs.starts
     )
-    assert line == pytest.approx(3356.54, abs=0.01)  # SCENARIO.md: 3357
+    assert line == pytest.approx(3356.54, abs=0.01)  # docs/scenario.md: 3357
     ideal, ref = s.indicators.ideal, s.indicators.reference
     assert ideal[0] <= line and ideal[1] <= line / s.uavs.speed and ideal[2] == 0
     corner = 1000 + 500 + math.hypot(1000, 500)  # 3 points in a 1000 x 500 m slice

@@ -2,7 +2,7 @@
 
 Three kinds of checks: small cases whose numbers are worked out by hand in the comments, a
 slow obviously-correct reference (plain loops over points, segments and samples, straight from
-SCENARIO.md) that the vectorised evaluation must match to 1e-12 on random populations, and the
+docs/scenario.md) that the vectorised evaluation must match to 1e-12 on random populations, and the
 command line.
 """
 
@@ -48,7 +48,7 @@ def paper_scenario() -> Scenario:
 
 
 # ---------------------------------------------------------------------------------------------
-# The reference: plain loops, math module, SCENARIO.md's formulas word for word.
+# The reference: plain loops, math module, docs/scenario.md's formulas word for word.
 
 
 def ref_height(sc: Scenario, x: float, y: float) -> float:

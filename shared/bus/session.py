@@ -1,7 +1,7 @@
 """Zenoh sessions for archipel: the config factory, safe open/close, a writer and inboxes.
 
 Everything that touches the zenoh API outside tests lives here, so the pitfalls of
-zenoh-python 1.10 are handled once (see ``/work/shared/notes/zenoh-and-mcap.md`` section 4):
+zenoh-python 1.10 are handled once (``docs/zenoh.md`` lists them with the others):
 
 * Exit hang: a session with a callback subscriber keeps a non-daemon Python thread and hangs
   interpreter exit unless closed. ``atexit`` runs too late (after non-daemon threads are

@@ -4,7 +4,7 @@ Both share mating (binary tournament by CV), evaluation and NSGA-III survival ov
 R = P + Q + immigrants. They differ only in variation: NSGA-III crosses every pair with
 probability 1 and mutates 1/n of the variables; DSNSGA-III crosses each UAV's threat and
 non-threat segments as blocks with the dynamic probabilities pc1/pc2, mutates with the
-scenario's per-variable probability and repairs (SCENARIO.md).
+scenario's mutation probability and repairs (docs/scenario.md).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Terrain height H(x, y): grid x, y in, metric height out, vectorised over any array shape.
 
 H = base + slope_x x + slope_y y + sum_i h_i exp(-((x - x_i)/s_i)^2 - ((y - y_i)/s_i)^2)
-    [+ bilinear raster]   (SCENARIO.md, shared.scenario.model.Terrain)
+    [+ bilinear raster]   (docs/scenario.md, shared.scenario.model.Terrain)
 
 Everything that does not depend on the query point (peak arrays, reciprocal spreads, the raster's
 cell scale) is computed once in the constructor. The UAV problem's fast clearance kernel uses the

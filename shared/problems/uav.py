@@ -1,4 +1,4 @@
-"""The multi-UAV cooperative trajectory planning problem of SCENARIO.md, evaluated per population.
+"""The multi-UAV trajectory planning problem of docs/scenario.md, evaluated per population.
 
 Decision vector of one individual (``n_var`` values):
 
@@ -9,7 +9,7 @@ Decision vector of one individual (``n_var`` values):
 
 Objectives (minimised): distance, time, threat, -coordination (``signs`` = [1, 1, 1, -1] turns
 F into the reported values). Constraints: clearance, length, safety, time_window; CV is the sum
-of the violations divided by ``constraints.cv_scales``. The formulas are SCENARIO.md's; a plain
+of the violations divided by ``constraints.cv_scales``. The formulas are docs/scenario.md's; a plain
 loop version lives in tests/test_uav.py and the two agree to ~1e-15.
 
 How it is fast (paper scenario, N = 100, 150,000 clearance samples x 5 peaks: 1.0-1.8 ms per
@@ -134,7 +134,7 @@ class UAVProblem:
         self.xl, self.xu = wl.astype(np.float64), wu.astype(np.float64)
         self.blocks = np.concatenate(blocks).astype(np.intp)
 
-        # Slices: point j of UAV u at x = xs + (xt - xs) j / n (SCENARIO.md's formula), (q, n+1).
+        # Slices: point j of UAV u at x = xs + (xt - xs) j / n (docs/scenario.md), (q, n+1).
         xs = self.starts[:, 0:1]
         j = np.arange(n + 1, dtype=np.float64)
         self.slice_x = xs + (self.target[0] - xs) * j / n

@@ -43,7 +43,7 @@ Layout (grid coordinates (x, y, z); metric point (hs*x, hs*y, z); lengths/speeds
     box_max = [60, 100, 650]
     speed_factor = 1.0                   # > 0
 
-    [constraints]                        # optional (defaults of SCENARIO.md)
+    [constraints]                        # optional (docs/scenario.md defaults)
     clearance = 30                       # >= 0
     clearance_samples = 10               # integer >= 1
     max_length = 3000                    # > 0, per UAV

@@ -1,4 +1,4 @@
-"""The frozen, validated scenario model: every number of SCENARIO.md is a field here.
+"""The frozen, validated scenario model: every number of docs/scenario.md is a field here.
 
 Grid coordinates (x, y, z) as in the paper; the metric point is (hs*x, hs*y, z) with
 hs = ``space.horizontal_scale``. Lengths, radii and speeds are metric.
@@ -81,7 +81,7 @@ class UAVs:
 
 @dataclass(frozen=True)
 class Constraints:
-    """Hard constraints of SCENARIO.md and the scales that sum them into CV."""
+    """Hard constraints of docs/scenario.md and the scales that sum them into CV."""
 
     clearance: float = 30.0
     clearance_samples: int = 10
@@ -102,7 +102,7 @@ class Indicators:
 
 @dataclass(frozen=True)
 class AlgorithmSettings:
-    """DSNSGA-III / NSGA-III defaults (SCENARIO.md, paper Section 5); the CLI may override."""
+    """DSNSGA-III / NSGA-III defaults (docs/scenario.md, paper Section 5); the CLI may override."""
 
     population: int = 100
     generations: int = 1100
