@@ -331,8 +331,8 @@ def probe(a: argparse.Namespace) -> None:
                     emit(event="open", t=time.time())
                     return
             time.sleep(0.002)
-    from archipel.shared.bus import codec
     from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.bus.schema import Limits
     from archipel.shared.bus.session import AliveWatch, BusWriter, Inbox
 
     stop = until_signal()
@@ -375,7 +375,7 @@ def probe(a: argparse.Namespace) -> None:
             from bench_islands import emigrant_arrays
 
             arrays, dims = emigrant_arrays(str(ROOT / "scenarios" / "paper.toml"), 5)
-            limits = codec.Limits(n_var=dims[0], n_obj=dims[1], n_con=dims[2])
+            limits = Limits(n_var=dims[0], n_obj=dims[1], n_con=dims[2])
             key = bus_keys.migrants(RUN, "0", "1")
             if a.role == "send":
                 writer = BusWriter(s, "0", limits=limits)

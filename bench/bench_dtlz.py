@@ -50,7 +50,7 @@ import moocore  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import Machine, Summary, rotated, table, write_json  # noqa: E402
 
-from archipel.island.solve import island_rng  # noqa: E402
+from archipel.island.identity import island_rng  # noqa: E402
 from archipel.shared.moea.indicators import igd, igd_plus, normalised_hypervolume  # noqa: E402
 from archipel.shared.moea.nsga3 import make_algorithm  # noqa: E402
 from archipel.shared.problems.dtlz import DTLZ, make_dtlz  # noqa: E402

@@ -554,8 +554,8 @@ def timed_island_class() -> type:
 
 @contextlib.contextmanager
 def patched_island_functions(timers: BusTimers) -> Iterator[None]:
-    """Time the module-level helpers island.process calls (restored on exit)."""
-    import archipel.island.process as ip
+    """Time the module-level helpers island.step calls (restored on exit)."""
+    import archipel.island.step as ip
 
     names = ("generation_stats", "select_emigrants", "immigrant_population", "front_mask")
     saved = {n: getattr(ip, n) for n in names}
@@ -762,8 +762,8 @@ BUS_REGIONS = {
     "put migrants": "bus: encode + publish migrants",
     "put checkpoint": "bus: encode + publish checkpoint",
     "immigrant_population": "bus: migrant rows checked into a Population",
-    "publish_stats": "publish_stats (generation_stats + put)",
-    "generation_stats": "  generation_stats (solve does it too)",
+    "publish_stats": "publish_stats (put)",
+    "generation_stats": "generation_stats (in step; solve does it too)",
     "publish_front": "publish_front (front_mask + put)",
     "front_mask": "  front_mask",
     "emigrate": "emigrate (select_emigrants + put)",
@@ -837,8 +837,8 @@ def _latency_receiver(
     timeout: float,
 ) -> None:
     """Spawned: subscribe to migrants for island 1, record (t, arrival, drained, batch)."""
-    from archipel.shared.bus import codec
     from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.bus.schema import Limits
     from archipel.shared.bus.session import Inbox, close_session, make_config, open_session
 
     session = open_session(make_config("peer", listen=[endpoint]))
@@ -847,7 +847,7 @@ def _latency_receiver(
         inbox = Inbox(
             "bench receiver",
             expect="migrants",
-            limits=codec.Limits(n_var=n_var, n_obj=n_obj, n_con=n_con),
+            limits=Limits(n_var=n_var, n_obj=n_obj, n_con=n_con),
         )
         arrivals: deque[int] = deque()
 
@@ -858,7 +858,7 @@ def _latency_receiver(
         sub = session.declare_subscriber(bus_keys.migrants_to(run, "1"), callback)
         step = None
         if mode == "busy":
-            from archipel.island.solve import island_rng
+            from archipel.island.identity import island_rng
             from archipel.shared.moea.nsga3 import make_algorithm
             from archipel.shared.problems.uav import UAVProblem
             from archipel.shared.scenario import load_scenario
@@ -906,14 +906,14 @@ def _latency_sender(
     done: Any,
 ) -> None:
     """Spawned: publish ``count`` migrant batches, one every ``period`` seconds."""
-    from archipel.shared.bus import codec
     from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.bus.schema import Limits
     from archipel.shared.bus.session import BusWriter, close_session, make_config, open_session
 
     session = open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[endpoint]))
     try:
         n_var, n_obj, n_con = dims
-        writer = BusWriter(session, "0", limits=codec.Limits(n_var=n_var, n_obj=n_obj, n_con=n_con))
+        writer = BusWriter(session, "0", limits=Limits(n_var=n_var, n_obj=n_obj, n_con=n_con))
         key = bus_keys.migrants(run, "0", "1")
         if not writer.wait_matching(key, 20.0):
             done.put("no subscriber")
@@ -934,8 +934,8 @@ def _latency_sender(
 def emigrant_arrays(scenario: str, size: int) -> tuple[dict[str, np.ndarray], tuple[int, ...]]:
     """``size`` emigrants of a scenario's population after 20 generations (as an island
     selects them), and the problem's (n_var, n_obj, n_con)."""
+    from archipel.island.identity import island_rng
     from archipel.island.migration import select_emigrants
-    from archipel.island.solve import island_rng
     from archipel.shared.moea.nsga3 import make_algorithm
     from archipel.shared.problems.uav import UAVProblem
     from archipel.shared.scenario import load_scenario

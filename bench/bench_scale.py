@@ -238,7 +238,7 @@ def print_procs(rows: list[dict[str, Any]]) -> None:
 # -- 2. simulated islands ---------------------------------------------------------------------
 def dtlz_state(n_var: int, population: int) -> Any:
     """A DSNSGA-III state on DTLZ2 after a few generations."""
-    from archipel.island.solve import island_rng
+    from archipel.island.identity import island_rng
     from archipel.shared.moea.nsga3 import make_algorithm
     from archipel.shared.problems.dtlz import make_dtlz
 
@@ -251,13 +251,14 @@ def dtlz_state(n_var: int, population: int) -> Any:
 
 def sim_worker(a: argparse.Namespace) -> None:
     """Publish as K islands at G generations/s for S seconds; JSON of what was sent."""
+    from archipel.island.checkpoint import state_to_body
     from archipel.shared.bus import codec
     from archipel.shared.bus import keys as bus_keys
     from archipel.shared.bus.session import close_session, make_config, open_session
 
     rng = np.random.default_rng(a.islands)
     n_var, rows = a.variables, a.population
-    ckpt_state = codec.state_to_body(dtlz_state(n_var, rows))
+    ckpt_state = state_to_body(dtlz_state(n_var, rows))
     s = open_session(make_config("peer", connect=[a.endpoint]))
     while not list(s.info.peers_zid()):
         time.sleep(0.05)
@@ -457,9 +458,10 @@ def measure_merge(a: argparse.Namespace) -> list[dict[str, Any]]:
 # -- 4. message sizes and generation rate of the paper scenario -------------------------------
 def measure_sizes() -> dict[str, Any]:
     """Encoded bytes per kind for the paper scenario at N = 100; generations/s on one core."""
+    from archipel.island.checkpoint import state_to_body
     from archipel.island.evolve import front_mask, generation_stats
+    from archipel.island.identity import island_rng
     from archipel.island.migration import select_emigrants
-    from archipel.island.solve import island_rng
     from archipel.shared.bus import codec
     from archipel.shared.moea.nsga3 import make_algorithm
     from archipel.shared.problems.uav import UAVProblem
@@ -495,7 +497,7 @@ def measure_sizes() -> dict[str, Any]:
         "front": {"island": "12", "gen": s.gen, **arrays(front)},
         "migrants": {"src": "12", "dst": "13", "batch": 4, "gen": s.gen, **arrays(mig)},
         "checkpoint": {"island": "12", "gen": s.gen, "reason": "periodic",
-                       "state": codec.state_to_body(state)},
+                       "state": state_to_body(state)},
     }  # fmt: skip
     sizes = {k: len(codec.encode(k, "12", 1, b, validate=False)) for k, b in bodies.items()}
     row = sum(a.shape[1] if a.ndim > 1 else 1 for a in arrays(front[:1]).values()) * 8

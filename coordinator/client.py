@@ -14,6 +14,7 @@ import zenoh
 from archipel.coordinator.errors import zenoh_error
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.schema import DecodeError
 from archipel.shared.bus.session import close_session, make_config, open_session, query
 
 __all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient"]
@@ -73,7 +74,7 @@ class RunClient:
                     expect=expect,
                     timeout=max(0.2, min(2.0, left)),
                 )
-            except codec.DecodeError as e:
+            except DecodeError as e:
                 raise BadReply(f"the coordinator's reply on {key} is not valid: {e}") from None
             except ValueError as e:  # an error reply; zenoh's own "Timeout" means: try again
                 if "Timeout" not in str(e):

@@ -11,8 +11,8 @@ import click
 from archipel.coordinator.bus_options import mode_option, zenoh_config_option
 from archipel.coordinator.client import BadReply, NoAnswer, RunClient
 from archipel.coordinator.errors import InputError
-from archipel.coordinator.launcher import Launcher
 from archipel.coordinator.run_options import Interrupts
+from archipel.island.launcher import Launcher
 from archipel.shared.bus import keys as bus_keys
 
 EXIT_NO_COORDINATOR = 3

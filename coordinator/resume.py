@@ -39,6 +39,7 @@ from archipel.coordinator.termination import TerminationRules
 from archipel.coordinator.topology import natural_key
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.schema import Limits
 from archipel.shared.log.reader import Log, LogError, read_log
 from archipel.shared.runconfig import RunConfig, settings_from_dict
 
@@ -111,7 +112,7 @@ class LogChain:
                     ids.add(m.fields["island"])
         return sorted(ids, key=natural_key)
 
-    def messages(self, limits: codec.Limits) -> Iterator[tuple[float, codec.Message]]:
+    def messages(self, limits: Limits) -> Iterator[tuple[float, codec.Message]]:
         """Every valid protocol message of the logs, in order, with its receive time in
         seconds since the run's start; invalid ones (and messages whose ids differ from
         their key's, as the live inboxes check) are counted in ``rejected``."""

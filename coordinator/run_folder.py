@@ -15,7 +15,7 @@ from typing import Any
 
 from archipel.coordinator.service import Coordinator
 from archipel.coordinator.topology import natural_key
-from archipel.island.process import island_index
+from archipel.island.identity import island_index
 from archipel.shared import plots, results
 from archipel.shared.report import write_result_folder
 

@@ -40,6 +40,7 @@ from archipel.coordinator.topology import KINDS, Topology, build_topology, natur
 from archipel.island.evolve import hv_box
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.schema import Limits
 from archipel.shared.bus.session import (
     MSGPACK,
     AliveWatch,
@@ -283,7 +284,7 @@ class Coordinator:
         self.problem, self.scenario, self.algorithm = built.problem, built.scenario, built.algorithm
         p = self.problem
         self.n_con = len(p.constraint_names)
-        self.limits = codec.Limits(n_var=p.n_var, n_obj=p.n_obj, n_con=self.n_con)
+        self.limits = Limits(n_var=p.n_var, n_obj=p.n_obj, n_con=self.n_con)
         self.archive = Archive(
             options.archive_capacity, self.algorithm.ref_dirs, p.n_var, p.n_obj, self.n_con
         )

@@ -30,7 +30,7 @@ import numpy as np
 
 from archipel.experiment.protocol import Job
 from archipel.island.evolve import GenerationStats, evolve, generation_stats
-from archipel.island.solve import island_rng
+from archipel.island.identity import island_rng
 from archipel.shared.bus.session import mp_context
 from archipel.shared.moea.nsga3 import State, make_algorithm
 from archipel.shared.moea.ranking import constrained_nondominated

@@ -22,7 +22,6 @@ import socket
 import sys
 import threading
 import time
-import zlib
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -31,10 +30,12 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from archipel.island.evolve import front_mask, generation_stats
-from archipel.island.migration import immigrant_population, select_emigrants
+from archipel.island.checkpoint import state_from_body, state_to_body
+from archipel.island.identity import EMIGRATION, island_index, island_rng
+from archipel.island.step import PcMeans, emigrants, first_front, state_stats, step
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.schema import DecodeError, Limits
 from archipel.shared.bus.session import (
     BusWriter,
     Inbox,
@@ -54,7 +55,6 @@ __all__ = [
     "EXIT_NO_COORDINATOR",
     "IslandError",
     "IslandResult",
-    "island_index",
     "island_main",
     "run_island",
 ]
@@ -101,25 +101,6 @@ class IslandResult:
     gen: int
     evaluations: int
     reason: str
-
-
-def island_index(island: str) -> int:
-    """The seed index of an island: its id as an integer, or (for a non-numeric id) a
-    stable 31-bit hash of it, so every id gets its own reproducible stream."""
-    try:
-        i = int(island)
-        if i >= 0:
-            return i
-    except ValueError:
-        pass
-    return zlib.crc32(island.encode()) & 0x7FFFFFFF
-
-
-def island_rng_for(seed: int, index: int, stream: int = 0) -> np.random.Generator:
-    """Stream 0 is :func:`island.solve.island_rng` (evolution); stream 1 picks emigrants, so
-    who emigrates (which depends on the topology) never perturbs the evolution stream."""
-    key = (index,) if stream == 0 else (index, stream)
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 class Island:
@@ -206,7 +187,7 @@ class Island:
         while time.monotonic() < deadline and not self.stop_event.is_set():
             try:
                 replies = query(self.session, key, request=request, expect="join_reply", timeout=2)
-            except codec.DecodeError as e:
+            except DecodeError as e:
                 raise IslandError(f"join: bad reply: {e}", EXIT_NO_COORDINATOR) from None
             except ValueError as e:  # an error reply; zenoh's "Timeout" means: try again
                 if "Timeout" not in str(e):
@@ -236,7 +217,7 @@ class Island:
                 replies = query(
                     self.session, key, expect=("config", "checkpoint"), timeout=2, all_replies=True
                 )
-            except codec.DecodeError as e:
+            except DecodeError as e:
                 raise IslandError(f"config query: bad reply: {e}", EXIT_BAD_CONFIG) from None
             except ValueError as e:  # an error reply; zenoh's "Timeout" means: try again
                 if "Timeout" not in str(e):
@@ -278,26 +259,17 @@ class Island:
 
     def publish_stats(
         self,
-        state: State,
+        stats: Mapping[str, Any],
         consumed: list[list[Any]],
         paused: bool,
-        pc_means: tuple[np.ndarray, np.ndarray] | None = None,
+        pc_means: PcMeans | None = None,
     ) -> None:
-        """This generation's statistics, the batches consumed, the global pc means used
-        (if any) and the drop counters: what a re-execution from the log needs."""
-        s = generation_stats(self.problem, state)
+        """A state's statistics (:func:`~archipel.island.step.state_stats`), the batches
+        consumed, the global pc means used (if any) and the drop counters: what a
+        re-execution from the log needs."""
         body = {
             "island": self.id,
-            "gen": s.gen,
-            "evaluations": s.evaluations,
-            "means": np.asarray(s.means, dtype=np.float64),
-            "pc1": s.pc1,
-            "pc2": s.pc2,
-            "feasible_share": s.feasible_share,
-            "front_size": s.front_size,
-            "hv": s.hv,
-            "population": len(state.pop),
-            "immigrants": s.immigrants,
+            **stats,
             "consumed": consumed,
             "paused": paused,
             "dropped": self.drops(),
@@ -309,8 +281,7 @@ class Island:
 
     def publish_front(self, state: State) -> None:
         """The first constrained front of the population, for the coordinator's archive."""
-        front = state.pop.take(np.flatnonzero(front_mask(state)))
-        body = {"island": self.id, "gen": state.gen, **_arrays(front)}
+        body = {"island": self.id, "gen": state.gen, **_arrays(first_front(state))}
         self._put(bus_keys.front(self.run_name, self.id), "front", body)
 
     def publish_checkpoint(self, state: State, reason: str) -> None:
@@ -319,7 +290,7 @@ class Island:
             "island": self.id,
             "gen": state.gen,
             "reason": reason,
-            "state": codec.state_to_body(state),
+            "state": state_to_body(state),
         }
         self._put(bus_keys.checkpoint(self.run_name, self.id), "checkpoint", body)
 
@@ -328,10 +299,10 @@ class Island:
         size = self.settings["size"]
         if size <= 0 or not self.out_neighbours:
             return
-        idx = select_emigrants(state.pop, size, self.algo.ref_dirs, state.memory, self.mig_rng)
-        if len(idx) == 0:
+        chosen = emigrants(self.algo, state, size, self.mig_rng)
+        if len(chosen) == 0:
             return
-        elites = _arrays(state.pop.take(np.asarray(idx)))
+        elites = _arrays(chosen)
         for dst in self.out_neighbours:
             body = {"src": self.id, "dst": dst, "batch": self.batch, "gen": state.gen, **elites}
             self._put(bus_keys.migrants(self.run_name, self.id, dst), "migrants", body)
@@ -415,7 +386,7 @@ class Island:
             for msg in self.stats_in.drain():
                 self.handle_stats(msg)
 
-    def global_pc_means(self, state: State) -> tuple[np.ndarray, np.ndarray] | None:
+    def global_pc_means(self, state: State) -> PcMeans | None:
         """Population-weighted means of every member island's latest statistics (own
         included), and the same for each island's previous generation."""
         if state.prev_means is None:
@@ -463,7 +434,7 @@ class Island:
         self.paused = bool(raw.get("start_paused", False))
         self.sync = rc.migration["mode"] == "sync"
         n_con = len(self.problem.constraint_names)
-        limits = codec.Limits(n_var=self.problem.n_var, n_obj=self.problem.n_obj, n_con=n_con)
+        limits = Limits(n_var=self.problem.n_var, n_obj=self.problem.n_obj, n_con=n_con)
         self.limits = limits
         for box in self.inboxes:
             box.name = box.name.replace("island ?", f"island {self.id}")
@@ -478,10 +449,10 @@ class Island:
                 session, bus_keys.all_stats(run)
             )
         self.writer = BusWriter(session, self.id, limits=limits)
-        self.mig_rng = island_rng_for(rc.seed, self.index, stream=1)
+        self.mig_rng = island_rng(rc.seed, self.index, EMIGRATION)
         if ckpt is not None:
             try:
-                state = codec.state_from_body(ckpt, self.problem.signs)
+                state = state_from_body(ckpt, self.problem.signs)
                 if state.pop.X.shape[1:] != (self.problem.n_var,) or len(state.pop) > self.algo.n:
                     raise ValueError("population shape differs from the configuration")
             except ValueError as e:
@@ -489,10 +460,10 @@ class Island:
             self.batch = int(raw.get("batch_start", 0) or 0)
             log.info("island %s: resuming from generation %d", self.id, state.gen)
         else:
-            state = self.algo.init(island_rng_for(rc.seed, self.index))
+            state = self.algo.init(island_rng(rc.seed, self.index))
         self.token = session.liveliness().declare_token(bus_keys.alive_island(run, self.id))
         self.coordinator = TokenPresence(session, bus_keys.alive_coordinator(run))
-        self.publish_stats(state, [], self.paused)
+        self.publish_stats(state_stats(self.problem, state), [], self.paused)
         self.publish_front(state)
         log.debug("island %s: set up in %.2f s", self.id, time.monotonic() - t0)
         return state
@@ -513,7 +484,7 @@ class Island:
                 return state
             if self.paused:
                 if time.monotonic() - self.last_heartbeat >= HEARTBEAT_S:
-                    self.publish_stats(state, [], True)
+                    self.publish_stats(state_stats(self.problem, state), [], True)
                 self.stop_event.wait(PAUSED_SLEEP_S)
                 continue
             if state.gen >= limit:
@@ -559,19 +530,12 @@ class Island:
     def generation(self, state: State) -> State:
         """One step with the batches that are due, then this generation's messages."""
         batches = self.due_batches(state)
-        immigrants = None
-        if batches:
-            pops = [Population(b["X"], b["F"], b["V"], b["CV"]) for b in batches]
-            p = self.problem
-            immigrants, bad = immigrant_population(
-                pops, p.n_var, p.n_obj, self.limits.n_con, p.xl, p.xu
-            )
-            if bad:
-                self.dropped["immigrant_rows"] += bad
         pc_means = self.global_pc_means(state) if self.stats_in is not None else None
-        state = self.algo.step(state, immigrants, pc_means)
-        g = state.gen
-        self.publish_stats(state, [[b["src"], b["batch"]] for b in batches], False, pc_means)
+        done = step(self.algo, state, batches, pc_means)
+        if done.rejected:
+            self.dropped["immigrant_rows"] += done.rejected
+        state, g = done.state, done.state.gen
+        self.publish_stats(done.stats, [[b["src"], b["batch"]] for b in batches], False, pc_means)
         if g % self.settings["front_every"] == 0:
             self.publish_front(state)
         if g % self.settings["interval"] == 0:
@@ -630,7 +594,7 @@ class Island:
         key = bus_keys.coordinator_status(self.run_name)
         try:
             replies = query(self.session, key, expect="status", timeout=1.0)
-        except (ValueError, codec.DecodeError):  # a timeout, an error reply, a bad reply
+        except (ValueError, DecodeError):  # a timeout, an error reply, a bad reply
             return False
         for r in replies:
             rows = r.body["status"].get("islands")
@@ -643,7 +607,7 @@ class Island:
     def publish_final(self, state: State) -> None:
         """The final front, statistics and checkpoint, then a moment for them to drain."""
         self.publish_front(state)
-        self.publish_stats(state, [], self.paused)
+        self.publish_stats(state_stats(self.problem, state), [], self.paused)
         self.publish_checkpoint(state, "final")
         time.sleep(0.2)  # let the BLOCK publications drain before the token goes
 

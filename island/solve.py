@@ -7,18 +7,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from archipel.island.evolve import GenerationStats, evolve, generation_stats
+from archipel.island.identity import island_rng
 from archipel.shared.moea.nsga3 import NSGA3, State
-
-
-def island_rng(seed: int, island: int = 0) -> np.random.Generator:
-    """The stream of island ``island``: the child of SeedSequence(seed) with that spawn key.
-
-    This equals ``SeedSequence(seed).spawn(n)[island]`` for any n > island, so it does not
-    depend on how many islands a run has; a single-island solve is island 0."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(island,)))
 
 
 @dataclass

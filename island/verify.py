@@ -3,11 +3,12 @@
 An island's evolution is a pure function of the run configuration, its seed and the
 immigrant batches it consumed at each generation (its statistics name them, and with
 ``pc_scope = global`` they carry the pc means used). So the log alone re-runs every island:
-for each recorded generation this module steps a fresh algorithm with the recorded batches
-and checks that the recomputed statistics, fronts, checkpoints and emigrant batches equal the
-recorded ones bit for bit, stopping an island at its first difference. A restarted island
-(respawned, or resumed by a new coordinator) is followed from the checkpoint it restarted
-from; who emigrates is re-drawn from its own stream, reset at each restart as the island does.
+for each recorded generation this module takes the island's own step
+(:func:`archipel.island.step.step`) with the recorded batches and checks that the recomputed
+statistics, fronts, checkpoints and emigrant batches equal the recorded ones bit for bit,
+stopping an island at its first difference. A restarted island (respawned, or resumed by a
+new coordinator) is followed from the checkpoint it restarted from; who emigrates is re-drawn
+from its own stream, reset at each restart as the island does.
 """
 
 from __future__ import annotations
@@ -21,30 +22,16 @@ from typing import Any
 
 import numpy as np
 
-from archipel.island.evolve import front_mask, generation_stats
-from archipel.island.migration import immigrant_population, select_emigrants
-from archipel.island.process import island_index, island_rng_for
-from archipel.shared.bus import codec
+from archipel.island.checkpoint import state_from_body, state_to_body
+from archipel.island.identity import EMIGRATION, island_index, island_rng
+from archipel.island.step import BLOCK, STATS_FIELDS, emigrants, first_front, state_stats, step
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.log.reader import Log
 from archipel.shared.moea.nsga3 import State
-from archipel.shared.moea.population import Population
 from archipel.shared.runconfig import RunConfig
 
 __all__ = ["Difference", "IslandVerdict", "VerifyReport", "verify_log"]
 
-STATS_FIELDS = (
-    "evaluations",
-    "means",
-    "pc1",
-    "pc2",
-    "feasible_share",
-    "front_size",
-    "hv",
-    "population",
-    "immigrants",
-)
-BLOCK = ("X", "F", "V", "CV")
 RECENT = 4  # recomputed states kept for messages recorded slightly out of order
 
 
@@ -250,6 +237,7 @@ class _Replayer:
         self.rec = rec
         self.verdict = IslandVerdict(island)
         self.state: State | None = None
+        self.stats: dict[str, Any] = {}  # the statistics of self.state
         self.recent: dict[int, State] = {}
         self.waiting: dict[str, dict[int, list[Mapping[str, Any]]]] = {
             "checkpoint": defaultdict(list),
@@ -259,14 +247,12 @@ class _Replayer:
         self.groups = rec.emigrations.get(island, [])
         self.next_group = 0
         self.new_life = True
-        self.mig_rng = island_rng_for(config.seed, self.index, stream=1)
+        self.mig_rng = island_rng(config.seed, self.index, EMIGRATION)
         self.compared: Mapping[str, Any] | None = None  # the message being compared
-        p = self.problem
-        self.n_con = len(p.constraint_names)
 
     # -- state ---------------------------------------------------------------------------
-    def _adopt(self, state: State) -> None:
-        self.state = state
+    def _adopt(self, state: State, stats: dict[str, Any]) -> None:
+        self.state, self.stats = state, stats
         self.recent[state.gen] = state
         for g in [g for g in self.recent if g < state.gen - RECENT or g > state.gen]:
             del self.recent[g]
@@ -279,9 +265,9 @@ class _Replayer:
         it restarted from. False (and nothing to compare until a checkpoint comes) when
         that checkpoint is not in the log, e.g. the log of a resumed coordinator."""
         if gen == 0:
-            state = self.algo.init(island_rng_for(self.config.seed, self.index))
+            state = self.algo.init(island_rng(self.config.seed, self.index))
         elif gen in self.checkpoints:
-            state = codec.state_from_body(self.checkpoints[gen], self.problem.signs)
+            state = state_from_body(self.checkpoints[gen], self.problem.signs)
         else:
             self.state = None
             self.recent.clear()
@@ -289,9 +275,9 @@ class _Replayer:
         if self.verdict.lives == 0:
             self.verdict.first_gen = gen
         self.verdict.lives += 1
-        self.mig_rng = island_rng_for(self.config.seed, self.index, stream=1)
+        self.mig_rng = island_rng(self.config.seed, self.index, EMIGRATION)
         self.recent.clear()
-        self._adopt(state)
+        self._adopt(state, state_stats(self.problem, state))
         self.new_life = False
         return True
 
@@ -306,14 +292,10 @@ class _Replayer:
                     "which is not in the log"
                 )
             batches.append(b)
-        immigrants = None
-        if batches:
-            p = self.problem
-            pops = [Population(*(b[k] for k in BLOCK)) for b in batches]
-            immigrants, _ = immigrant_population(pops, p.n_var, p.n_obj, self.n_con, p.xl, p.xu)
         pc = body.get("pc_means")
         pc_means = None if pc is None else (np.asarray(pc[0]), np.asarray(pc[1]))
-        self._adopt(self.algo.step(self.state, immigrants, pc_means))
+        done = step(self.algo, self.state, batches, pc_means)
+        self._adopt(done.state, done.stats)
         self.verdict.generations += 1
 
     # -- checks --------------------------------------------------------------------------
@@ -326,31 +308,18 @@ class _Replayer:
             return
         self.compared = body
         if kind == "checkpoint":
-            _compare(body["state"], codec.state_to_body(state), "checkpoint state")
+            _compare(body["state"], state_to_body(state), "checkpoint state")
             self.verdict.checkpoints += 1
         else:
-            front = state.pop.take(np.flatnonzero(front_mask(state)))
+            front = first_front(state)
             for k in BLOCK:
                 _compare(body[k], getattr(front, k), f"front {k}")
             self.verdict.fronts += 1
 
     def _check_stats(self, body: Mapping[str, Any]) -> None:
-        assert self.state is not None
-        s = generation_stats(self.problem, self.state)
-        mine = {
-            "evaluations": s.evaluations,
-            "means": np.asarray(s.means, dtype=np.float64),
-            "pc1": s.pc1,
-            "pc2": s.pc2,
-            "feasible_share": s.feasible_share,
-            "front_size": s.front_size,
-            "hv": s.hv,
-            "population": len(self.state.pop),
-            "immigrants": s.immigrants,
-        }
         self.compared = body
         for k in STATS_FIELDS:
-            _compare(body[k], mine[k], f"stats.{k}")
+            _compare(body[k], self.stats[k], f"stats.{k}")
         self.verdict.stats += 1
 
     def _check_emigrations(self) -> None:
@@ -363,10 +332,7 @@ class _Replayer:
             group = self.groups[self.next_group]
             self.next_group += 1
             n = len(group[0]["X"])
-            idx = select_emigrants(
-                self.state.pop, n, self.algo.ref_dirs, self.state.memory, self.mig_rng
-            )
-            elites = self.state.pop.take(np.asarray(idx))
+            elites = emigrants(self.algo, self.state, n, self.mig_rng)
             for b in group:
                 self.compared = b
                 for k in BLOCK:

@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from archipel.island.solve import island_rng, solve
+from archipel.island.identity import island_rng
+from archipel.island.solve import solve
 from archipel.shared.moea.indicators import igd
 from archipel.shared.moea.nsga3 import make_algorithm
 from archipel.shared.moea.population import Population

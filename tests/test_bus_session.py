@@ -23,7 +23,8 @@ import pytest
 import zenoh
 
 from archipel.shared.bus import keys
-from archipel.shared.bus.codec import Limits, encode
+from archipel.shared.bus.codec import encode
+from archipel.shared.bus.schema import Limits
 from archipel.shared.bus.session import (
     LOCAL_DEFAULTS,
     MSGPACK,

@@ -18,19 +18,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from archipel.island.solve import island_rng
-from archipel.shared.bus import codec
-from archipel.shared.bus.codec import (
-    REASONS,
-    SCHEMA,
-    DecodeError,
-    EncodeError,
-    Limits,
-    decode,
-    encode,
-    state_from_body,
-    state_to_body,
-)
+from archipel.island.checkpoint import state_from_body, state_to_body
+from archipel.island.identity import island_rng
+from archipel.shared.bus import codec, protocol_doc
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.codec import EncodeError, decode, encode
+from archipel.shared.bus.messages import SCHEMA, SCHEMA_VERSION
+from archipel.shared.bus.schema import ALLOWED_DTYPES, REASONS, DecodeError, Limits
 from archipel.shared.moea.nsga3 import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
 
@@ -174,7 +168,7 @@ def test_non_contiguous_and_big_endian_arrays_encode():
     assert msg.body["F"].dtype.str == "<f8"
 
 
-@pytest.mark.parametrize("dtype", codec.ALLOWED_DTYPES)
+@pytest.mark.parametrize("dtype", ALLOWED_DTYPES)
 @pytest.mark.parametrize("shape", [(), (0,), (3,), (2, 0), (2, 3), (1, 2, 3)])
 def test_wire_arrays_of_every_allowed_dtype(dtype, shape):
     a = (np.arange(math.prod(shape)) % 2).astype(dtype).reshape(shape)
@@ -488,7 +482,7 @@ def _decode_total(payload: Any, **kw: Any) -> codec.Message | None:
         msg = None
     assert time.perf_counter() - t0 < TIME_BOUND
     if msg is not None:
-        assert msg.kind in SCHEMA and msg.v == codec.SCHEMA_VERSION
+        assert msg.kind in SCHEMA and msg.v == SCHEMA_VERSION
     return msg
 
 
@@ -654,17 +648,17 @@ def test_large_payload_decodes_fast():
 # -- the protocol document ---------------------------------------------------------------------
 def test_protocol_doc_is_generated_from_the_code():
     doc = (ROOT / "docs" / "protocol.md").read_text(encoding="utf-8")
-    assert doc == codec.protocol_markdown(), (
+    assert doc == protocol_doc.protocol_markdown(), (
         "docs/protocol.md is stale: "
-        "python -m archipel.shared.bus.codec --markdown > docs/protocol.md"
+        "python -m archipel.shared.bus.protocol_doc --markdown > docs/protocol.md"
     )
 
 
 def test_protocol_doc_covers_every_key_and_kind():
-    doc = codec.protocol_markdown()
+    doc = protocol_doc.protocol_markdown()
     for kind in SCHEMA:
         assert f"### `{kind}`" in doc
-    for s in codec._keys.KEYS:
+    for s in bus_keys.KEYS:
         assert s.path.replace("{", "<").replace("}", ">") in doc
     for reason in REASONS:
         assert f"`{reason}`" in doc
@@ -672,11 +666,11 @@ def test_protocol_doc_covers_every_key_and_kind():
 
 def test_markdown_cli():
     out = subprocess.run(
-        [sys.executable, "-m", "archipel.shared.bus.codec", "--markdown"],
+        [sys.executable, "-m", "archipel.shared.bus.protocol_doc", "--markdown"],
         cwd=ROOT,
         capture_output=True,
         text=True,
         check=True,
         timeout=60,
     ).stdout
-    assert out == codec.protocol_markdown()
+    assert out == protocol_doc.protocol_markdown()

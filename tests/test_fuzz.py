@@ -45,14 +45,16 @@ from test_log_reader import build_log
 from archipel.coordinator.archive import Archive
 from archipel.coordinator.cli import main as cli_main
 from archipel.coordinator.topology import build_topology
+from archipel.island.checkpoint import state_from_body, state_to_body
 from archipel.island.evolve import front_mask, generation_stats
+from archipel.island.identity import island_rng
 from archipel.island.migration import select_emigrants
-from archipel.island.solve import island_rng
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
-from archipel.shared.bus.codec import (
+from archipel.shared.bus.codec import decode, encode
+from archipel.shared.bus.messages import SCHEMA
+from archipel.shared.bus.schema import (
     REASONS,
-    SCHEMA,
     Arr,
     Bool,
     DecodeError,
@@ -67,8 +69,7 @@ from archipel.shared.bus.codec import (
     Str,
     Tree,
     Tup,
-    decode,
-    encode,
+    Type,
 )
 from archipel.shared.bus.session import Inbox, free_tcp_port, local_endpoint
 from archipel.shared.log.reader import LogError, read_log, summarise
@@ -494,7 +495,7 @@ def realistic() -> tuple[dict[str, bytes], dict[str, Limits]]:
         "migrants": {"src": "0", "dst": "1", "batch": 3, "gen": state.gen, **arrays(emigrants)},
         "checkpoint": {
             "island": "0", "gen": state.gen, "reason": "periodic",
-            "state": codec.state_to_body(state),
+            "state": state_to_body(state),
         },  # fmt: skip
         "control": {"seq": 3, "command": "set", "args": {"migration_interval": 5}, "target": ["1"]},
         "topology": {
@@ -551,9 +552,9 @@ def decode_total(payload: Any, *, memory: bool = False, **kw: Any) -> codec.Mess
     return result
 
 
-def type_at(kind: str, path: tuple[Any, ...]) -> codec.Type | None:
+def type_at(kind: str, path: tuple[Any, ...]) -> Type | None:
     """The schema type of the body value at ``path`` (None inside free-form trees)."""
-    t: codec.Type = SCHEMA[kind]
+    t: Type = SCHEMA[kind]
     for p in path:
         if isinstance(t, Nullable):
             t = t.inner
@@ -585,7 +586,7 @@ def body_paths(kind: str, obj: dict[str, Any]) -> list[tuple[Any, ...]]:
             and not isinstance(type_at(kind, p[:-1]), Tree | Scalar)]  # fmt: skip
 
 
-def rejected(t: codec.Type) -> list[Any]:
+def rejected(t: Type) -> list[Any]:
     """Values of another msgpack type than ``t`` accepts."""
     if isinstance(t, Nullable):
         return [v for v in rejected(t.inner) if v is not None]
@@ -906,7 +907,7 @@ def test_damaged_checkpoints_restore_or_raise_value_error(data):
     problem = UAVProblem(load_scenario(SOURCES["paper"]))
     signs = data.draw(st.sampled_from([None, problem.signs, problem.signs[:2]]))
     with contextlib.suppress(ValueError):
-        codec.state_from_body(msg, signs)
+        state_from_body(msg, signs)
 
 
 # == the MCAP reader =========================================================================
@@ -1042,7 +1043,7 @@ def dtlz_payloads() -> dict[str, bytes]:
             p = state.pop.take(np.arange(6))
             body = {**body, "X": p.X, "F": p.F, "V": p.V, "CV": p.CV}
         elif kind == "checkpoint":
-            body = {**body, "state": codec.state_to_body(state)}
+            body = {**body, "state": state_to_body(state)}
         elif kind == "stats":
             body = {**body, "means": state.means, "pc_means": np.stack([state.means] * 2)}
         out[kind] = encode(kind, obj["sender"], 0, body, validate=False)

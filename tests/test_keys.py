@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from archipel.shared.bus import keys
-from archipel.shared.bus.codec import SCHEMA
+from archipel.shared.bus.messages import SCHEMA
 
 NAMES = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=keys.MAX_NAME)
 

@@ -11,8 +11,9 @@ import pytest
 from click.testing import CliRunner
 
 from archipel.coordinator.cli import main
-from archipel.island.solve import island_rng, solve
-from archipel.shared.bus.codec import state_from_body, state_to_body
+from archipel.island.checkpoint import state_from_body, state_to_body
+from archipel.island.identity import island_rng
+from archipel.island.solve import solve
 from archipel.shared.moea.grea import (
     grea_mating,
     grea_survival,

@@ -36,6 +36,7 @@ import zenoh
 
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.schema import DecodeError, Limits
 
 __all__ = [
     "BLOCK_WAIT_KEY",
@@ -327,7 +328,7 @@ class BusWriter:
         session: zenoh.Session,
         sender: str,
         *,
-        limits: codec.Limits | None = None,
+        limits: Limits | None = None,
         validate: bool = True,
     ) -> None:
         self.session = session
@@ -435,7 +436,7 @@ class BusWriter:
                 if payload is not None and len(raw := payload.to_bytes()):
                     try:
                         request = codec.decode(raw, expect=expect, limits=self.limits)
-                    except codec.DecodeError as e:
+                    except DecodeError as e:
                         q.reply_err(f"bad request: {e}".encode())
                         return
                 kind, body = handler(request)
@@ -468,7 +469,7 @@ def query(
     *,
     request: bytes | None = None,
     expect: str | Iterable[str] | None = None,
-    limits: codec.Limits | None = None,
+    limits: Limits | None = None,
     timeout: float = 2.0,
     all_replies: bool = False,
 ) -> list[codec.Message]:
@@ -529,7 +530,7 @@ class Inbox:
     payload into a bounded queue and never raises; :meth:`drain` (on the caller's thread)
     decodes, validates against ``expect``/``limits`` and checks that the ids in the body match
     the key (``migrants/<src>/<dst>`` must carry that src and dst). Every rejected message is
-    counted in :attr:`dropped` by reason -- a :data:`shared.bus.codec.REASONS` code, or
+    counted in :attr:`dropped` by reason -- a :data:`shared.bus.schema.REASONS` code, or
     ``delete``, ``queue_full``, ``callback_error``, ``key_mismatch`` -- and logged,
     rate-limited.
     """
@@ -539,7 +540,7 @@ class Inbox:
         name: str = "inbox",
         *,
         expect: str | Iterable[str] | None = None,
-        limits: codec.Limits | None = None,
+        limits: Limits | None = None,
         maxsize: int = 10_000,
         check_keys: bool = True,
         log_interval: float = 10.0,
@@ -614,7 +615,7 @@ class Inbox:
             self.received += 1
             try:
                 msg = codec.decode(raw.payload, expect=self.expect, limits=self.limits)
-            except codec.DecodeError as e:
+            except DecodeError as e:
                 self.drop(e.reason, f"{raw.key}: {e.detail}")
                 continue
             if self.check_keys:

@@ -67,6 +67,7 @@ from mcap.writer import CompressionType, Writer
 
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.schema import DecodeError, Limits
 
 __all__ = [
     "MAGIC",
@@ -123,7 +124,7 @@ class LogAttachment:
 class Record:
     """One recorded message. ``message`` is the decoded :class:`~shared.bus.codec.Message`
     when the payload is a valid protocol message, else None with ``error`` saying why (the
-    :class:`~shared.bus.codec.DecodeError` text; ``reason`` is its code). Liveliness changes
+    :class:`~shared.bus.DecodeError` text; ``reason`` is its code). Liveliness changes
     carry ``liveliness`` = ``{"key": ..., "alive": bool}`` instead."""
 
     topic: str
@@ -584,7 +585,7 @@ class Log:
         *,
         decode: bool = True,
         topics: Iterable[str] | None = None,
-        limits: codec.Limits | None = None,
+        limits: Limits | None = None,
     ) -> Iterator[Record]:
         """The messages of the intact part, in file order (receive order, give or take the
         interleaving of zenoh's callback threads), each decoded when ``decode``."""
@@ -612,7 +613,7 @@ class Log:
             else:
                 try:
                     msg = codec.decode(data, limits=limits)
-                except codec.DecodeError as e:
+                except DecodeError as e:
                     yield Record(*base, rec.publish_time, data, None, str(e), e.reason)
                 else:
                     yield Record(*base, rec.publish_time, data, msg)

@@ -16,6 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
 
+from archipel.island.process import island_main
 from archipel.shared.bus.session import mp_context
 
 __all__ = ["Launcher"]
@@ -54,10 +55,6 @@ class Launcher:
         self._ctx = mp_context()
 
     def _spawn(self, island: str | None) -> BaseProcess:
-        from archipel.island.process import (
-            island_main,  # the launcher composes; islands import shared
-        )
-
         p = self._ctx.Process(
             target=island_main,
             args=(self.endpoint, self.run, island, self.mode, os.getpid(), self.join_timeout),

@@ -1,0 +1,195 @@
+"""The message table of the bus: the body schema of every message kind, and its version.
+
+:data:`SCHEMA` maps each kind to a :class:`~archipel.shared.bus.schema.Record`; the wire
+codec validates every decoded body against it and the protocol document is rendered from it.
+Adding, removing or retyping a field is a :data:`SCHEMA_VERSION` change.
+"""
+
+from __future__ import annotations
+
+from archipel.shared.bus.schema import (
+    Arr,
+    Bool,
+    Field,
+    Float,
+    Int,
+    ListOf,
+    MapOf,
+    Nullable,
+    Record,
+    Scalar,
+    Str,
+    Tree,
+    Tup,
+    optional,
+    record,
+)
+
+__all__ = ["CONTROL_COMMANDS", "EVENTS", "SCHEMA", "SCHEMA_VERSION", "STATE"]
+
+SCHEMA_VERSION = 1  # the `v` of every envelope
+
+ID = Str(name=True)
+COUNT = Int(0)
+REAL = Float()
+SHARE = Float(min=0.0, max=1.0)
+F8 = "<f8"
+
+
+def _block(rows: str, what: str) -> dict[str, Field]:
+    """The X, F, V, CV arrays of a set of ``rows`` solutions, all finite."""
+    return {
+        "X": Field(Arr(F8, (rows, "n_var")), f"decision vectors of the {what}"),
+        "F": Field(Arr(F8, (rows, "n_obj")), "objectives (minimised)"),
+        "V": Field(Arr(F8, (rows, "n_con")), "per-constraint violations"),
+        "CV": Field(Arr(F8, (rows,)), "total constraint violation"),
+    }
+
+
+CONTROL_COMMANDS = ("pause", "resume", "stop", "set", "checkpoint")
+EVENTS = ("joined", "left", "failed", "terminated", "respawned", "note")
+
+STATE = record(
+    "The algorithm state as island.checkpoint.state_to_body writes it.",
+    pop=(
+        record("the population", **_block("N", "population")),
+        "the population (N rows)",
+    ),
+    gen=(COUNT, "generation of the state"),
+    n_eval=(COUNT, "evaluations so far"),
+    memory=(
+        record(
+            "NSGA-III normalisation memory; not finite-checked (ideal starts at +inf)",
+            ideal=(Arr(F8, ("n_obj",), finite=False), "cumulative ideal point"),
+            worst=(Arr(F8, ("n_obj",), finite=False), "cumulative worst point"),
+            extremes=(Nullable(Arr(F8, ("n_obj", "n_obj"), finite=False)), "extreme points"),
+            nadir=(Nullable(Arr(F8, ("n_obj",), finite=False)), "nadir of the last update"),
+        ),
+        "NSGA-III normalisation memory (ideal may be +inf, so not finite-checked)",
+    ),
+    means=(Arr(F8, ("n_obj",)), "reported objective means of the population"),
+    prev_means=(Nullable(Arr(F8, ("n_obj",))), "the previous generation's means"),
+    pc1=(REAL, "crossover probability of the threat segments last used"),
+    pc2=(REAL, "crossover probability of the other segments last used"),
+    immigrants=(COUNT, "immigrants offered to the last survival"),
+    rng=(Tree(), "numpy `bit_generator.state` (PCG64 or PCG64DXSM; 128-bit ints)"),
+)
+
+SCHEMA: dict[str, Record] = {
+    "stats": record(
+        "An island's report after each generation (island/<id>/stats).",
+        island=(ID, "island id"),
+        gen=(COUNT, "generation just completed"),
+        evaluations=(COUNT, "evaluations so far"),
+        means=(Arr(F8, ("n_obj",)), "population means of the reported objectives"),
+        pc1=(REAL, "crossover probability of the threat segments"),
+        pc2=(REAL, "crossover probability of the other segments"),
+        feasible_share=(SHARE, "share of feasible individuals"),
+        front_size=(COUNT, "size of the first front"),
+        hv=(REAL, "normalised hypervolume of the feasible first front"),
+        population=(COUNT, "population size"),
+        immigrants=(COUNT, "immigrants offered to this generation's survival"),
+        consumed=(
+            ListOf(Tup((ID, COUNT))),
+            "immigrant batches consumed this generation, [src, batch], in the order used",
+        ),
+        paused=(Bool(), "the island is paused"),
+        dropped=optional(MapOf(COUNT), "bus messages this island dropped so far, by reason"),
+        pc_means=optional(
+            Arr(F8, (2, "n_obj")),
+            "with pc_scope = global: the weighted means (current, previous) the dynamic "
+            "crossover of this generation used, so the log alone re-executes it",
+        ),
+    ),
+    "front": record(
+        "An island's non-dominated set (island/<id>/front).",
+        island=(ID, "island id"),
+        gen=(COUNT, "generation"),
+        **_block("k", "front"),
+    ),
+    "migrants": record(
+        "A batch of elites (migrants/<src>/<dst>).",
+        src=(ID, "sending island"),
+        dst=(ID, "receiving island"),
+        batch=(COUNT, "batch id, increasing per src"),
+        gen=(COUNT, "the sender's generation"),
+        **_block("k", "migrants"),
+    ),
+    "checkpoint": record(
+        "An island's full state (island/<id>/checkpoint); restore with state_from_body.",
+        island=(ID, "island id"),
+        gen=(COUNT, "generation"),
+        reason=(Str(), 'why: "request", "periodic", "final", ...'),
+        state=(STATE, "the algorithm state"),
+    ),
+    "control": record(
+        "A coordinator command to the islands (control).",
+        seq=(COUNT, "coordinator command number, increasing"),
+        command=(Str(CONTROL_COMMANDS), "what to do"),
+        args=(MapOf(Scalar()), "arguments (for set: name -> value)"),
+        target=optional(Nullable(ListOf(ID)), "islands addressed; absent or nil: all"),
+    ),
+    "topology": record(
+        "Members and migration edges (topology).",
+        version=(COUNT, "increasing topology version"),
+        members=(ListOf(ID), "current islands"),
+        edges=(ListOf(Tup((ID, ID))), "migration edges [src, dst]"),
+        migration=(
+            record(
+                "migration settings",
+                interval=(Int(1), "generations between emigrations"),
+                size=(COUNT, "individuals per batch"),
+                mode=(Str(("async", "sync")), "async, or sync (epoch barriers)"),
+                policy=optional(Str(), "selection/replacement policy name"),
+            ),
+            "migration settings",
+        ),
+    ),
+    "events": record(
+        "Something happened to the run (events).",
+        event=(Str(EVENTS), "what"),
+        island=optional(Nullable(ID), "the island concerned, if any"),
+        reason=(Str(), "why, for people"),
+        details=(MapOf(Tree()), "anything else"),
+    ),
+    "coordinator_front": record(
+        "The merged archive (coordinator/front).",
+        version=(COUNT, "increasing archive version"),
+        **_block("k", "archive"),
+        contributors=(ListOf(ID), "islands whose solutions are in the archive"),
+    ),
+    "config": record(
+        "The run configuration (reply on config).",
+        run=(ID, "run name"),
+        config=(MapOf(Tree()), "the run configuration"),
+        scenario=optional(Str(max_len=4 * 2**20), "the scenario file text (TOML)"),
+    ),
+    "status": record(
+        "Run status (reply on coordinator/status).",
+        run=(ID, "run name"),
+        status=(MapOf(Tree()), "run state, islands, archive summary"),
+    ),
+    "command": record(
+        "A CLI request (query payload on coordinator/command).",
+        command=(Str(CONTROL_COMMANDS), "what to do"),
+        args=(MapOf(Scalar()), "arguments"),
+        target=optional(Nullable(ListOf(ID)), "islands addressed; absent or nil: all"),
+    ),
+    "command_reply": record(
+        "The coordinator's answer to a command (reply on coordinator/command).",
+        ok=(Bool(), "accepted"),
+        message=(Str(), "for people"),
+        seq=optional(Nullable(COUNT), "the control seq issued, if any"),
+    ),
+    "join": record(
+        "An island process asks for ids (query payload on coordinator/join).",
+        host=(Str(max_len=255), "host name"),
+        pid=(COUNT, "process id"),
+        count=(Int(1, 4096), "how many islands it will run"),
+    ),
+    "join_reply": record(
+        "The ids assigned (reply on coordinator/join).",
+        run=(ID, "run name"),
+        ids=(ListOf(ID), "assigned island ids"),
+    ),
+}
