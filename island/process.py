@@ -6,7 +6,8 @@ drains its inboxes -- control first, then topology, then migrant batches -- and 
 for anything: migrants that have arrived join the next survival pool, in (src, batch) order,
 and the batches consumed are reported in the generation's statistics, so an island's
 evolution is a pure function of its configuration, its seed and those batches (with
-``pc_scope = global`` also of the other islands' statistics). Everything it receives is
+``pc_scope = global`` also of the other islands' statistics): one generation is
+:func:`archipel.island.step.step`, which ``replay --verify`` re-executes. Everything it receives is
 validated; a bad message is dropped and counted (reported in ``stats.dropped``), never raised.
 
 Entry points: :func:`run_island` (in-process, e.g. from ``archipel island``) and

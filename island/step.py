@@ -1,10 +1,11 @@
-"""One island generation as a pure function, shared by the live island and ``replay --verify``.
+"""One island generation, shared by the live island and ``replay --verify``.
 
 An island's evolution is a function of its configuration, its seed, the immigrant batches it
 consumed at each generation and (with ``pc_scope = global``) the pc means it used: :func:`step`
-takes exactly these and returns the new state and its statistics. What an island publishes
-from a state -- the statistics, the first front, the emigrants -- is computed here too, so
-the re-execution recomputes the very values the island sent.
+takes exactly these (no bus, no clock) and returns the new state and its statistics; like
+the algorithm's own step it draws from, and so advances, the state's generator. What an
+island publishes from a state -- the statistics, the first front, the emigrants -- is
+computed here too, so the re-execution recomputes the very values the island sent.
 """
 
 from __future__ import annotations
@@ -21,7 +22,16 @@ from archipel.shared.moea.nsga3 import NSGA3, State
 from archipel.shared.moea.population import Population
 from archipel.shared.problems.base import Problem
 
-__all__ = ["STATS_FIELDS", "Generation", "emigrants", "first_front", "state_stats", "step"]
+__all__ = [
+    "BLOCK",
+    "STATS_FIELDS",
+    "Generation",
+    "PcMeans",
+    "emigrants",
+    "first_front",
+    "state_stats",
+    "step",
+]
 
 # the fields of a stats message that follow from the state (what --verify compares)
 STATS_FIELDS = (
