@@ -52,7 +52,7 @@ from _common import Machine, Summary, rotated, table, write_json  # noqa: E402
 
 from archipel.island.solve import island_rng  # noqa: E402
 from archipel.shared.moea.indicators import igd, igd_plus, normalised_hypervolume  # noqa: E402
-from archipel.shared.moea.nsga3 import make_algorithm  # noqa: E402
+from archipel.shared.moea.registry import make_algorithm  # noqa: E402
 from archipel.shared.problems.dtlz import DTLZ, make_dtlz  # noqa: E402
 from archipel.shared.scenario.model import AlgorithmSettings  # noqa: E402
 

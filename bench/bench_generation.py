@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 from _common import PAPER, Machine, Summary, Timer, rotated, table, write_json  # noqa: E402
 
 from archipel.island.solve import island_rng  # noqa: E402
-from archipel.shared.moea.nsga3 import make_algorithm  # noqa: E402
+from archipel.shared.moea.registry import make_algorithm  # noqa: E402
 from archipel.shared.problems.uav import UAVProblem  # noqa: E402
 from archipel.shared.scenario import load_scenario  # noqa: E402
 from archipel.shared.scenario.model import AlgorithmSettings  # noqa: E402

@@ -859,7 +859,7 @@ def _latency_receiver(
         step = None
         if mode == "busy":
             from archipel.island.solve import island_rng
-            from archipel.shared.moea.nsga3 import make_algorithm
+            from archipel.shared.moea.registry import make_algorithm
             from archipel.shared.problems.uav import UAVProblem
             from archipel.shared.scenario import load_scenario
 
@@ -936,7 +936,7 @@ def emigrant_arrays(scenario: str, size: int) -> tuple[dict[str, np.ndarray], tu
     selects them), and the problem's (n_var, n_obj, n_con)."""
     from archipel.island.migration import select_emigrants
     from archipel.island.solve import island_rng
-    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.moea.registry import make_algorithm
     from archipel.shared.problems.uav import UAVProblem
     from archipel.shared.scenario import load_scenario
 

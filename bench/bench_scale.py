@@ -239,7 +239,7 @@ def print_procs(rows: list[dict[str, Any]]) -> None:
 def dtlz_state(n_var: int, population: int) -> Any:
     """A DSNSGA-III state on DTLZ2 after a few generations."""
     from archipel.island.solve import island_rng
-    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.moea.registry import make_algorithm
     from archipel.shared.problems.dtlz import make_dtlz
 
     algo = make_algorithm("dsnsga3", make_dtlz("dtlz2", N_OBJ, n_var), population=population)
@@ -461,7 +461,7 @@ def measure_sizes() -> dict[str, Any]:
     from archipel.island.migration import select_emigrants
     from archipel.island.solve import island_rng
     from archipel.shared.bus import codec
-    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.moea.registry import make_algorithm
     from archipel.shared.problems.uav import UAVProblem
     from archipel.shared.scenario import load_scenario
 

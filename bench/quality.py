@@ -86,7 +86,7 @@ def with_overrides(scenario: Scenario, overrides: dict[str, Any]) -> Scenario:
 def run_one(job: dict[str, Any]) -> dict[str, Any]:
     """One solve in this (fresh) process; the row of figures for it."""
     from archipel.island.solve import solve
-    from archipel.shared.moea.nsga3 import make_algorithm
+    from archipel.shared.moea.registry import make_algorithm
     from archipel.shared.problems.uav import UAVProblem
 
     t0 = time.perf_counter()

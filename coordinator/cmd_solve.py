@@ -12,7 +12,7 @@ from archipel.coordinator.errors import InputError
 from archipel.coordinator.problem_spec import build_problem
 from archipel.island.evolve import GenerationStats, hv_box
 from archipel.island.solve import solve as run_solve
-from archipel.shared.moea.nsga3 import ALGORITHMS, make_algorithm
+from archipel.shared.moea.registry import ALGORITHMS, make_algorithm
 from archipel.shared.report import write_result_folder
 
 

@@ -26,7 +26,7 @@ from archipel.coordinator.service import Coordinator, CoordinatorOptions
 from archipel.coordinator.termination import TerminationRules
 from archipel.coordinator.topology import KINDS
 from archipel.island.evolve import hv_box
-from archipel.shared.moea.nsga3 import ALGORITHMS
+from archipel.shared.moea.registry import ALGORITHMS
 from archipel.shared.problems.registry import builtin_problem_config, scenario_problem_config
 from archipel.shared.runconfig import RunConfig
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-from archipel.shared.moea.nsga3 import ALGORITHMS
+from archipel.shared.moea.registry import ALGORITHMS
 from archipel.shared.scenario.model import AlgorithmSettings
 
 PARTS = ("protocol", "ablation", "fig4", "fig3", "islands")  # the order they run in

@@ -32,8 +32,9 @@ from archipel.experiment.protocol import Job
 from archipel.island.evolve import GenerationStats, evolve, generation_stats
 from archipel.island.solve import island_rng
 from archipel.shared.bus.session import mp_context
-from archipel.shared.moea.nsga3 import State, make_algorithm
+from archipel.shared.moea.base import State
 from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.scenario import load_scenario, scenario_to_dict
 from archipel.shared.scenario.model import Scenario

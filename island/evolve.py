@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.indicators import normalised_hypervolume
-from archipel.shared.moea.nsga3 import NSGA3, State
 from archipel.shared.moea.ranking import constrained_nondominated
 from archipel.shared.problems.base import Problem
 
@@ -73,7 +73,7 @@ def generation_stats(problem: Problem, state: State) -> GenerationStats:
 
 
 def evolve(
-    algorithm: NSGA3,
+    algorithm: Algorithm,
     state: State,
     generations: int,
     on_generation: Callable[[State, GenerationStats], bool | None] | None = None,

@@ -44,7 +44,7 @@ from archipel.shared.bus.session import (
     open_session,
     query,
 )
-from archipel.shared.moea.nsga3 import State
+from archipel.shared.moea.base import State
 from archipel.shared.moea.population import Population
 from archipel.shared.runconfig import RunConfig
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from archipel.island.evolve import GenerationStats, evolve, generation_stats
-from archipel.shared.moea.nsga3 import NSGA3, State
+from archipel.shared.moea.base import Algorithm, State
 
 
 def island_rng(seed: int, island: int = 0) -> np.random.Generator:
@@ -30,7 +30,7 @@ class SolveResult:
 
 
 def solve(
-    algorithm: NSGA3,
+    algorithm: Algorithm,
     generations: int,
     seed: int,
     progress: Callable[[GenerationStats, float], None] | None = None,

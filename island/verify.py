@@ -27,7 +27,7 @@ from archipel.island.process import island_index, island_rng_for
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.log.reader import Log
-from archipel.shared.moea.nsga3 import State
+from archipel.shared.moea.base import State
 from archipel.shared.moea.population import Population
 from archipel.shared.runconfig import RunConfig
 

@@ -12,7 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, make_algorithm
+from archipel.shared.moea.base import Algorithm
+from archipel.shared.moea.registry import ALGORITHMS, make_algorithm
 from archipel.shared.problems.base import Problem
 from archipel.shared.problems.registry import problem_from_config
 from archipel.shared.scenario.model import AlgorithmSettings, Scenario
@@ -77,7 +78,7 @@ class Built:
     problem: Problem
     scenario: Scenario | None
     settings: AlgorithmSettings
-    algorithm: NSGA3
+    algorithm: Algorithm
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,8 @@ import pytest
 
 from archipel.island.solve import island_rng, solve
 from archipel.shared.moea.indicators import igd
-from archipel.shared.moea.nsga3 import make_algorithm
 from archipel.shared.moea.population import Population
+from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.scenario import load_scenario

@@ -31,7 +31,7 @@ from archipel.shared.bus.codec import (
     state_from_body,
     state_to_body,
 )
-from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
 
 ROOT = Path(__file__).resolve().parents[1]

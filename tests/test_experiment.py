@@ -26,7 +26,7 @@ from archipel.experiment.stats import (
     holm,
     rank_sum,
 )
-from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.scenario import load_scenario
 

@@ -72,7 +72,7 @@ from archipel.shared.bus.codec import (
 )
 from archipel.shared.bus.session import Inbox, free_tcp_port, local_endpoint
 from archipel.shared.log.reader import LogError, read_log, summarise
-from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.problems.registry import scenario_problem_config
 from archipel.shared.problems.uav import UAVProblem

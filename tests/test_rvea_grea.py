@@ -24,9 +24,9 @@ from archipel.shared.moea.grea import (
     last_front_selection,
 )
 from archipel.shared.moea.indicators import igd
-from archipel.shared.moea.nsga3 import ALGORITHMS, make_algorithm
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.refpoints import das_dennis
+from archipel.shared.moea.registry import ALGORITHMS, make_algorithm
 from archipel.shared.moea.rvea import RVEA, adapted_vectors, apd_survival, vector_gamma
 from archipel.shared.problems.base import Evaluation
 from archipel.shared.problems.dtlz import make_dtlz

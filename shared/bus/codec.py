@@ -30,7 +30,7 @@ import numpy as np
 from archipel.shared.bus import keys as _keys
 
 if TYPE_CHECKING:
-    from archipel.shared.moea.nsga3 import State
+    from archipel.shared.moea.base import State
 
 __all__ = [
     "ALLOWED_DTYPES",
@@ -510,7 +510,7 @@ CONTROL_COMMANDS = ("pause", "resume", "stop", "set", "checkpoint")
 EVENTS = ("joined", "left", "failed", "terminated", "respawned", "note")
 
 STATE = _rec(
-    "The algorithm state (shared.moea.nsga3.State) as state_to_body writes it.",
+    "The algorithm state (shared.moea.base.State) as state_to_body writes it.",
     pop=(
         _rec("the population", **_block("N", "population")),
         "the population (N rows)",
@@ -925,7 +925,7 @@ def state_from_body(
     The Generator continues the recorded stream bit for bit. With ``problem_signs``, the
     objective count and the recorded means are checked against the problem (ValueError).
     """
-    from archipel.shared.moea.nsga3 import State
+    from archipel.shared.moea.base import State
     from archipel.shared.moea.population import Population
     from archipel.shared.moea.survival import Normalisation
 

@@ -1,4 +1,4 @@
-"""DSNSGA-III's dynamic crossover probabilities (paper eqs. 11-14, SCENARIO.md)."""
+"""DSNSGA-III's dynamic crossover probabilities (paper eqs. 11-14, docs/scenario.md)."""
 
 from __future__ import annotations
 

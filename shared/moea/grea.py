@@ -1,4 +1,4 @@
-"""GrEA (Yang, Li, Liu, Zheng 2013) as a state machine like NSGA-III's.
+"""GrEA (Yang, Li, Liu, Zheng 2013) on the generation loop of ``base``.
 
 Reference: PlatEMO ``Algorithms/Multi-objective optimization/GrEA`` (``GrEA.m``,
 ``MatingSelection.m``, ``EnvironmentalSelection.m``); pymoo has no GrEA. With ``div``
@@ -14,7 +14,7 @@ d = (ub - lb) / div, and G_k(x) = floor((F_k(x) - lb_k) / d_k) (0 where max = mi
   distance (an objective with d_k = 0 contributes 0; PlatEMO's NaN makes its minimum fall
   to the first candidate instead).
 
-One generation: mating (:func:`grea_mating`), then NSGA-III's variation in this repository
+One generation: mating (:func:`grea_mating`), then the base loop's variation, NSGA-III's
 (SBX on every pair, eta_c, polynomial mutation at 1/n, eta_m; so the comparison with the
 other algorithms is fair), then :func:`grea_survival` on R = P + Q + immigrants.
 
@@ -35,11 +35,9 @@ coordinator's archive).
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
-from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
+from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import pareto_ranks
 from archipel.shared.moea.survival import Normalisation, update_ideal_worst
@@ -285,11 +283,10 @@ def grea_survival(F: np.ndarray, CV: np.ndarray | None, n_survive: int, div: int
     return selected
 
 
-class GrEA(NSGA3):
+class GrEA(Algorithm):
     """Grid-based EA: grid tournament, grid environmental selection, N kept."""
 
     name = "grea"
-    repairs = False  # as the NSGA-III baseline: no repair
 
     def __init__(
         self,
@@ -300,41 +297,16 @@ class GrEA(NSGA3):
         super().__init__(problem, settings, population)
         self.div = int(self.settings.grea_div)
 
-    def init(self, rng: np.random.Generator) -> State:
-        return replace(super().init(rng), pc1=1.0, pc2=1.0)
-
-    def offspring(
-        self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None = None
-    ) -> tuple[np.ndarray, tuple[float, float]]:
-        """N children: grid tournament, then NSGA-III's SBX and mutation."""
-        rng, pop = state.rng, state.pop
+    def select_parents(self, state: State) -> np.ndarray:
+        """(ceil(N / 2), 2) parent indices by grid tournament (:func:`grea_mating`)."""
+        pop = state.pop
         n_pairs = (self.n + 1) // 2
-        parents = grea_mating(pop.F, pop.CV, self.div, 2 * n_pairs, rng).reshape(n_pairs, 2)
-        return self.children(parents, state, (1.0, 1.0)), (1.0, 1.0)
+        return grea_mating(pop.F, pop.CV, self.div, 2 * n_pairs, state.rng).reshape(n_pairs, 2)
 
-    def step(
-        self,
-        state: State,
-        immigrants: Population | None = None,
-        pc_means: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> State:
-        """One generation; ``pc_means`` is accepted and ignored (no dynamic crossover)."""
-        Q, _ = self.offspring(state)
-        pool, evaluations = self.pool(state, Q, immigrants)
-        idx = grea_survival(pool.F, pool.CV, self.n, self.div)
-        pop = pool.take(np.sort(idx))
-        return replace(
-            state,
-            pop=pop,
-            gen=state.gen + 1,
-            n_eval=state.n_eval + evaluations,
-            memory=self.update_memory(state.memory, pool, pop),
-            means=reported_means(self.problem, pop.F),
-            prev_means=state.means,
-            pc1=1.0,
-            pc2=1.0,
-            immigrants=0 if immigrants is None else len(immigrants),
-        )
+    def survive(self, state: State, pool: Population) -> tuple[Population, Normalisation]:
+        """GrEA's environmental selection of N members, then the emigrant-choice memory."""
+        pop = pool.take(np.sort(grea_survival(pool.F, pool.CV, self.n, self.div)))
+        return pop, self.update_memory(state.memory, pool, pop)
 
     @staticmethod
     def update_memory(memory: Normalisation, pool: Population, pop: Population) -> Normalisation:
@@ -346,6 +318,3 @@ class GrEA(NSGA3):
         ok = pop.CV <= 0.0
         nadir = pop.F[ok].max(axis=0) if ok.any() else memory.nadir
         return Normalisation(ideal, worst, None, nadir)
-
-
-ALGORITHMS[GrEA.name] = GrEA

@@ -1,11 +1,11 @@
-"""RVEA (Cheng, Jin, Olhofer, Sendhoff 2016) as a state machine like NSGA-III's.
+"""RVEA (Cheng, Jin, Olhofer, Sendhoff 2016) on the generation loop of ``base``.
 
 Reference: PlatEMO ``Algorithms/Multi-objective optimization/RVEA`` (``RVEA.m``,
 ``EnvironmentalSelection.m``, ``ReferenceVectorAdaptation.m``); pymoo 0.6.2's
 ``pymoo/algorithms/moo/rvea.py`` is the test oracle of the selection. One generation:
 
 1. Mating: 2 * ceil(N / 2) parents drawn uniformly with replacement from the population
-   (PlatEMO ``randi``); variation is NSGA-III's in this repository (SBX on every pair,
+   (PlatEMO ``randi``); variation is the base loop's, NSGA-III's (SBX on every pair,
    eta_c from the settings, polynomial mutation at 1/n, eta_m), so the comparison is fair.
    N = the settings' population: every algorithm evaluates N children per generation.
 2. R = P + Q + immigrants. Angle-penalised distance selection (:func:`apd_survival`) with
@@ -29,19 +29,18 @@ State: the adapted vectors are V0 scaled by the survivors' range at the last ada
 ``State.memory`` holds that frame: ``ideal`` and ``nadir`` are the survivors' (feasible, if
 any) min and max at the last adaptation (+inf and None before the first one), ``worst`` the
 cumulative max over the feasible pools, ``extremes`` None. The vectors are rebuilt from it
-every step, so a checkpoint (``shared/bus/codec.py``) resumes bit for bit without new
-fields; and normalising by (ideal, nadir) then associating with ``ref_dirs`` (V0), as the
-island's emigrant choice does, is association with the adapted vectors.
+every step, so a checkpoint resumes bit for bit without new fields; and normalising by
+(ideal, nadir) then associating with ``ref_dirs`` (V0), as the island's emigrant choice
+does, is association with the adapted vectors.
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
 from math import ceil
 
 import numpy as np
 
-from archipel.shared.moea.nsga3 import ALGORITHMS, NSGA3, State, reported_means
+from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.refpoints import RefDirs, das_dennis, n_das_dennis
 from archipel.shared.moea.survival import Normalisation, update_ideal_worst
@@ -124,11 +123,10 @@ def apd_survival(
     return np.sort(order[first])
 
 
-class RVEA(NSGA3):
+class RVEA(Algorithm):
     """Reference vector guided EA: random mating, APD selection, vector adaptation."""
 
     name = "rvea"
-    repairs = False  # as the NSGA-III baseline: no repair
 
     def __init__(
         self,
@@ -164,45 +162,17 @@ class RVEA(NSGA3):
         """(gen / G)^alpha, gen/G capped at 1 (a run beyond its budget keeps the last)."""
         return min(gen / self.max_gen, 1.0) ** self.alpha
 
-    def init(self, rng: np.random.Generator) -> State:
-        state = super().init(rng)
-        return replace(state, pc1=1.0, pc2=1.0)
-
-    def offspring(
-        self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None = None
-    ) -> tuple[np.ndarray, tuple[float, float]]:
-        """N children: parents uniform with replacement, then NSGA-III's SBX and mutation."""
-        rng = state.rng
+    def select_parents(self, state: State) -> np.ndarray:
+        """(ceil(N / 2), 2) parent indices, uniform with replacement (PlatEMO ``randi``)."""
         n_pairs = (self.n + 1) // 2
-        parents = rng.integers(0, len(state.pop), size=(n_pairs, 2))
-        return self.children(parents, state, (1.0, 1.0)), (1.0, 1.0)
+        return state.rng.integers(0, len(state.pop), size=(n_pairs, 2))
 
-    def step(
-        self,
-        state: State,
-        immigrants: Population | None = None,
-        pc_means: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> State:
-        """One generation; ``pc_means`` is accepted and ignored (no dynamic crossover)."""
-        Q, _ = self.offspring(state)
-        pool, evaluations = self.pool(state, Q, immigrants)
+    def survive(self, state: State, pool: Population) -> tuple[Population, Normalisation]:
+        """APD selection with the current vectors, then the memory (adapted if due)."""
         gen = state.gen + 1
         unit, gamma = self.vectors(state.memory)
-        idx = apd_survival(pool.F, pool.CV, unit, gamma, self.theta(gen))
-        pop = pool.take(idx)
-        memory = self.update_memory(state.memory, pool, pop, gen)
-        return replace(
-            state,
-            pop=pop,
-            gen=gen,
-            n_eval=state.n_eval + evaluations,
-            memory=memory,
-            means=reported_means(self.problem, pop.F),
-            prev_means=state.means,
-            pc1=1.0,
-            pc2=1.0,
-            immigrants=0 if immigrants is None else len(immigrants),
-        )
+        pop = pool.take(apd_survival(pool.F, pool.CV, unit, gamma, self.theta(gen)))
+        return pop, self.update_memory(state.memory, pool, pop, gen)
 
     def update_memory(
         self, memory: Normalisation, pool: Population, pop: Population, gen: int
@@ -219,6 +189,3 @@ class RVEA(NSGA3):
             Fs = pop.F[ok] if ok.any() else pop.F
             ideal, nadir = Fs.min(axis=0), Fs.max(axis=0)
         return Normalisation(ideal, worst, None, nadir)
-
-
-ALGORITHMS[RVEA.name] = RVEA
