@@ -71,7 +71,7 @@ def quality(F: np.ndarray, problem: DTLZ, Z: np.ndarray) -> dict[str, float]:
     return {
         "igd": igd(front, Z),
         "igd_plus": igd_plus(front, Z),
-        "hv": normalised_hypervolume(front, problem.hv_ideal, problem.hv_reference),
+        "hv": normalised_hypervolume(front, *problem.hv_box()),
         "front_size": float(front.shape[0]),
     }
 

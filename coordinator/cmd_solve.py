@@ -10,7 +10,7 @@ import click
 
 from archipel.coordinator.errors import InputError
 from archipel.coordinator.problem_spec import build_problem
-from archipel.island.evolve import GenerationStats, hv_box
+from archipel.island.evolve import GenerationStats
 from archipel.island.solve import solve as run_solve
 from archipel.shared.moea.registry import ALGORITHMS, make_algorithm
 from archipel.shared.report import write_result_folder
@@ -133,7 +133,7 @@ def solve(
     progress = Progress(gens, spec.problem.objective_names, quiet)
     result = run_solve(algo, gens, seed, progress)
     progress.close()
-    ideal, ref = hv_box(spec.problem)
+    ideal, ref = spec.problem.hv_box()
     summary = {
         "command": "solve",
         "problem": spec.problem.name,

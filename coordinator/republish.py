@@ -128,7 +128,7 @@ class ReplayStatus:
             p, _ = problem_from_config(dict(problem))
         except Exception:
             return str(problem.get("name") or "?"), None
-        return p.name, (np.asarray(p.hv_ideal, float), np.asarray(p.hv_reference, float))
+        return p.name, p.hv_box()
 
     def record(self, island: str) -> IslandRecord:
         """The record of ``island``, created on first mention."""

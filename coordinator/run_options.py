@@ -25,7 +25,6 @@ from archipel.coordinator.problem_spec import ProblemSpec, build_problem
 from archipel.coordinator.service import Coordinator, CoordinatorOptions
 from archipel.coordinator.termination import TerminationRules
 from archipel.coordinator.topology import KINDS
-from archipel.island.evolve import hv_box
 from archipel.shared.moea.registry import ALGORITHMS
 from archipel.shared.problems.registry import builtin_problem_config, scenario_problem_config
 from archipel.shared.runconfig import RunConfig
@@ -321,7 +320,7 @@ def log_summary(coord: Coordinator) -> dict[str, Any] | None:
 def run_summary(command: str, setup: RunSetup, coord: Coordinator, islands: int) -> dict:
     """The summary fields of an island run (write_run_folder adds the results)."""
     cfg = setup.config
-    ideal, ref = hv_box(setup.spec.problem)
+    ideal, ref = setup.spec.problem.hv_box()
     return {
         "command": command,
         "run": setup.run,

@@ -37,7 +37,6 @@ from archipel.coordinator.archive import Archive
 from archipel.coordinator.history import History
 from archipel.coordinator.termination import Termination, TerminationRules
 from archipel.coordinator.topology import KINDS, Topology, build_topology, natural_key
-from archipel.island.evolve import hv_box
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.session import (
@@ -287,7 +286,7 @@ class Coordinator:
         self.archive = Archive(
             options.archive_capacity, self.algorithm.ref_dirs, p.n_var, p.n_obj, self.n_con
         )
-        self.hv_ideal, self.hv_reference = hv_box(p)
+        self.hv_ideal, self.hv_reference = p.hv_box()
         self._hv_version, self._hv, self._hv_at, self._hv_cost = -1, 0.0, -1e9, 0.0
         self._pending_fronts: dict[str, list[dict[str, Any]]] = {}
         self._merged_at, self._merge_cost = -1e9, 0.0

@@ -21,7 +21,6 @@ import numpy as np
 from archipel.experiment.protocol import PROPOSED, Contender, Job, Plan, paper_contender
 from archipel.experiment.runner import RunRecord, fingerprint, load_run, run_path
 from archipel.experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum
-from archipel.island.evolve import hv_box
 from archipel.shared.moea.indicators import igd_plus, normalised_hypervolume
 from archipel.shared.moea.ranking import nondominated_mask
 from archipel.shared.problems.uav import UAVProblem
@@ -64,7 +63,7 @@ BY_NAME = {m.name: m for m in MEASURES}
 
 def normalised(problem: UAVProblem, F: np.ndarray) -> np.ndarray:
     """Minimised objectives mapped to (F - ideal) / (reference - ideal) of the scenario box."""
-    ideal, ref = hv_box(problem)
+    ideal, ref = problem.hv_box()
     return (np.asarray(F, dtype=np.float64) - ideal) / (ref - ideal)
 
 
@@ -85,7 +84,7 @@ def run_measures(
     Ff = rec.F[feasible]
     best = Ff.min(axis=0) * problem.signs if len(Ff) else np.full(problem.n_obj, np.nan)
     out = {f"best_{n}": float(b) for n, b in zip(names, best, strict=True)}
-    ideal, ref = hv_box(problem)
+    ideal, ref = problem.hv_box()
     out["hv"] = normalised_hypervolume(Ff, ideal, ref) if len(Ff) else 0.0
     if reference is None or not len(reference):
         out["igd_plus"] = math.nan

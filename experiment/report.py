@@ -25,7 +25,6 @@ from archipel.experiment.analysis import (
 )
 from archipel.experiment.figures import all_figures
 from archipel.experiment.stats import Summary
-from archipel.island.evolve import hv_box
 
 COMPARED = ["best_distance", "best_time", "best_threat", "best_coordination", "hv", "igd_plus"]
 ABLATION_MEASURES = ["hv", "hv_quarter", "igd_plus", "best_distance", "best_threat"]
@@ -178,7 +177,7 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
                 | {m.name: float(an.values[lab][m.name][i]) for m in MEASURES}
                 | {"wall_s": r.meta["wall_s"], "cpu_s": r.meta["cpu_s"]}
             )
-    ideal, ref = hv_box(an.problem)
+    ideal, ref = an.problem.hv_box()
     Z = an.reference if an.reference is not None else np.empty((0, len(names)))
     ref_rows = [
         dict(zip(names, (z * (ref - ideal) + ideal) * an.problem.signs, strict=True)) for z in Z

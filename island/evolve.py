@@ -41,11 +41,6 @@ class GenerationStats:
         return row
 
 
-def hv_box(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
-    """The fixed (ideal, reference) box of the hypervolume, in minimised objective space."""
-    return np.asarray(problem.hv_ideal, float), np.asarray(problem.hv_reference, float)
-
-
 def front_mask(state: State) -> np.ndarray:
     """The first front under constrained domination (the feasible non-dominated set if
     any solution is feasible)."""
@@ -57,7 +52,7 @@ def generation_stats(problem: Problem, state: State) -> GenerationStats:
     pop = state.pop
     feasible = pop.feasible
     front = front_mask(state)
-    ideal, ref = hv_box(problem)
+    ideal, ref = problem.hv_box()
     hv = normalised_hypervolume(pop.F[front & feasible], ideal, ref) if feasible.any() else 0.0
     return GenerationStats(
         gen=state.gen,

@@ -7,6 +7,7 @@ from math import comb
 import numpy as np
 import pytest
 
+from archipel.shared.problems.base import Evaluation, Problem
 from archipel.shared.problems.dtlz import DTLZ1, DTLZ2, DTLZ3, DTLZ4, make_dtlz
 
 pymoo_problems = pytest.importorskip("pymoo.problems")
@@ -106,6 +107,9 @@ def test_problem_protocol(name: str) -> None:
     np.testing.assert_array_equal(problem.signs, np.ones(4))
     np.testing.assert_array_equal(problem.hv_ideal, np.zeros(4))
     np.testing.assert_allclose(problem.hv_reference, 0.55 if name == "dtlz1" else 1.1)
+    ideal, reference = problem.hv_box()
+    np.testing.assert_array_equal(ideal, problem.hv_ideal)
+    np.testing.assert_array_equal(reference, problem.hv_reference)
     X = np.random.default_rng(0).random((7, problem.n_var))
     saved = X.copy()
     ev = problem.evaluate(X)
@@ -115,6 +119,27 @@ def test_problem_protocol(name: str) -> None:
     assert problem.evaluate(np.empty((0, problem.n_var))).F.shape == (0, 4)
     with pytest.raises(ValueError):
         problem.evaluate(X[:, :-1])
+
+
+class _Square(Problem):
+    """A problem of one's own that names its box: f = (x, 1 - x) on [0, 1]."""
+
+    name, n_var, n_obj = "square", 1, 2
+    xl, xu = np.zeros(1), np.ones(1)
+    objective_names, constraint_names = ("a", "b"), ()
+    signs = np.ones(2)
+    hv_ideal, hv_reference = (0, 0), [1, 2]
+
+    def evaluate(self, X: np.ndarray) -> Evaluation:
+        F = np.concatenate([X, 1.0 - X], axis=1)
+        return Evaluation(F, np.zeros((len(X), 0)), np.zeros(len(X)))
+
+
+def test_hv_box_default_reads_the_problems_ideal_and_reference() -> None:
+    ideal, reference = _Square().hv_box()
+    assert ideal.dtype == reference.dtype == np.float64
+    np.testing.assert_array_equal(ideal, [0.0, 0.0])
+    np.testing.assert_array_equal(reference, [1.0, 2.0])
 
 
 def test_dtlz4_alpha_and_factory_errors() -> None:

@@ -694,9 +694,10 @@ def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
         from archipel.shared.problems.registry import problem_from_config
 
         problem, _ = problem_from_config(dict(config["problem"]))
+        ideal, reference = problem.hv_box()
         return {
-            "ideal": np.asarray(problem.hv_ideal, float),
-            "reference": np.asarray(problem.hv_reference, float),
+            "ideal": ideal,
+            "reference": reference,
             "names": [str(n) for n in problem.objective_names],
             "signs": np.asarray(problem.signs, float),
         }

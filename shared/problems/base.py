@@ -22,7 +22,10 @@ class Problem(Protocol):
 
     ``evaluate`` takes a whole population X (N x n_var) at once. ``signs`` turns the minimised
     F into the values a person reads (``reported = F * signs``), e.g. -1 for a maximised
-    objective.
+    objective. ``hv_ideal`` and ``hv_reference`` are the fixed corners of the hypervolume
+    box in minimised objective space (ideal < reference in every objective); every
+    hypervolume of archipel is normalised by :meth:`hv_box`. A problem that subclasses
+    ``Problem`` inherits :meth:`hv_box` from them; one that does not defines it.
     """
 
     name: str
@@ -33,8 +36,15 @@ class Problem(Protocol):
     objective_names: tuple[str, ...]
     constraint_names: tuple[str, ...]
     signs: np.ndarray
+    hv_ideal: np.ndarray
+    hv_reference: np.ndarray
 
     def evaluate(self, X: np.ndarray) -> Evaluation: ...
+
+    def hv_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (ideal, reference) box of the hypervolume as float arrays, fixed for the
+        problem so that hypervolumes of different runs and islands compare."""
+        return np.asarray(self.hv_ideal, float), np.asarray(self.hv_reference, float)
 
 
 class Segmentable(Protocol):

@@ -15,12 +15,12 @@ from math import comb
 import numpy as np
 
 from archipel.shared.moea.refpoints import das_dennis
-from archipel.shared.problems.base import Evaluation
+from archipel.shared.problems.base import Evaluation, Problem
 
 __all__ = ["DTLZ", "DTLZ1", "DTLZ2", "DTLZ3", "DTLZ4", "make_dtlz"]
 
 
-class DTLZ:
+class DTLZ(Problem):
     """Common part of DTLZ1-4: bounds [0, 1]^n, the g functions and the front samples.
 
     Position variables are x[:, :M-1], distance variables x[:, M-1:] (k of them).

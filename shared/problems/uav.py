@@ -41,7 +41,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from archipel.shared.problems.base import Evaluation
+from archipel.shared.problems.base import Evaluation, Problem
 from archipel.shared.problems.terrain import SliceTerrain, TerrainModel
 from archipel.shared.problems.uav_sampling import smooth_paths
 from archipel.shared.scenario.model import Scenario
@@ -94,7 +94,7 @@ class _Workspace:
         self.ones_pair = np.ones(pr[0] * pr[1])
 
 
-class UAVProblem:
+class UAVProblem(Problem):
     """Problem, Segmentable and Repairable over a Scenario (see the module docstring)."""
 
     objective_names = OBJECTIVE_NAMES
