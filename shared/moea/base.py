@@ -117,8 +117,8 @@ class Algorithm(ABC):
 
     @abstractmethod
     def survive(self, state: State, pool: Population) -> tuple[Population, Normalisation]:
-        """The survivors of ``pool`` (in pool order) and the memory after this generation,
-        the generation being made is ``state.gen + 1``."""
+        """The survivors of ``pool`` (in pool order) and the memory after them; the
+        generation being made is ``state.gen + 1``."""
 
     # -- the state machine ------------------------------------------------------------
     def sample(self, rng: np.random.Generator) -> np.ndarray:

@@ -25,7 +25,8 @@ class Problem(Protocol):
     objective. ``hv_ideal`` and ``hv_reference`` are the fixed corners of the hypervolume
     box in minimised objective space (ideal < reference in every objective); every
     hypervolume of archipel is normalised by :meth:`hv_box`. A problem that subclasses
-    ``Problem`` inherits :meth:`hv_box` from them; one that does not defines it.
+    ``Problem`` inherits :meth:`hv_box`, built from those two; one that does not subclass
+    it defines ``hv_box`` itself.
     """
 
     name: str
