@@ -16,7 +16,7 @@ import numpy as np
 from archipel.shared.bus.codec import Message
 from archipel.shared.bus.messages import STATE
 from archipel.shared.bus.schema import DecodeError
-from archipel.shared.moea.nsga3 import State
+from archipel.shared.moea.base import State
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.survival import Normalisation
 

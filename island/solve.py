@@ -9,7 +9,7 @@ from typing import Any
 
 from archipel.island.evolve import GenerationStats, evolve, generation_stats
 from archipel.island.identity import island_rng
-from archipel.shared.moea.nsga3 import NSGA3, State
+from archipel.shared.moea.base import Algorithm, State
 
 
 @dataclass
@@ -21,7 +21,7 @@ class SolveResult:
 
 
 def solve(
-    algorithm: NSGA3,
+    algorithm: Algorithm,
     generations: int,
     seed: int,
     progress: Callable[[GenerationStats, float], None] | None = None,

@@ -18,7 +18,7 @@ import numpy as np
 
 from archipel.island.evolve import front_mask, generation_stats
 from archipel.island.migration import immigrant_population, select_emigrants
-from archipel.shared.moea.nsga3 import NSGA3, State
+from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.population import Population
 from archipel.shared.problems.base import Problem
 
@@ -78,7 +78,7 @@ def state_stats(problem: Problem, state: State) -> dict[str, Any]:
 
 
 def step(
-    algo: NSGA3,
+    algo: Algorithm,
     state: State,
     batches: Sequence[Mapping[str, Any]],
     pc_means: PcMeans | None,
@@ -102,7 +102,7 @@ def first_front(state: State) -> Population:
     return state.pop.take(np.flatnonzero(front_mask(state)))
 
 
-def emigrants(algo: NSGA3, state: State, size: int, rng: np.random.Generator) -> Population:
+def emigrants(algo: Algorithm, state: State, size: int, rng: np.random.Generator) -> Population:
     """Up to ``size`` diverse first-front members, drawn from the island's emigration stream
     (empty when there is no one to send)."""
     idx = select_emigrants(state.pop, size, algo.ref_dirs, state.memory, rng)

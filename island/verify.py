@@ -27,7 +27,7 @@ from archipel.island.identity import EMIGRATION, island_index, island_rng
 from archipel.island.step import BLOCK, STATS_FIELDS, emigrants, first_front, state_stats, step
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.log.reader import Log
-from archipel.shared.moea.nsga3 import State
+from archipel.shared.moea.base import State
 from archipel.shared.runconfig import RunConfig
 
 __all__ = ["Difference", "IslandVerdict", "VerifyReport", "verify_log"]

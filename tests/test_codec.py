@@ -25,7 +25,7 @@ from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.codec import EncodeError, decode, encode
 from archipel.shared.bus.messages import SCHEMA, SCHEMA_VERSION
 from archipel.shared.bus.schema import ALLOWED_DTYPES, REASONS, DecodeError, Limits
-from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,7 +6,7 @@ import numpy as np
 
 from archipel.island.identity import EMIGRATION, EVOLUTION, island_index, island_rng
 from archipel.island.step import STATS_FIELDS, emigrants, first_front, state_stats, step
-from archipel.shared.moea.nsga3 import make_algorithm
+from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
 
 
