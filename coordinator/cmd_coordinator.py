@@ -14,6 +14,8 @@ from click.core import ParameterSource
 from archipel.coordinator.bus_options import mode_option, zenoh_config_option
 from archipel.coordinator.cmd_record import Unreachable, _wait_connected
 from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.coordinator.node import Coordinator
+from archipel.coordinator.options import REJOIN_WAIT_S
 from archipel.coordinator.run_folder import write_run_folder
 from archipel.coordinator.run_options import (
     Interrupts,
@@ -25,7 +27,6 @@ from archipel.coordinator.run_options import (
     run_options,
     run_summary,
 )
-from archipel.coordinator.service import REJOIN_WAIT_S, Coordinator
 
 
 @click.command(short_help="A run's coordinator; islands join from elsewhere.")

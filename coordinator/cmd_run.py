@@ -12,6 +12,7 @@ import click
 from archipel.coordinator.bus_options import zenoh_config_option
 from archipel.coordinator.errors import InputError, zenoh_error
 from archipel.coordinator.launcher import Launcher
+from archipel.coordinator.node import Coordinator
 from archipel.coordinator.run_folder import write_run_folder
 from archipel.coordinator.run_options import (
     Interrupts,
@@ -22,7 +23,6 @@ from archipel.coordinator.run_options import (
     run_options,
     run_summary,
 )
-from archipel.coordinator.service import Coordinator
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
 log = logging.getLogger("archipel.run")

@@ -9,9 +9,9 @@ stats and a higher priority for control and topology). The recorder's liveliness
 becomes liveliness tokens again: declared on "alive", undeclared on "not alive".
 
 ``archipel ctl watch`` asks the coordinator's ``coordinator/status`` queryable, which a
-recording cannot answer, so the republisher serves it: :class:`ReplayStatus` rebuilds the
-status map of :meth:`coordinator.service.Coordinator._refresh_status` from the messages
-republished so far (its times are recorded times; it adds a ``replay`` entry). It also
+recording cannot answer, so the republisher serves it: :class:`ReplayStatus` feeds the
+messages republished so far into the coordinator's own run state and serves its status map
+(its times are recorded times; it adds a ``replay`` entry). It also
 serves ``config`` (the recorded configuration and scenario, so ``archipel record`` on the
 new bus stores them) and refuses every ``coordinator/command``. When the recording ends the
 state turns ``finished`` and the status stays up ``linger`` seconds, so watchers see it.
@@ -26,23 +26,23 @@ import contextlib
 import math
 import threading
 import time
-from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import click
-import numpy as np
 import zenoh
 
 from archipel.coordinator.cmd_record import Unreachable, _wait_connected
 from archipel.coordinator.errors import InputError
-from archipel.coordinator.service import IslandRecord
-from archipel.coordinator.topology import natural_key
+from archipel.coordinator.options import CoordinatorOptions
+from archipel.coordinator.replay import LogReplay
+from archipel.coordinator.state import RunState
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.session import MSGPACK, BusWriter, close_session, make_config, open_session
 from archipel.shared.log.reader import Log, LogError, Record, read_log
+from archipel.shared.runconfig import RunConfig
 
 __all__ = ["RepublishOptions", "RepublishResult", "ReplayStatus", "republish", "run_republish"]
 
@@ -100,205 +100,58 @@ def rename(topic: str, old: str | None, new: str) -> str:
 
 class ReplayStatus:
     """The coordinator's status map, rebuilt from recorded messages fed in file order with
-    :meth:`add`; :meth:`snapshot` returns it in the shape ``coordinator/status`` serves."""
+    :meth:`add` through the coordinator's own run state (:class:`LogReplay`);
+    :meth:`snapshot` returns it in the shape ``coordinator/status`` serves. A recording whose
+    configuration does not rebuild its problem gets the state name and times only."""
 
     def __init__(self, config: Mapping[str, Any] | None) -> None:
-        self.config = dict(config or {})
-        self.problem_name, self.box = self._problem(self.config)
-        self.islands: dict[str, IslandRecord] = {}
-        self.migration: dict[str, Any] = dict(self.config.get("migration") or {})
-        self.topology: dict[str, Any] = {"version": 0, "members": [], "edges": []}
-        self.events: deque[dict[str, Any]] = deque(maxlen=10)
-        self.started = self.paused = False
+        self.replay = self._replay(config)
         self.stop_reason: str | None = None
-        self.front: dict[str, Any] | None = None  # the latest coordinator/front body
-        self._source: dict[bytes, str] = {}  # objective row -> first island that sent it
-        self._hv = (-1, 0.0, {})  # (archive version, hv, contributors)
-        self._hv_at = -math.inf
 
     @staticmethod
-    def _problem(config: Mapping[str, Any]) -> tuple[str | None, tuple[np.ndarray, ...] | None]:
-        """The problem's name and hypervolume box, if the recorded configuration rebuilds it."""
-        problem = config.get("problem")
-        if not isinstance(problem, Mapping):
-            return None, None
+    def _replay(config: Mapping[str, Any] | None) -> LogReplay | None:
+        """A replay into a run state built from the recorded configuration, if it builds."""
+        if not config:
+            return None
+        settings = config.get("coordinator") or {}
         try:
-            from archipel.shared.problems.registry import problem_from_config
-
-            p, _ = problem_from_config(dict(problem))
+            opts = CoordinatorOptions(
+                SENDER,
+                RunConfig.from_dict(dict(config)),
+                expected=settings.get("expected"),
+                archive_capacity=int(settings.get("archive_capacity", 1000)),
+            )
+            return LogReplay(RunState(opts, 0.0))
         except Exception:
-            return str(problem.get("name") or "?"), None
-        return p.name, (np.asarray(p.hv_ideal, float), np.asarray(p.hv_reference, float))
-
-    def record(self, island: str) -> IslandRecord:
-        """The record of ``island``, created on first mention."""
-        rec = self.islands.get(island)
-        if rec is None:
-            rec = self.islands[island] = IslandRecord(island)
-        return rec
+            return None
 
     def add(self, r: Record, t: float) -> None:
         """Take one record received ``t`` recorded seconds after the first message."""
+        if self.replay is None:
+            m = r.message
+            if m is not None and m.kind == "events" and m.body["event"] == "terminated":
+                self.stop_reason = m.body["reason"]
+            return
         if r.liveliness is not None:
             m = bus_keys.parse(r.liveliness["key"])
             if m is not None and m.kind == "alive_island":
-                rec = self.record(m.fields["island"])
-                if r.liveliness["alive"] and not rec.alive:
-                    rec.alive, rec.state, rec.joined_at, rec.final = True, "running", t, False
-                elif not r.liveliness["alive"]:
-                    rec.alive, rec.gone_at = False, t
-            return
-        if r.message is None:
-            return
-        kind, b = r.message.kind, r.message.body
-        handler = getattr(self, f"_on_{kind}", None)
-        if handler is not None:
-            handler(b, t)
-
-    def _on_stats(self, b: dict[str, Any], t: float) -> None:
-        rec = self.record(b["island"])
-        if rec.last is not None and b["gen"] < rec.last["gen"]:
-            rec.rates.clear()  # restarted from a checkpoint
-        rec.last = b
-        rec.rates.append((t, b["evaluations"]))
-        if b["consumed"]:
-            src, batch = b["consumed"][-1]
-            rec.batches_in += len(b["consumed"])
-            rec.last_consumed = {"src": src, "batch": batch, "gen": b["gen"]}
-        if not b["paused"]:
-            self.started = True
-
-    def _on_front(self, b: dict[str, Any], t: float) -> None:
-        for row in np.asarray(b["F"], float):
-            self._source.setdefault(row.tobytes(), b["island"])
-
-    def _on_migrants(self, b: dict[str, Any], t: float) -> None:
-        rec = self.record(b["src"])
-        rec.batches_out += 1
-        rec.max_batch = max(rec.max_batch, b["batch"])
-        rec.last_sent = {"dst": b["dst"], "batch": b["batch"], "gen": b["gen"]}
-
-    def _on_checkpoint(self, b: dict[str, Any], t: float) -> None:
-        if b["reason"] == "final":
-            rec = self.record(b["island"])
-            rec.final = True
-            if rec.state == "running":
-                rec.state = "finished"
-
-    def _on_control(self, b: dict[str, Any], t: float) -> None:
-        cmd, untargeted = b["command"], b.get("target") is None
-        if cmd in ("pause", "resume") and untargeted:
-            self.paused = cmd == "pause"
-            self.started |= cmd == "resume"
-        elif cmd == "set":
-            for k, v in b["args"].items():
-                self.migration[_SET_NAMES.get(k, k)] = v
-
-    def _on_topology(self, b: dict[str, Any], t: float) -> None:
-        self.topology = {
-            "version": b["version"],
-            "members": list(b["members"]),
-            "edges": [list(e) for e in b["edges"]],
-        }
-        m = b["migration"]
-        self.migration.update(interval=m["interval"], size=m["size"], mode=m["mode"])
-
-    def _on_events(self, b: dict[str, Any], t: float) -> None:
-        island, event = b.get("island"), b["event"]
-        self.events.append(
-            {
-                "time_s": round(t, 3),
-                "event": event,
-                "island": island,
-                "reason": b["reason"],
-                "details": b["details"],
-            }
-        )
-        if event == "terminated":
-            self.stop_reason = b["reason"]
-        if island is None:
-            return
-        rec = self.record(island)
-        if event == "joined":
-            rec.host = str(b["details"].get("host") or rec.host)
-            rec.pid = b["details"].get("pid", rec.pid)
-        elif event == "left":
-            rec.state, rec.gone_at = "finished", None
-        elif event == "failed":
-            rec.state, rec.gone_at = "failed", None
-        elif event == "respawned":
-            rec.respawns += 1
-            rec.state = "respawning"
-
-    def _on_coordinator_front(self, b: dict[str, Any], t: float) -> None:
-        self.front = b
-
-    def archive(self, force: bool = False) -> tuple[int, float, dict[str, int]]:
-        """(version, hypervolume, contributors) of the latest merged front; recomputed when
-        it changed, at most every HV_EVERY_S unless ``force``. An archive member's source
-        is the first island whose recorded front held its objective vector."""
-        f = self.front
-        if f is None or f["version"] == self._hv[0]:
-            return self._hv
-        now = time.monotonic()
-        if not force and now - self._hv_at < HV_EVERY_S:
-            return self._hv
-        F, CV = np.asarray(f["F"], float), np.asarray(f["CV"], float).reshape(-1)
-        hv = 0.0
-        if self.box is not None and len(F) and F.shape[1] == self.box[0].shape[0]:
-            from archipel.shared.moea.indicators import normalised_hypervolume
-
-            feasible = F[CV <= 0]
-            hv = float(normalised_hypervolume(feasible, *self.box)) if len(feasible) else 0.0
-        sources = Counter(self._source.get(row.tobytes()) for row in F)
-        contrib = {k: int(v) for k, v in sorted(sources.items(), key=lambda kv: str(kv[0])) if k}
-        self._hv, self._hv_at = (int(f["version"]), hv, contrib), now
-        return self._hv
-
-    def state(self, finished: bool) -> str:
-        """waiting, running, paused, stopping or finished (the coordinator's names)."""
-        if finished:
-            return "finished"
-        if self.stop_reason is not None:
-            return "stopping"
-        if not self.started:
-            return "waiting"
-        return "paused" if self.paused else "running"
+                self.replay.token(t, m.fields["island"], bool(r.liveliness["alive"]))
+        elif r.message is not None:
+            self.replay.apply(t, r.message)
 
     def snapshot(
         self, t: float, *, finished: bool = False, replay: Mapping[str, Any] | None = None
     ) -> dict[str, Any]:
         """The status map at recorded time ``t`` (``replay``: the extra ``replay`` entry)."""
-        islands = [
-            r.status_row()
-            for _, r in sorted(self.islands.items(), key=lambda kv: natural_key(kv[0]))
-            if r.joined_at is not None or r.last is not None
-        ]
-        version, hv, contrib = self.archive(force=finished)
-        return {
-            "state": self.state(finished),
-            "elapsed_s": round(t, 2),
-            "expected": None,
-            "problem": self.problem_name,
-            "algorithm": self.config.get("algorithm"),
-            "generations": self.config.get("generations"),
-            "islands": islands,
-            "archive": {
-                "size": 0 if self.front is None else int(len(self.front["F"])),
-                "version": max(version, 0),
-                "hv": hv,
-                "contributors": contrib,
-            },
-            "topology": {**self.topology, "kind": self.migration.get("topology")},
-            "migration": dict(self.migration),
-            "termination": {"reason": self.stop_reason},
-            "dropped": {
-                "coordinator": {},
-                "islands": {i["id"]: i["dropped"] for i in islands if i["dropped"]},
-            },
-            "events": list(self.events),
-            "replay": dict(replay or {}),
-        }
+        if self.replay is None:
+            state = "finished" if finished else ("stopping" if self.stop_reason else "running")
+            return {"state": state, "elapsed_s": round(t, 2), "replay": dict(replay or {})}
+        self.replay.merge(t)
+        status = self.replay.state.status_view(t, {}, force_hv=finished)
+        if finished:
+            status["state"] = "finished"
+        status["replay"] = dict(replay or {})
+        return status
 
 
 # -- the republisher -------------------------------------------------------------------------

@@ -32,9 +32,10 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from archipel.coordinator.node import Coordinator
+from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.problem_spec import ProblemSpec
 from archipel.coordinator.run_options import RunSetup
-from archipel.coordinator.service import Coordinator, CoordinatorOptions
 from archipel.coordinator.termination import TerminationRules
 from archipel.coordinator.topology import natural_key
 from archipel.shared.bus import codec

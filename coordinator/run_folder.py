@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from archipel.coordinator.service import Coordinator
+from archipel.coordinator.node import Coordinator
 from archipel.coordinator.topology import natural_key
 from archipel.island.process import island_index
 from archipel.shared import plots, results

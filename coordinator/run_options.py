@@ -21,8 +21,9 @@ from typing import Any
 import click
 
 from archipel.coordinator.errors import InputError
+from archipel.coordinator.node import Coordinator
+from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.problem_spec import ProblemSpec, build_problem
-from archipel.coordinator.service import Coordinator, CoordinatorOptions
 from archipel.coordinator.termination import TerminationRules
 from archipel.coordinator.topology import KINDS
 from archipel.island.evolve import hv_box

@@ -27,8 +27,10 @@ import pytest
 from mcap.reader import make_reader
 from test_archipelago import Procs, finish, procs  # noqa: F401 - the fixture
 
+from archipel.coordinator.options import CoordinatorOptions
+from archipel.coordinator.records import IslandRecord
 from archipel.coordinator.republish import ReplayStatus, rename
-from archipel.coordinator.service import Coordinator, CoordinatorOptions, IslandRecord
+from archipel.coordinator.state import RunState
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import Log, read_log
 from archipel.shared.runconfig import RunConfig
@@ -291,10 +293,9 @@ def test_replay_status_has_the_coordinators_shape_and_figures(paper_run):
     for r in lg.records():
         rs.add(r, (r.log_time - t0) / 1e9)
     st = rs.snapshot(1.0, finished=True)
-    coord = Coordinator(CoordinatorOptions("shape", RunConfig.from_dict(lg.config)))
-    coord.islands["0"] = IslandRecord("0", joined_at=0.0)
-    coord._refresh_status(0.0)
-    live = coord.status
+    state = RunState(CoordinatorOptions("shape", RunConfig.from_dict(lg.config)), 0.0)
+    state.islands["0"] = IslandRecord("0", joined_at=0.0)
+    live = state.status_view(0.0, {})
     assert set(live) <= set(st) and set(st) - set(live) == {"replay"}
     assert set(live["islands"][0]) == set(st["islands"][0])
     for k in ("archive", "topology", "termination", "dropped"):

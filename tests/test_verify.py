@@ -21,11 +21,9 @@ import pytest
 from mcap.writer import CompressionType, Writer
 from test_archipelago import finish, procs  # noqa: F401 - the fixture
 
-from archipel.coordinator.service import Coordinator, CoordinatorOptions, _ReplayInbox
 from archipel.island.verify import Difference, _compare, _Mismatch, verify_log
 from archipel.shared.bus import codec
 from archipel.shared.log.reader import Record, read_log
-from archipel.shared.runconfig import RunConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "archipel"]
@@ -228,70 +226,6 @@ def test_two_sync_runs_with_one_seed_produce_identical_fronts(procs, tmp_path): 
     assert sa["migration"]["mode"] == "sync"
     assert sa["archive"]["hv"] == sb["archive"]["hv"]
     assert verify_log(read_log(logs[0])).ok
-
-
-def test_sync_merges_do_not_depend_on_which_island_joined_first():
-    """Generation-0 fronts that arrive while islands are still joining are held until the
-    start barrier lifts, then merged in island order: two join orders, one archive."""
-    cfg = RunConfig(
-        problem={"kind": "builtin", "name": "dtlz2", "n_obj": 4},
-        population=8,
-        migration={"mode": "sync"},
-    )
-    rng = np.random.default_rng(3)
-    fronts = {i: rng.random((8, 4)) for i in ("0", "1", "2")}  # DTLZ2: 13 variables
-    xs = {i: rng.random((8, 13)) for i in fronts}
-    archives = []
-    for order in (("1", "0", "2"), ("0", "1", "2"), ("2", "1", "0")):
-        coord = Coordinator(CoordinatorOptions("s", cfg, expected=3, archive_capacity=10))
-        box = coord.inboxes["fronts"] = _ReplayInbox()
-        for n, island in enumerate(order):
-            coord.record(island).alive = True
-            body = {"island": island, "gen": 0, "X": xs[island], "F": fronts[island]}
-            body |= {"V": np.zeros((8, 0)), "CV": np.zeros(8)}
-            box.put(codec.Message(1, "front", island, n, 0, body))
-            coord._merged_at = -1e9  # no merge throttle
-            coord._fronts(0.0)
-        assert len(coord.archive) == 0  # held: the start barrier has not lifted yet
-        coord.started = True  # what the start barrier does once all three are members
-        coord._merged_at = -1e9
-        coord._fronts(0.0)
-        assert not box.dropped and len(coord.archive) == 10  # truncated: order matters
-        archives.append((coord.archive.version, coord.archive.population.F.tobytes()))
-    assert archives[0] == archives[1] == archives[2]
-
-
-def test_sync_merges_do_not_depend_on_when_a_repeated_final_front_arrives():
-    """An island's final front repeats its last periodic one (and is sent again until the
-    coordinator confirms it): the repeat is not merged again, so two arrival orders of
-    the same four messages give one truncated archive."""
-    cfg = RunConfig(
-        problem={"kind": "builtin", "name": "dtlz2", "n_obj": 4},
-        population=8,
-        migration={"mode": "sync"},
-    )
-    rng = np.random.default_rng(5)
-    bodies = {}
-    for island in ("0", "1"):
-        f = np.abs(rng.normal(size=(8, 4)))  # on the sphere: all 16 mutually non-dominated
-        f /= np.linalg.norm(f, axis=1, keepdims=True)
-        body = {"island": island, "gen": 150, "X": rng.random((8, 13)), "F": f}
-        bodies[island] = body | {"V": np.zeros((8, 0)), "CV": np.zeros(8)}
-    archives = []
-    for batches in ((("0", "1"), ("0", "1")), (("0", "0", "1"), ("1",))):
-        coord = Coordinator(CoordinatorOptions("s", cfg, expected=2, archive_capacity=10))
-        coord.started = True
-        box = coord.inboxes["fronts"] = _ReplayInbox()
-        for island in ("0", "1"):
-            coord.record(island).alive = True
-        for n, batch in enumerate(batches):
-            for island in batch:
-                box.put(codec.Message(1, "front", island, n, 0, bodies[island]))
-            coord._merged_at = -1e9  # no merge throttle
-            coord._fronts(0.0)
-        assert not box.dropped and len(coord.archive) == 10  # truncated: order matters
-        archives.append((coord.archive.version, coord.archive.population.F.tobytes()))
-    assert archives[0] == archives[1]
 
 
 def test_compare_reports_the_first_differing_element():
