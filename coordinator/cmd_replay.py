@@ -1,6 +1,6 @@
 """`archipel replay`: summarise a recorded run (an MCAP file) and draw it.
 
-Reads the file with :func:`shared.log.reader.summarise` (a full read with CRC validation;
+Reads the file with :func:`coordinator.summary.summarise` (a full read with CRC validation;
 an unfinished or damaged file is salvaged and the command says how much was read and where
 it stopped), prints the summary (or ``--json``), and writes three pictures:
 ``migration_graph.png`` (islands on a circle, arrows labelled with batch counts),
@@ -315,7 +315,8 @@ def replay(
     With --republish (or --republish-listen), put the recorded messages back on a bus at
     --speed times the recorded pace instead, serving the run's status for `archipel ctl`.
     Exit codes: 0 done, 2 bad input, 3 nothing answered on ENDPOINT, 130 interrupted."""
-    from archipel.shared.log.reader import LogError, export_json, read_log, summarise
+    from archipel.coordinator.summary import summarise
+    from archipel.shared.log.reader import LogError, export_json, read_log
 
     if not file.is_file():
         raise InputError(f"{file}: no such file")

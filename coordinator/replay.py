@@ -8,7 +8,7 @@ coordinator/front is the archive's exact state at that point (it is published on
 every front received before it is merged), so the fronts after the latest one are merged
 into it; in sync mode every front is merged in (generation, island) order, as live.
 ``archipel coordinator --resume`` (:func:`rebuild`), the republisher's status and the log
-summary use it.
+summary (:class:`ReplayStatus`) use it.
 """
 
 from __future__ import annotations
@@ -22,13 +22,17 @@ import numpy as np
 
 from archipel.coordinator.archive import Archive
 from archipel.coordinator.commands import apply_set
+from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.state import STARTED_NOTE, RunState
 from archipel.coordinator.topology import Topology, natural_key
 from archipel.shared.bus import codec
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.log.reader import Record
 from archipel.shared.moea.indicators import normalised_hypervolume
 from archipel.shared.moea.population import Population
+from archipel.shared.runconfig import RunConfig
 
-__all__ = ["LogReplay", "rebuild"]
+__all__ = ["LogReplay", "ReplayStatus", "rebuild"]
 
 REPLAY_MAX_PENDING = 256  # replayed fronts held before an intermediate merge
 REPLAY_HV_SAMPLES = 200  # archive snapshots whose hypervolume a replay computes, at most
@@ -197,6 +201,62 @@ class LogReplay:
             s.termination.start = now
         elif ev == "note" and reason in ("command pause", "command resume"):
             s.apply_pause(reason == "command pause", details.get("target"), now)
+
+
+class ReplayStatus:
+    """The coordinator's status map, rebuilt from recorded messages fed in file order with
+    :meth:`add` through the coordinator's own run state (:class:`LogReplay`);
+    :meth:`snapshot` returns it in the shape ``coordinator/status`` serves. A recording whose
+    configuration does not rebuild its problem gets the state name and times only."""
+
+    def __init__(self, config: Mapping[str, Any] | None) -> None:
+        self.replay = self._replay(config)
+        self.stop_reason: str | None = None
+
+    @staticmethod
+    def _replay(config: Mapping[str, Any] | None) -> LogReplay | None:
+        """A replay into a run state built from the recorded configuration, if it builds."""
+        if not config:
+            return None
+        settings = config.get("coordinator") or {}
+        try:
+            opts = CoordinatorOptions(
+                "replay",
+                RunConfig.from_dict(dict(config)),
+                expected=settings.get("expected"),
+                archive_capacity=int(settings.get("archive_capacity", 1000)),
+            )
+            return LogReplay(RunState(opts, 0.0))
+        except Exception:
+            return None
+
+    def add(self, r: Record, t: float) -> None:
+        """Take one record received ``t`` recorded seconds after the first message."""
+        if self.replay is None:
+            m = r.message
+            if m is not None and m.kind == "events" and m.body["event"] == "terminated":
+                self.stop_reason = m.body["reason"]
+            return
+        if r.liveliness is not None:
+            m = bus_keys.parse(r.liveliness["key"])
+            if m is not None and m.kind == "alive_island":
+                self.replay.token(t, m.fields["island"], bool(r.liveliness["alive"]))
+        elif r.message is not None:
+            self.replay.apply(t, r.message)
+
+    def snapshot(
+        self, t: float, *, finished: bool = False, replay: Mapping[str, Any] | None = None
+    ) -> dict[str, Any]:
+        """The status map at recorded time ``t`` (``replay``: the extra ``replay`` entry)."""
+        if self.replay is None:
+            state = "finished" if finished else ("stopping" if self.stop_reason else "running")
+            return {"state": state, "elapsed_s": round(t, 2), "replay": dict(replay or {})}
+        self.replay.merge(t)
+        status = self.replay.state.status_view(t, {}, force_hv=finished)
+        if finished:
+            status["state"] = "finished"
+        status["replay"] = dict(replay or {})
+        return status
 
 
 def rebuild(

@@ -26,7 +26,7 @@ import contextlib
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,15 +36,12 @@ import zenoh
 
 from archipel.coordinator.cmd_record import Unreachable, _wait_connected
 from archipel.coordinator.errors import InputError
-from archipel.coordinator.options import CoordinatorOptions
-from archipel.coordinator.replay import LogReplay
-from archipel.coordinator.state import RunState
+from archipel.coordinator.replay import ReplayStatus
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.session import MSGPACK, BusWriter, close_session, make_config, open_session
 from archipel.shared.log.reader import Log, LogError, Record, read_log
-from archipel.shared.runconfig import RunConfig
 
-__all__ = ["RepublishOptions", "RepublishResult", "ReplayStatus", "republish", "run_republish"]
+__all__ = ["RepublishOptions", "RepublishResult", "republish", "run_republish"]
 
 EXIT_INTERRUPTED = 130
 SENDER = "replay"  # the sender of the status, config and command replies
@@ -96,62 +93,6 @@ def rename(topic: str, old: str | None, new: str) -> str:
     if not old or not topic.startswith(head):
         return topic
     return f"{bus_keys.ROOT}/{new}/{topic[len(head) :]}"
-
-
-class ReplayStatus:
-    """The coordinator's status map, rebuilt from recorded messages fed in file order with
-    :meth:`add` through the coordinator's own run state (:class:`LogReplay`);
-    :meth:`snapshot` returns it in the shape ``coordinator/status`` serves. A recording whose
-    configuration does not rebuild its problem gets the state name and times only."""
-
-    def __init__(self, config: Mapping[str, Any] | None) -> None:
-        self.replay = self._replay(config)
-        self.stop_reason: str | None = None
-
-    @staticmethod
-    def _replay(config: Mapping[str, Any] | None) -> LogReplay | None:
-        """A replay into a run state built from the recorded configuration, if it builds."""
-        if not config:
-            return None
-        settings = config.get("coordinator") or {}
-        try:
-            opts = CoordinatorOptions(
-                SENDER,
-                RunConfig.from_dict(dict(config)),
-                expected=settings.get("expected"),
-                archive_capacity=int(settings.get("archive_capacity", 1000)),
-            )
-            return LogReplay(RunState(opts, 0.0))
-        except Exception:
-            return None
-
-    def add(self, r: Record, t: float) -> None:
-        """Take one record received ``t`` recorded seconds after the first message."""
-        if self.replay is None:
-            m = r.message
-            if m is not None and m.kind == "events" and m.body["event"] == "terminated":
-                self.stop_reason = m.body["reason"]
-            return
-        if r.liveliness is not None:
-            m = bus_keys.parse(r.liveliness["key"])
-            if m is not None and m.kind == "alive_island":
-                self.replay.token(t, m.fields["island"], bool(r.liveliness["alive"]))
-        elif r.message is not None:
-            self.replay.apply(t, r.message)
-
-    def snapshot(
-        self, t: float, *, finished: bool = False, replay: Mapping[str, Any] | None = None
-    ) -> dict[str, Any]:
-        """The status map at recorded time ``t`` (``replay``: the extra ``replay`` entry)."""
-        if self.replay is None:
-            state = "finished" if finished else ("stopping" if self.stop_reason else "running")
-            return {"state": state, "elapsed_s": round(t, 2), "replay": dict(replay or {})}
-        self.replay.merge(t)
-        status = self.replay.state.status_view(t, {}, force_hv=finished)
-        if finished:
-            status["state"] = "finished"
-        status["replay"] = dict(replay or {})
-        return status
 
 
 # -- the republisher -------------------------------------------------------------------------

@@ -44,6 +44,7 @@ from test_log_reader import build_log
 
 from archipel.coordinator.archive import Archive
 from archipel.coordinator.cli import main as cli_main
+from archipel.coordinator.summary import summarise
 from archipel.coordinator.topology import build_topology
 from archipel.island.evolve import front_mask, generation_stats
 from archipel.island.migration import select_emigrants
@@ -71,7 +72,7 @@ from archipel.shared.bus.codec import (
     encode,
 )
 from archipel.shared.bus.session import Inbox, free_tcp_port, local_endpoint
-from archipel.shared.log.reader import LogError, read_log, summarise
+from archipel.shared.log.reader import LogError, read_log
 from archipel.shared.moea.nsga3 import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.problems.registry import scenario_problem_config

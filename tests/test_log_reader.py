@@ -31,9 +31,10 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
+from archipel.coordinator.summary import summarise
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import encode
-from archipel.shared.log.reader import LogError, export_json, read_log, summarise
+from archipel.shared.log.reader import LogError, export_json, read_log
 from archipel.shared.log.recorder import Recorder, liveliness_topic, stop_on_signals
 from archipel.shared.moea.indicators import normalised_hypervolume
 

@@ -27,6 +27,7 @@ import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
 
+from archipel.coordinator.summary import summarise
 from archipel.shared.bus import keys
 from archipel.shared.bus.session import (
     BusWriter,
@@ -37,7 +38,7 @@ from archipel.shared.bus.session import (
     mp_context,
     open_session,
 )
-from archipel.shared.log.reader import LogError, read_log, summarise
+from archipel.shared.log.reader import LogError, read_log
 from archipel.shared.log.recorder import liveliness_topic
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,7 +29,8 @@ from test_archipelago import Procs, finish, procs  # noqa: F401 - the fixture
 
 from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.records import IslandRecord
-from archipel.coordinator.republish import ReplayStatus, rename
+from archipel.coordinator.replay import ReplayStatus
+from archipel.coordinator.republish import rename
 from archipel.coordinator.state import RunState
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import Log, read_log

@@ -32,9 +32,9 @@ from test_archipelago import (  # noqa: F401 - procs is the fixture
 )
 
 from archipel.coordinator.archive import dominated_or_equal
-from archipel.coordinator.resume import next_log_path, read_chain
 from archipel.coordinator.node import Coordinator
 from archipel.coordinator.options import CoordinatorOptions
+from archipel.coordinator.resume import next_log_path, read_chain
 from archipel.shared import results
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import read_log

@@ -1,5 +1,6 @@
-"""Reading recorded runs: a validating MCAP scan that salvages unfinished files, a summary of
-the run, and a JSON mirror for viewers that cannot decode msgpack.
+"""Reading recorded runs: a validating MCAP scan that salvages unfinished files, and a JSON
+mirror for viewers that cannot decode msgpack (the run's summary is
+``coordinator/summary.py``).
 
 One scanner serves every file. It reads the file front to back with mcap's
 :class:`~mcap.stream_reader.StreamReader` (``emit_chunks=True, validate_crcs=True``, which
@@ -29,10 +30,9 @@ import io
 import json
 import math
 import os
-import re
 import struct
 import zlib
-from collections import Counter, defaultdict
+from collections import defaultdict
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,8 +76,8 @@ __all__ = [
     "LogError",
     "Record",
     "export_json",
+    "jsonable",
     "read_log",
-    "summarise",
 ]
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -680,254 +680,6 @@ def read_log(path: str | os.PathLike[str], *, strict: bool = False) -> Log:
     return lg
 
 
-# -- summary ---------------------------------------------------------------------------------
-def _natural(s: str) -> tuple:
-    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", s))
-
-
-def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
-    """The HV box, objective names and signs of the recorded problem, if the configuration
-    rebuilds it; None otherwise (the summary then derives a box from the log)."""
-    if not config or not isinstance(config.get("problem"), Mapping):
-        return None
-    try:
-        from archipel.shared.problems.registry import problem_from_config
-
-        problem, _ = problem_from_config(dict(config["problem"]))
-        return {
-            "ideal": np.asarray(problem.hv_ideal, float),
-            "reference": np.asarray(problem.hv_reference, float),
-            "names": [str(n) for n in problem.objective_names],
-            "signs": np.asarray(problem.signs, float),
-        }
-    except Exception:
-        return None
-
-
-def _feasible(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
-    return F[np.asarray(CV).reshape(-1) <= 0] if len(F) else F
-
-
-def _hv(F: np.ndarray, ideal: np.ndarray, reference: np.ndarray) -> float:
-    from archipel.shared.moea.indicators import normalised_hypervolume
-
-    if len(F) == 0 or F.shape[1] != ideal.shape[0]:
-        return 0.0
-    return float(normalised_hypervolume(F, ideal, reference))
-
-
-def summarise(
-    path: str | os.PathLike[str],
-    *,
-    hv_box: tuple[Any, Any] | None = None,
-    log: Log | None = None,
-) -> dict[str, Any]:
-    """What happened in a recorded run, as JSON-able data.
-
-    Keys: ``file``, ``run``, ``complete``/``salvaged``/``stopped_at``/``problem``/``note``,
-    ``duration_s``, ``messages``, ``bytes``, ``islands``, ``kinds`` and ``keys`` (messages and
-    bytes per key kind and per key), ``undecodable`` (count by reason and key),
-    ``migrations`` (per src->dst pair: batches and emigrant rows), ``events`` (count per
-    event), ``termination`` (the last ``terminated`` event), ``liveliness`` (joins/leaves),
-    ``hypervolume`` (per island over time from stats; merged over time from
-    ``coordinator/front``, or the best island's from stats when there is none; the box
-    used), ``final_front`` (the last ``coordinator/front``: F, CV) and ``objectives``.
-    Times are seconds since the first message's receive time. The HV box comes from
-    ``hv_box``, else from the recorded configuration's problem, else from the log's data."""
-    lg = log if log is not None else read_log(path)
-    t0 = lg.start_time or 0
-
-    def ts(t: int) -> float:
-        return round((t - t0) / 1e9, 6)
-
-    kinds: dict[str, list[int]] = defaultdict(lambda: [0, 0])
-    keys_: dict[str, dict[str, Any]] = {}
-    for ch in sorted(lg.channels.values(), key=lambda c: _natural(c.topic)):
-        n, b = lg.counts.get(ch.topic, (0, 0))
-        keys_[ch.topic] = {"kind": ch.kind, "messages": n, "bytes": b, "undecodable": 0}
-        kinds[ch.kind][0] += n
-        kinds[ch.kind][1] += b
-    islands: set[str] = set()
-    bad_reasons: Counter[str] = Counter()
-    migrations: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])
-    events: Counter[str] = Counter()
-    termination: dict[str, Any] | None = None
-    joins = leaves = 0
-    island_hv: dict[str, dict[str, list]] = defaultdict(lambda: {"t": [], "hv": [], "gen": []})
-    best_hv: dict[str, float] = {}
-    stats_merged: dict[str, list] = {"t": [], "hv": []}
-    coord: list[tuple[float, int, np.ndarray, np.ndarray]] = []  # (t, version, F, CV)
-    last_island_front: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    lo = hi = None  # objective bounds of every feasible front row, for a log-derived box
-
-    def bound(F: np.ndarray) -> None:
-        nonlocal lo, hi
-        if len(F) == 0:
-            return
-        a, b = F.min(axis=0), F.max(axis=0)
-        if lo is None or lo.shape != a.shape:
-            lo, hi = a, b
-        else:
-            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-
-    for ch in lg.channels.values():  # ids in the keys (parsed once per channel)
-        m = bus_keys.parse(ch.topic)
-        if m is not None:
-            islands.update(v for k, v in m.fields.items() if k in ("island", "src", "dst"))
-    for r in lg.records():
-        if r.liveliness is not None:
-            am = bus_keys.parse(r.liveliness["key"])
-            if am is not None and "island" in am.fields:
-                islands.add(am.fields["island"])
-            if r.liveliness["alive"]:
-                joins += 1
-            else:
-                leaves += 1
-            continue
-        if r.message is None:
-            bad_reasons[r.reason or "?"] += 1
-            if r.topic in keys_:
-                keys_[r.topic]["undecodable"] += 1
-            continue
-        msg, body = r.message, r.message.body
-        if msg.kind == "stats":
-            isl = str(body["island"])
-            islands.add(isl)
-            h = island_hv[isl]
-            h["t"].append(ts(r.log_time))
-            h["hv"].append(float(body["hv"]))
-            h["gen"].append(int(body["gen"]))
-            best_hv[isl] = float(body["hv"])
-            stats_merged["t"].append(ts(r.log_time))
-            stats_merged["hv"].append(max(best_hv.values()))
-        elif msg.kind == "migrants":
-            pair = (str(body["src"]), str(body["dst"]))
-            islands.update(pair)
-            migrations[pair][0] += 1
-            migrations[pair][1] += int(np.asarray(body["X"]).shape[0])
-        elif msg.kind == "coordinator_front":
-            F = np.asarray(body["F"], float)
-            CV = np.asarray(body["CV"], float)
-            coord.append((ts(r.log_time), int(body["version"]), F, CV))
-            bound(_feasible(F, CV))
-        elif msg.kind == "front":
-            F, CV = np.asarray(body["F"], float), np.asarray(body["CV"], float)
-            last_island_front[str(body["island"])] = (F, CV)
-            islands.add(str(body["island"]))
-            bound(_feasible(F, CV))
-        elif msg.kind == "events":
-            events[body["event"]] += 1
-            if body.get("island") is not None:
-                islands.add(str(body["island"]))
-            if body["event"] == "terminated":
-                termination = {
-                    "reason": body["reason"],
-                    "t_s": ts(r.log_time),
-                    "details": _jsonable(body.get("details", {})),
-                }
-
-    info = _problem_info(lg.config)
-    box_source = "given"
-    if hv_box is not None:
-        ideal, reference = (np.asarray(v, float).reshape(-1) for v in hv_box)
-    elif info is not None:
-        ideal, reference, box_source = info["ideal"], info["reference"], "config"
-    elif lo is not None:
-        span = np.where(hi > lo, hi - lo, 1.0)
-        ideal, reference, box_source = lo, hi + 0.1 * span, "log"
-    else:
-        ideal = reference = None
-        box_source = "none"
-
-    merged: dict[str, Any]
-    if coord and ideal is not None:
-        merged = {
-            "t": [c[0] for c in coord],
-            "hv": [_hv(_feasible(c[2], c[3]), ideal, reference) for c in coord],
-            "source": "coordinator/front",
-        }
-    else:
-        merged = {**stats_merged, "source": "stats (best island)" if stats_merged["t"] else "none"}
-
-    final: dict[str, Any] | None = None
-    if coord:
-        t, ver, F, CV = coord[-1]
-        final = {"source": "coordinator/front", "version": ver, "t_s": t}
-    elif last_island_front:
-        parts = [last_island_front[k] for k in sorted(last_island_front, key=_natural)]
-        F = np.concatenate([p[0] for p in parts])
-        CV = np.concatenate([p[1].reshape(-1) for p in parts])
-        final = {"source": "island fronts (no coordinator/front in the log)", "version": None}
-    if final is not None:
-        final.update(
-            size=int(len(F)),
-            feasible=int((CV.reshape(-1) <= 0).sum()),
-            F=_jsonable(F),
-            CV=_jsonable(CV.reshape(-1)),
-            hv=_hv(_feasible(F, CV), ideal, reference) if ideal is not None else None,
-        )
-    n_obj = (
-        len(ideal)
-        if ideal is not None
-        else (np.asarray(final["F"]).shape[1] if final and final["size"] else 0)
-    )
-    if info is not None and len(info["names"]) == n_obj:
-        objectives = {"names": info["names"], "signs": info["signs"].tolist()}
-    else:
-        objectives = {"names": [f"f{i + 1}" for i in range(n_obj)], "signs": [1.0] * n_obj}
-
-    rec_meta = lg.metadata.get("archipel.recorder", {})
-    return {
-        "file": str(lg.path),
-        "size": lg.size,
-        "run": lg.run,
-        "complete": lg.complete,
-        "salvaged": lg.salvaged,
-        "stopped_at": lg.stopped_at,
-        "problem": lg.problem,
-        "note": lg.note,
-        "crc_checks": dict(lg.crc_checks),
-        "recorder": {
-            "library": lg.library,
-            "dropped": int(rec_meta["dropped"]) if rec_meta.get("dropped", "").isdigit() else None,
-            "metadata": {k: v for k, v in lg.metadata.get("archipel", {}).items() if k != "config"},
-        },
-        "start_ns": lg.start_time,
-        "end_ns": lg.end_time,
-        "duration_s": ts(lg.end_time) if lg.end_time is not None else 0.0,
-        "messages": lg.message_count,
-        "bytes": lg.bytes,
-        "chunks": lg.chunks,
-        "islands": sorted(islands, key=_natural),
-        "kinds": {k: {"messages": v[0], "bytes": v[1]} for k, v in sorted(kinds.items())},
-        "keys": keys_,
-        "undecodable": {
-            "total": sum(bad_reasons.values()),
-            "reasons": dict(sorted(bad_reasons.items())),
-            "keys": {k: v["undecodable"] for k, v in keys_.items() if v["undecodable"]},
-        },
-        "migrations": [
-            {"src": s, "dst": d, "batches": v[0], "rows": v[1]}
-            for (s, d), v in sorted(migrations.items(), key=lambda kv: tuple(map(_natural, kv[0])))
-        ],
-        "events": dict(sorted(events.items())),
-        "termination": termination,
-        "liveliness": {"joined": joins, "left": leaves},
-        "hypervolume": {
-            "islands": {k: island_hv[k] for k in sorted(island_hv, key=_natural)},
-            "merged": merged,
-            "box": {
-                "source": box_source,
-                "ideal": None if ideal is None else ideal.tolist(),
-                "reference": None if reference is None else reference.tolist(),
-            },
-        },
-        "final_front": final,
-        "objectives": objectives,
-        "scenario": lg.scenario.name if lg.scenario is not None else None,
-    }
-
-
 # -- JSON mirror -----------------------------------------------------------------------------
 def _float(x: float) -> float | str:
     if math.isfinite(x):
@@ -935,21 +687,21 @@ def _float(x: float) -> float | str:
     return "NaN" if math.isnan(x) else ("Infinity" if x > 0 else "-Infinity")
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
     """Plain JSON data: arrays to (nested) lists, bytes to base64 text, and the non-finite
     floats JSON cannot spell to the strings ``"NaN"``, ``"Infinity"``, ``"-Infinity"``."""
     if isinstance(obj, np.ndarray):
         if obj.dtype.kind == "f" and not np.isfinite(obj).all():
-            return _jsonable(obj.astype(object))
-        return obj.tolist() if obj.dtype != object else [_jsonable(v) for v in obj]
+            return jsonable(obj.astype(object))
+        return obj.tolist() if obj.dtype != object else [jsonable(v) for v in obj]
     if isinstance(obj, float):
         return _float(obj)
     if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
+        return jsonable(obj.item())
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, bytes | bytearray | memoryview):
         return base64.b64encode(bytes(obj)).decode("ascii")
     return obj
@@ -966,7 +718,7 @@ def _json_payload(r: Record) -> bytes:
             "sender": m.sender,
             "seq": m.seq,
             "t": m.t,
-            "body": _jsonable(m.body),
+            "body": jsonable(m.body),
         }
     else:
         value = {
