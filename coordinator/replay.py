@@ -172,7 +172,8 @@ class LogReplay:
         """A recorded event: into the events list, with the island states it reports, the
         start of the run, commands that paused or resumed it, and its termination."""
         s = self.state
-        ev, island, reason, details = b["event"], b["island"], b["reason"], dict(b["details"])
+        ev, island, reason = b["event"], b.get("island"), b["reason"]
+        details = dict(b.get("details") or {})
         s.events.append(
             {
                 "time_s": round(now - s.t0, 3),
