@@ -155,6 +155,18 @@ class Coordinator:
         """True once the run has terminated and its final fronts are in."""
         return self.state.done
 
+    @property
+    def started(self) -> bool:
+        """True once the start barrier has lifted (or a resume started the run)."""
+        return self.state.started
+
+    def stop(self, reason: str) -> None:
+        """Stop the run (see :meth:`RunState.stop`) and publish the stop and its event."""
+        with self._lock:
+            self.state.stop(self.clock(), reason)
+            out = self.state.take()
+        self._publish(out)
+
     def record(self, island: str) -> IslandRecord:
         """The record of ``island``, created on first mention."""
         with self._lock:
