@@ -108,11 +108,13 @@ class LogReplay:
         elif not alive:
             rec.alive, rec.gone_at = False, now
 
-    def merge(self, now: float) -> None:
-        """Merge the replayed fronts held so far into the latest snapshot."""
+    def merge(self, now: float, force: bool = True) -> None:
+        """Merge the replayed fronts held so far into the latest snapshot; unless ``force``,
+        as the live coordinator would (throttled; in sync mode only generations every
+        running island has reached)."""
         self._install()
         if self.state.pending_fronts:
-            self.state.merge(now, force=True)
+            self.state.merge(now, force=force)
 
     def _snapshot(self, now: float, b: Mapping[str, Any]) -> None:
         """A recorded coordinator/front: the archive as it was; who sent each member, and
@@ -252,7 +254,7 @@ class ReplayStatus:
         if self.replay is None:
             state = "finished" if finished else ("stopping" if self.stop_reason else "running")
             return {"state": state, "elapsed_s": round(t, 2), "replay": dict(replay or {})}
-        self.replay.merge(t)
+        self.replay.merge(t, force=finished)
         status = self.replay.state.status_view(t, {}, force_hv=finished)
         if finished:
             status["state"] = "finished"
