@@ -15,7 +15,7 @@ from archipel.coordinator.summary import run_status
 from archipel.coordinator.termination import TerminationRules
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
-from archipel.shared.log.reader import Record
+from archipel.shared.log.reader import Record, jsonable
 from archipel.shared.runconfig import RunConfig
 
 DTLZ2 = {"kind": "builtin", "name": "dtlz2", "n_obj": 3}  # 12 variables, no constraints
@@ -293,7 +293,7 @@ def test_live_replay_and_summary_give_one_status():
     assert replayed["events"] == want["events"]
     assert replayed["archive"] == want["archive"]
     summary = run_status(_Log(config, _records(seen)))
-    assert summary == codec_plain(replayed)
+    assert summary == jsonable(replayed)  # the same map, as JSON-able data
     # the resume path (no liveliness in its messages) rebuilds the same archive and events
     again = make_state(expected=2)
     msgs = [(t, codec.Message(1, k, "x", 0, 0, b)) for t, k, b, ch in seen if ch is None]
@@ -305,13 +305,6 @@ def test_live_replay_and_summary_give_one_status():
     assert {i: r.history.appended for i, r in again.islands.items()} == {
         i: r.history.appended for i, r in live.islands.items()
     }
-
-
-def codec_plain(status: dict[str, Any]) -> dict[str, Any]:
-    """``status`` as the JSON-able data the summary holds."""
-    from archipel.shared.log.reader import jsonable
-
-    return jsonable(status)
 
 
 def test_a_replayed_front_after_the_last_snapshot_is_merged_into_it():
