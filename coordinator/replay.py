@@ -233,6 +233,15 @@ class ReplayStatus:
         except Exception:
             return None
 
+    @property
+    def limits(self) -> codec.Limits | None:
+        """The recorded problem's dimensions, to decode the log's messages against (so a
+        message that does not fit the run is left out, as the live inboxes do)."""
+        if self.replay is None:
+            return None
+        s = self.replay.state
+        return codec.Limits(n_var=s.problem.n_var, n_obj=s.problem.n_obj, n_con=s.n_con)
+
     def add(self, r: Record, t: float) -> None:
         """Take one record received ``t`` recorded seconds after the first message."""
         if self.replay is None:

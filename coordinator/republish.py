@@ -238,7 +238,7 @@ def republish(
         if not bus.wait_subscribers(SUBSCRIBER_WAIT_S, stop):
             progress("no subscriber matched yet; republishing anyway")
         started = time.monotonic()
-        for r in lg.records():
+        for r in lg.records(limits=status.limits):
             if stop.is_set():
                 break
             at = (r.log_time - t0) / 1e9

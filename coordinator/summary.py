@@ -278,7 +278,7 @@ def run_status(lg: Log) -> dict[str, Any] | None:
         return None
     t0 = lg.start_time or 0
     t = 0.0
-    for r in lg.records():
+    for r in lg.records(limits=rs.limits):
         t = max(t, (r.log_time - t0) / 1e9)
         rs.add(r, t)
     status = rs.snapshot(t, finished=lg.complete)

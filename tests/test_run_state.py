@@ -275,7 +275,7 @@ class _Log:
         self.config, self._records = config, records
         self.start_time, self.complete = 0, True
 
-    def records(self) -> list[Record]:
+    def records(self, **_: Any) -> list[Record]:
         return self._records
 
 
