@@ -11,6 +11,7 @@ import click
 
 from archipel.coordinator.bus_options import zenoh_config_option
 from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.coordinator.node import Coordinator
 from archipel.coordinator.run_folder import write_run_folder
 from archipel.coordinator.run_options import (
     Interrupts,
@@ -21,7 +22,6 @@ from archipel.coordinator.run_options import (
     run_options,
     run_summary,
 )
-from archipel.coordinator.service import Coordinator
 from archipel.island.launcher import Launcher
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
