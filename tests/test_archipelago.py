@@ -9,7 +9,6 @@ pytest process never opens a zenoh session. Status comes from ``archipel ctl wat
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import os
@@ -17,195 +16,17 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
-from typing import Any
 
-import numpy as np
 import pytest
+from support.processes import CLI, ROOT, WAIT, Watch, finish
+from support.runs import DTLZ, events, gens, load_front, run_args
 
 from archipel.coordinator.archive import dominated_or_equal
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.moea.population import Population
 
-ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "archipel"]
-WAIT = 60.0  # the longest any single step may take before a test gives up
-
 pytestmark = pytest.mark.slow
-
-
-# -- process bookkeeping -----------------------------------------------------------------------
-class Procs:
-    """Child processes of one test, each the leader of its own process group."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.procs: list[subprocess.Popen] = []
-        self.n = 0
-
-    def start(self, args: list[str], name: str = "") -> subprocess.Popen:
-        self.n += 1
-        tag = name or f"p{self.n}"
-        out = open(self.tmp / f"{tag}.out", "w")  # noqa: SIM115 - closed with the process
-        err = open(self.tmp / f"{tag}.err", "w")  # noqa: SIM115
-        p = subprocess.Popen(
-            [*CLI, *args],
-            cwd=ROOT,
-            stdout=out,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        p.tag, p.files = tag, (out, err)  # type: ignore[attr-defined]
-        self.procs.append(p)
-        return p
-
-    def output(self, p: subprocess.Popen) -> str:
-        for f in p.files:  # type: ignore[attr-defined]
-            f.flush()
-        tag = p.tag  # type: ignore[attr-defined]
-        return (self.tmp / f"{tag}.out").read_text() + (self.tmp / f"{tag}.err").read_text()
-
-    def out(self, p: subprocess.Popen) -> str:
-        """What ``p`` wrote to stdout so far."""
-        p.files[0].flush()  # type: ignore[attr-defined]
-        return (self.tmp / f"{p.tag}.out").read_text()  # type: ignore[attr-defined]
-
-    def err(self, p: subprocess.Popen) -> str:
-        """What ``p`` wrote to stderr so far."""
-        p.files[1].flush()  # type: ignore[attr-defined]
-        return (self.tmp / f"{p.tag}.err").read_text()  # type: ignore[attr-defined]
-
-    def cleanup(self) -> None:
-        for p in self.procs:
-            for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-                if not group_alive(p.pid):
-                    break
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, sig)
-                deadline = time.monotonic() + wait
-                while group_alive(p.pid) and time.monotonic() < deadline:
-                    with contextlib.suppress(subprocess.TimeoutExpired):
-                        p.wait(timeout=0.1)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(timeout=5)
-            for f in p.files:  # type: ignore[attr-defined]
-                f.close()
-
-
-def group_alive(pgid: int) -> bool:
-    """True while any process of the group exists (a reaped leader's children included)."""
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # pragma: no cover
-        return True
-    # the leader may be a zombie we have not reaped yet: reap it if it is done
-    return not _only_zombie_leader(pgid)
-
-
-def _only_zombie_leader(pgid: int) -> bool:
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat.rsplit(")", 1)[1].split()
-        state, pgrp = fields[0], int(fields[2])
-        if pgrp == pgid and not (int(d.name) == pgid and state == "Z"):
-            return False
-    return True
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
-    pr = Procs(tmp_path)
-    try:
-        yield pr
-    finally:
-        pr.cleanup()
-
-
-def finish(procs: Procs, p: subprocess.Popen, timeout: float = WAIT) -> int:
-    """Wait for a command to exit; then its whole process group must be gone too."""
-    try:
-        code = p.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"{p.args[3:6]} did not exit in {timeout} s:\n{procs.output(p)[-3000:]}")
-    deadline = time.monotonic() + 10
-    while group_alive(p.pid) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not group_alive(p.pid), f"{p.args[3]} left processes behind"
-    return code
-
-
-# -- status through `archipel ctl watch --json` --------------------------------------------------
-WATCH_ARGS = ["watch", "--json", "--interval", "0.2"]
-
-
-class Watch:
-    """The latest coordinator status, read from a background `ctl watch --json`."""
-
-    def __init__(self, procs: Procs, endpoint: str, run: str) -> None:
-        args = CLI + ["ctl", "--connect", endpoint, "--run", run, "--timeout", "30"]
-        self._start(args + WATCH_ARGS, procs.tmp / "watch.err", procs.procs)
-
-    def _start(self, command: list[str], err: Path, registry: list[subprocess.Popen]) -> None:
-        """Start ``command`` (a `ctl ... watch --json`), registered for cleanup."""
-        self.latest: dict[str, Any] | None = None
-        self.lines = 0
-        self.err = err
-        self.p = subprocess.Popen(
-            command,
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=self.err.open("w"),
-            stdin=subprocess.DEVNULL,
-            text=True,
-            start_new_session=True,
-        )
-        self.p.tag, self.p.files = "watch", ()  # type: ignore[attr-defined]
-        registry.append(self.p)
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            with contextlib.suppress(ValueError):
-                self.latest = json.loads(line)
-                self.lines += 1
-
-    def until(self, pred: Callable[[dict[str, Any]], bool], what: str, timeout: float = WAIT):
-        deadline = time.monotonic() + timeout
-        seen = self.lines
-        while time.monotonic() < deadline:
-            st = self.latest
-            if st is not None and self.lines > seen and pred(st):
-                return st
-            if self.p.poll() is not None:
-                time.sleep(0.3)  # the reader thread may still hold the last lines
-                st = self.latest
-                if st is not None and self.lines > seen and pred(st):
-                    return st
-                pytest.fail(
-                    f"ctl watch ended while waiting for {what}: {self.err.read_text()[-3000:]}"
-                    f"\nlast status: {json.dumps(st)[:2000]}"
-                )
-            time.sleep(0.05)
-        pytest.fail(f"timed out waiting for {what}; last status: {json.dumps(self.latest)[:2000]}")
-
-    def islands(self) -> dict[str, dict[str, Any]]:
-        return {i["id"]: i for i in (self.latest or {}).get("islands", [])}
-
-
-def gens(st: dict[str, Any]) -> dict[str, int]:
-    return {i["id"]: i["gen"] for i in st["islands"] if i["alive"]}
 
 
 def ctl(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess:
@@ -216,26 +37,6 @@ def ctl(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess:
         text=True,
         timeout=WAIT,
     )
-
-
-def run_args(endpoint: str, run: str, out: Path, *extra: str) -> list[str]:
-    return ["run", "--listen", endpoint, "--run", run, "--out", str(out), "--quiet", *extra]
-
-
-DTLZ = ["--problem", "dtlz2", "--objectives", "4"]
-
-
-def load_front(path: Path) -> Population:
-    d = json.loads(path.read_text())
-    sols, names = d["solutions"], d["objectives"]
-    X = np.array([s["x"] for s in sols], dtype=float).reshape(len(sols), -1)
-    F = np.array([[s[n] for n in names] for s in sols], dtype=float).reshape(len(sols), -1)
-    CV = np.array([s["cv"] for s in sols], dtype=float)
-    return Population(X, F, np.zeros((len(sols), 0)), CV)
-
-
-def events(out: Path) -> list[dict[str, Any]]:
-    return json.loads((out / "events.json").read_text())
 
 
 # -- the tests ---------------------------------------------------------------------------------

@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 
 import pytest
-from test_archipelago import CLI, ROOT, finish, procs  # noqa: F401 - procs is the fixture
-from test_log_reader import build_log
+from support.processes import CLI, ROOT, finish
+from support.recorded_log import build_log
 
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
+from support.fake_zenoh import FakeSample
 
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import Limits, encode
@@ -104,21 +105,6 @@ def test_local_defaults_and_helpers():
 
 
 # -- Inbox without a network -----------------------------------------------------------------
-class FakePayload:
-    def __init__(self, data: bytes | Exception) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        if isinstance(self.data, Exception):
-            raise self.data
-        return self.data
-
-
-class FakeSample:
-    def __init__(self, key: str, data: bytes | Exception, kind: Any = zenoh.SampleKind.PUT):
-        self.key_expr, self.payload, self.kind = key, FakePayload(data), kind
-
-
 def test_inbox_decodes_and_counts_drops(caplog):
     inbox = Inbox("test", expect="migrants", limits=LIMITS, maxsize=5, log_interval=60.0)
     key = keys.migrants(RUN, "a", "b")

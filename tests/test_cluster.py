@@ -1,5 +1,5 @@
 """Faults across machines: real archipel processes in network-namespace hosts, real TCP
-between them through `archipel router` (tests/cluster.py, deploy/netns/cluster.sh).
+between them through `archipel router` (tests/support/cluster.py, deploy/netns/cluster.sh).
 
 Deployment: a router and the coordinator on host 1 (10.77.0.1), one island on each of
 hosts 2 and 3; every session is a zenoh *client*, so all traffic really crosses the
@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
-from test_archipelago import CLI, DTLZ, finish, gens, load_front, procs  # noqa: F401
+from support.cluster import Cluster
+from support.processes import CLI, ROOT, finish
+from support.runs import DTLZ, gens, load_front
 
 from archipel.coordinator.archive import dominated_or_equal
 from archipel.coordinator.cmd_router import RX_THREADS

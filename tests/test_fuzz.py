@@ -39,8 +39,9 @@ import zenoh
 from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_archipelago import DTLZ, ROOT, WAIT, Watch, finish, procs, run_args  # noqa: F401
-from test_log_reader import build_log
+from support.processes import ROOT, WAIT, Watch, finish
+from support.recorded_log import build_log
+from support.runs import DTLZ, run_args
 
 from archipel.coordinator.archive import Archive
 from archipel.coordinator.cli import main as cli_main

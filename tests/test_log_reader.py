@@ -20,179 +20,22 @@ import time
 from pathlib import Path
 from typing import Any
 
-import msgpack
 import numpy as np
 import pytest
-import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.data_stream import ReadDataStream
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import CRCValidationError, breakup_chunk
+from support.fake_zenoh import FakeSample, FakeSession
+from support.recorded_log import CONFIG, N_OBJ, RUN, SCENARIO, T_SRC, build_log, stats_body
 
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import encode
 from archipel.shared.log.reader import LogError, export_json, read_log, summarise
 from archipel.shared.log.recorder import Recorder, liveliness_topic, stop_on_signals
 from archipel.shared.moea.indicators import normalised_hypervolume
-
-RUN = "log-test"
-N_VAR, N_OBJ = 6, 3
-CONFIG = {"problem": {"kind": "builtin", "name": "dtlz2", "n_obj": N_OBJ, "n_var": N_VAR}}
-SCENARIO = "# a scenario\n[run]\nseed = 1\n"
-T_SRC = 1_700_000_000_000_000_000  # fake source timestamps start here
-
-
-# -- fake zenoh --------------------------------------------------------------------------------
-class _Payload:
-    def __init__(self, data: bytes | Exception) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        if isinstance(self.data, Exception):
-            raise self.data
-        return self.data
-
-
-class _NTP:
-    def __init__(self, ns: int) -> None:
-        self.ns = ns
-
-    def as_nanos(self) -> int:
-        return self.ns
-
-
-class FakeTimestamp:
-    def __init__(self, ns: int) -> None:
-        self.ns = ns
-
-    def get_time_as_ntp64(self) -> _NTP:
-        return _NTP(self.ns)
-
-
-class FakeSample:
-    def __init__(
-        self,
-        key: str,
-        data: bytes | Exception,
-        kind: Any = zenoh.SampleKind.PUT,
-        ts: FakeTimestamp | None = None,
-    ) -> None:
-        self.key_expr, self.payload, self.kind, self.timestamp = key, _Payload(data), kind, ts
-        self.encoding = "application/msgpack"
-
-
-class _Sub:
-    def __init__(self) -> None:
-        self.undeclared = False
-
-    def undeclare(self) -> None:
-        self.undeclared = True
-
-
-class FakeSession:
-    """Records the callbacks the recorder declares (data and liveliness)."""
-
-    def __init__(self) -> None:
-        self.callbacks: dict[str, Any] = {}
-        self.subs: list[_Sub] = []
-        self.history: bool | None = None
-
-    def declare_subscriber(self, key: str, cb: Any, history: bool | None = None) -> _Sub:
-        self.callbacks[key] = cb
-        if history is not None:
-            self.history = history
-        self.subs.append(_Sub())
-        return self.subs[-1]
-
-    def liveliness(self) -> FakeSession:
-        return self
-
-
-# -- message bodies ----------------------------------------------------------------------------
-def stats_body(island: str, gen: int, hv: float) -> dict[str, Any]:
-    return {
-        "island": island, "gen": gen, "evaluations": 10 * gen, "means": np.full(N_OBJ, 0.5),
-        "pc1": 0.8, "pc2": 0.7, "feasible_share": 1.0, "front_size": 4, "hv": hv,
-        "population": 12, "immigrants": 0, "consumed": [], "paused": False,
-    }  # fmt: skip
-
-
-def rows(k: int, seed: int, cv: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    r = np.random.default_rng(seed)
-    F = r.random((k, N_OBJ))
-    return {
-        "X": r.random((k, N_VAR)),
-        "F": F,
-        "V": np.zeros((k, 0)),
-        "CV": np.zeros(k) if cv is None else cv,
-    }
-
-
-def build_log(path: Path, *, with_config: bool = True, with_coordinator: bool = True, **kw):
-    """A recorded run with known content; returns (recorder stats, expectations)."""
-    s = FakeSession()
-    rec = Recorder(
-        s,
-        RUN,
-        path,
-        config=CONFIG if with_config else None,
-        scenario_text=SCENARIO if with_config else None,
-        scenario_name="tiny.toml" if with_config else None,
-        **kw,
-    )
-    data = s.callbacks[keys.all(RUN)]
-    alive = s.callbacks.get(keys.alive(RUN))
-    sent: dict[str, int] = {}
-    t = [T_SRC]
-
-    def put(key: str, payload: bytes | Exception, ts: bool = True) -> None:
-        t[0] += 1000
-        data(FakeSample(key, payload, ts=FakeTimestamp(t[0]) if ts else None))
-        if not isinstance(payload, Exception):
-            sent[key] = sent.get(key, 0) + 1
-
-    if alive is not None:
-        alive(FakeSample(keys.alive_island(RUN, "2"), b""))
-    seq = dict.fromkeys(("0", "1", "2", "coordinator"), 0)
-
-    def msg(sender: str, kind: str, body: dict[str, Any]) -> bytes:
-        seq[sender] += 1
-        return encode(kind, sender, seq[sender], body)
-
-    fronts = []
-    for gen in range(20):
-        for i, isl in enumerate(("0", "1", "2")):
-            put(keys.stats(RUN, isl), msg(isl, "stats", stats_body(isl, gen, gen / 100 + i / 10)))
-        if gen % 5 == 4:
-            for src, dst in (("0", "1"), ("1", "2"), ("2", "0")):
-                body = {"src": src, "dst": dst, "batch": gen, "gen": gen, **rows(3, gen)}
-                put(keys.migrants(RUN, src, dst), msg(src, "migrants", body))
-            if with_coordinator:
-                cv = np.array([0.0, 0.0, 0.0, 0.5])
-                r = rows(4, 100 + gen, cv)
-                fronts.append(r)
-                body = {"version": gen, **r, "contributors": ["0", "1"]}
-                put(keys.coordinator_front(RUN), msg("coordinator", "coordinator_front", body))
-        if gen % 10 == 9:
-            for isl in ("0", "1"):
-                body = {"island": isl, "gen": gen, **rows(5, 7 * gen + int(isl))}
-                put(keys.front(RUN, isl), msg(isl, "front", body))
-    for src, dst in (("1", "0"), ("1", "0")):
-        body = {"src": src, "dst": dst, "batch": 99, "gen": 19, **rows(2, 5)}
-        put(keys.migrants(RUN, src, dst), msg(src, "migrants", body))
-    put(keys.front(RUN, "1"), b"\xc1 not msgpack")  # recorded as-is, counted by the reader
-    put(keys.events(RUN), msgpack.packb([1, 2, 3]), ts=False)  # not a map
-    ev = {"event": "terminated", "reason": "all islands reached 19 generations", "details": {}}
-    put(keys.events(RUN), msg("coordinator", "events", ev))
-    data(FakeSample(keys.stats(RUN, "0"), b"", kind=zenoh.SampleKind.DELETE))  # not recorded
-    data(FakeSample(keys.stats(RUN, "0"), RuntimeError("payload gone")))  # callback error
-    if alive is not None:
-        alive(FakeSample(keys.alive_island(RUN, "2"), b"", kind=zenoh.SampleKind.DELETE))
-    st_ = rec.close()
-    assert all(sub.undeclared for sub in s.subs)
-    return st_, {"sent": sent, "fronts": fronts, "session": s}
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections import Counter, defaultdict
 from collections.abc import Iterator
@@ -25,7 +24,7 @@ from typing import Any
 
 import pytest
 from mcap.reader import make_reader
-from test_archipelago import Procs, finish, procs  # noqa: F401 - the fixture
+from support.processes import CLI, ROOT, WAIT, Procs, finish
 
 from archipel.coordinator.republish import ReplayStatus, rename
 from archipel.coordinator.service import Coordinator, CoordinatorOptions, IslandRecord
@@ -33,12 +32,9 @@ from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import Log, read_log
 from archipel.shared.runconfig import RunConfig
 
-ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "archipel"]
 SCENARIO = ROOT / "scenarios" / "paper.toml"
 GENERATIONS = 30
 SPEED = 0.25  # the watched replay's pace: slow enough for a loaded machine's ctl to see it
-WAIT = 60.0  # the longest any single step may take before a test gives up
 
 pytestmark = pytest.mark.slow
 
@@ -86,14 +82,11 @@ def by_topic(lg: Log) -> dict[str, list[bytes]]:
 def paper_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     """A 30-generation, 2-island paper run with the default recording: its results folder."""
     tmp = tmp_path_factory.mktemp("paper")
-    pr = Procs(tmp)
-    try:
+    with Procs(tmp) as pr:
         out = tmp / "out"
         p = pr.start(run_args(out, "rec-a", "--generations", str(GENERATIONS)), "run")
         assert finish(pr, p) == 0, pr.err(p)[-3000:]
         yield out
-    finally:
-        pr.cleanup()
 
 
 @pytest.mark.timeout(120)

@@ -3,7 +3,7 @@
 Real runs (real island processes, real zenoh sessions on loopback) write bus.mcap; the
 rebuild itself runs in the pytest process (it opens no session), the rest as commands in
 their own process groups, killed and reaped at teardown by the ``procs`` fixture of
-tests/test_archipelago.py, also when a test fails.
+tests/conftest.py, also when a test fails.
 """
 
 from __future__ import annotations
@@ -12,24 +12,14 @@ import csv
 import json
 import os
 import signal
-import subprocess
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from test_archipelago import (  # noqa: F401 - procs is the fixture
-    CLI,
-    ROOT,
-    Procs,
-    Watch,
-    events,
-    finish,
-    gens,
-    load_front,
-    procs,
-)
+from support.processes import ROOT, Procs, Watch, archipel, finish
+from support.runs import events, gens, load_front
 
 from archipel.coordinator.archive import dominated_or_equal
 from archipel.coordinator.resume import next_log_path, read_chain
@@ -44,22 +34,15 @@ PAPER = str(ROOT / "scenarios" / "paper.toml")
 pytestmark = pytest.mark.slow
 
 
-def archipel(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory) -> Path:
     """A short finished 2-island paper-scenario run (archive truncated at 200); its folder."""
     tmp = tmp_path_factory.mktemp("finished")
-    pr = Procs(tmp)
     args = ["run", PAPER, "--islands", "2", "--generations", "150", "--seed", "3"]
     args += ["--front-every", "5", "--checkpoint-every", "25", "--out", str(tmp / "out")]
-    try:
+    with Procs(tmp) as pr:
         p = pr.start([*args, "--quiet"], "run")
         assert finish(pr, p, timeout=120) == 0, pr.output(p)
-    finally:
-        pr.cleanup()
     return tmp / "out"
 
 

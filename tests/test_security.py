@@ -3,7 +3,7 @@ access control of deploy/acl/make-acl.py. Real processes, nothing mocked.
 
 The credentials come from deploy/tls/make-certs.sh, the router configs from its templates
 and from make-acl.py, exactly as deploy/README.md tells a user. Where a network-namespace
-cluster can be built (tests/cluster.py: root and `ip netns`), `archipel router` runs on host
+cluster can be built (tests/support/cluster.py: root and `ip netns`), `archipel router` runs on host
 1, the coordinator and `archipel ctl` on host 2, the islands and the forger on host 3; else
 everything runs on loopback. For each of usrpwd and mtls, the first test checks that
 
@@ -33,8 +33,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from cluster import Cluster, running_cluster, unavailable
-from test_archipelago import CLI, ROOT, WAIT, Procs, finish
+from support.cluster import Cluster, running_cluster, unavailable
+from support.processes import CLI, ROOT, WAIT, Procs, finish
 
 from archipel.shared.bus.session import free_tcp_port
 from archipel.shared.log.reader import read_log
@@ -140,19 +140,7 @@ class Net:
 
     def start(self, host: int, argv: list[str], name: str) -> subprocess.Popen:
         """Start ``argv`` on ``host`` as its own process group, cleaned up by ``procs``."""
-        out = open(self.procs.tmp / f"{name}.out", "w")  # noqa: SIM115 - closed in cleanup
-        err = open(self.procs.tmp / f"{name}.err", "w")  # noqa: SIM115
-        p = subprocess.Popen(
-            self.argv(host, argv),
-            cwd=ROOT,
-            stdout=out,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        p.tag, p.files = name, (out, err)  # type: ignore[attr-defined]
-        self.procs.procs.append(p)
-        return p
+        return self.procs.spawn(self.argv(host, argv), name)
 
     def run(self, host: int, argv: list[str], timeout: float = WAIT) -> subprocess.CompletedProcess:
         return subprocess.run(
@@ -166,11 +154,8 @@ def net(tmp_path: Path) -> Iterator[Net]:
         with running_cluster(3, tmp_path) as c:
             yield Net(c, c)
     else:
-        pr = Procs(tmp_path)
-        try:
+        with Procs(tmp_path) as pr:
             yield Net(pr, None)
-        finally:
-            pr.cleanup()
 
 
 # -- the forger ----------------------------------------------------------------------------------

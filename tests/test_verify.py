@@ -10,8 +10,6 @@ from __future__ import annotations
 import csv
 import filecmp
 import json
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from mcap.writer import CompressionType, Writer
-from test_archipelago import finish, procs  # noqa: F401 - the fixture
+from support.processes import ROOT, Procs, archipel, finish
 
 from archipel.coordinator.service import Coordinator, CoordinatorOptions, _ReplayInbox
 from archipel.island.verify import Difference, _compare, _Mismatch, verify_log
@@ -27,18 +25,12 @@ from archipel.shared.bus import codec
 from archipel.shared.log.reader import Record, read_log
 from archipel.shared.runconfig import RunConfig
 
-ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "archipel"]
 PAPER = str(ROOT / "scenarios" / "paper.toml")
 
 pytestmark = pytest.mark.slow
 
 
-def archipel(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
-def paper_run(procs, out: Path, *extra: str) -> Path:  # noqa: F811
+def paper_run(procs: Procs, out: Path, *extra: str) -> Path:
     """A short paper-scenario run on 3 islands; returns its bus.mcap."""
     args = ["run", PAPER, "--islands", "3", "--generations", "40", "--migration-interval", "4"]
     p = procs.start([*args, "--checkpoint-every", "10", "--out", str(out), "--quiet", *extra])
@@ -49,14 +41,9 @@ def paper_run(procs, out: Path, *extra: str) -> Path:  # noqa: F811
 @pytest.fixture(scope="module")
 def async_log(tmp_path_factory) -> Path:
     """One asynchronous 3-island run shared by the tests that only read or copy its log."""
-    from test_archipelago import Procs
-
     tmp = tmp_path_factory.mktemp("async")
-    pr = Procs(tmp)
-    try:
+    with Procs(tmp) as pr:
         return paper_run(pr, tmp / "out", "--seed", "5")
-    finally:
-        pr.cleanup()
 
 
 def rewrite(src: Path, dst: Path, edit: Callable[[Record], bytes | None]) -> int:

@@ -7,16 +7,13 @@ under a prefix unique to the test, so tests may run side by side. ``c.start(host
 runs ``python -m archipel ARGS`` in a host's namespace as the leader of its own
 process group; at the end every group is killed and reaped (``Procs.cleanup``), then the
 namespaces are removed, also when the test failed. Without root or ``ip netns`` the tests
-that use it are skipped, with the reason.
-
-Import the fixture like ``procs``: ``from cluster import cluster  # noqa: F401``.
+that use it are skipped, with the reason. The ``cluster`` fixture is in tests/conftest.py.
 """
 
 from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import os
 import shutil
 import subprocess
@@ -24,10 +21,10 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pytest
-from test_archipelago import CLI, ROOT, WAIT, WATCH_ARGS, Procs, Watch
+
+from support.processes import CLI, ROOT, WAIT, WATCH_ARGS, Procs, Watch
 
 SCRIPT = ROOT / "deploy" / "netns" / "cluster.sh"
 ROUTER_PORT = 7447
@@ -102,21 +99,7 @@ class Cluster(Procs):
     def start(self, args: list[str], name: str = "", host: int | None = 1) -> subprocess.Popen:
         """Start ``archipel ARGS`` in host ``host`` (None: outside the cluster) as its own
         process group."""
-        self.n += 1
-        tag = name or f"p{self.n}"
-        out = open(self.tmp / f"{tag}.out", "w")  # noqa: SIM115 - closed in cleanup
-        err = open(self.tmp / f"{tag}.err", "w")  # noqa: SIM115
-        p = subprocess.Popen(
-            self.command(host, args),
-            cwd=ROOT,
-            stdout=out,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        p.tag, p.files = tag, (out, err)  # type: ignore[attr-defined]
-        self.procs.append(p)
-        return p
+        return self.spawn(self.command(host, args), name)
 
     def run(self, i: int, args: list[str], timeout: float = WAIT) -> subprocess.CompletedProcess:
         """Run ``archipel ARGS`` in host ``i`` to the end (for `ctl`)."""
@@ -125,7 +108,7 @@ class Cluster(Procs):
         )
 
     def watch(self, i: int, endpoint: str, run: str, mode: str = "client") -> Watch:
-        """A `ctl watch --json` in host ``i`` (the latest status, see test_archipelago)."""
+        """A `ctl watch --json` in host ``i`` (the latest status, see :class:`Watch`)."""
         return HostWatch(self, i, endpoint, run, mode)
 
     def router(self, i: int = 1, *extra: str, name: str = "router") -> subprocess.Popen:
@@ -152,7 +135,7 @@ class Cluster(Procs):
 
 
 class HostWatch(Watch):
-    """:class:`test_archipelago.Watch` with its `ctl watch --json` inside a host."""
+    """:class:`Watch` with its `ctl watch --json` inside a host."""
 
     def __init__(self, c: Cluster, i: int, endpoint: str, run: str, mode: str) -> None:
         args = ["ctl", "--connect", endpoint, "--mode", mode, "--run", run, "--timeout", "30"]
@@ -171,15 +154,3 @@ def running_cluster(n: int, tmp: Path) -> Iterator[Cluster]:
         yield c
     finally:
         c.down()
-
-
-@pytest.fixture
-def cluster(tmp_path: Path) -> Iterator[Cluster]:
-    """Three hosts: 10.77.0.1, .2 and .3."""
-    with running_cluster(3, tmp_path) as c:
-        yield c
-
-
-def load_events(out: Path) -> list[dict[str, Any]]:
-    """A run folder's events.json."""
-    return json.loads((out / "events.json").read_text())

@@ -1,0 +1,83 @@
+"""Fake zenoh samples and a fake session: the callbacks of a subscriber (the recorder's, an
+inbox's) fed plain objects, so a test knows exactly what they received."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import zenoh
+
+
+class _Payload:
+    """A sample's payload: its bytes, or the error ``to_bytes`` raises."""
+
+    def __init__(self, data: bytes | Exception) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        if isinstance(self.data, Exception):
+            raise self.data
+        return self.data
+
+
+class _NTP:
+    """An NTP64 time as zenoh gives it."""
+
+    def __init__(self, ns: int) -> None:
+        self.ns = ns
+
+    def as_nanos(self) -> int:
+        return self.ns
+
+
+class FakeTimestamp:
+    """A zenoh timestamp at ``ns`` nanoseconds."""
+
+    def __init__(self, ns: int) -> None:
+        self.ns = ns
+
+    def get_time_as_ntp64(self) -> _NTP:
+        return _NTP(self.ns)
+
+
+class FakeSample:
+    """A received sample: key, payload, kind (PUT by default), optional timestamp."""
+
+    def __init__(
+        self,
+        key: str,
+        data: bytes | Exception,
+        kind: Any = zenoh.SampleKind.PUT,
+        ts: FakeTimestamp | None = None,
+    ) -> None:
+        self.key_expr, self.payload, self.kind, self.timestamp = key, _Payload(data), kind, ts
+        self.encoding = "application/msgpack"
+
+
+class _Sub:
+    """A declared subscriber that remembers its undeclaration."""
+
+    def __init__(self) -> None:
+        self.undeclared = False
+
+    def undeclare(self) -> None:
+        self.undeclared = True
+
+
+class FakeSession:
+    """Records the callbacks the recorder declares (data and liveliness)."""
+
+    def __init__(self) -> None:
+        self.callbacks: dict[str, Any] = {}
+        self.subs: list[_Sub] = []
+        self.history: bool | None = None
+
+    def declare_subscriber(self, key: str, cb: Any, history: bool | None = None) -> _Sub:
+        self.callbacks[key] = cb
+        if history is not None:
+            self.history = history
+        self.subs.append(_Sub())
+        return self.subs[-1]
+
+    def liveliness(self) -> FakeSession:
+        return self
