@@ -42,6 +42,7 @@ from hypothesis import strategies as st
 from support.processes import ROOT, WAIT, Watch, finish
 from support.recorded_log import build_log
 from support.runs import DTLZ, run_args
+from support.trees import get, paths
 
 from archipel.coordinator.archive import Archive
 from archipel.coordinator.cli import main as cli_main
@@ -117,24 +118,6 @@ def render(path: tuple[Any, ...]) -> str:
     for p in path:
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
     return out
-
-
-def paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
-    """Every path into a dict/list tree (the root excluded)."""
-    out = [prefix] if prefix else []
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out += paths(v, (*prefix, k))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            out += paths(v, (*prefix, i))
-    return out
-
-
-def get(node: Any, path: tuple[Any, ...]) -> Any:
-    for p in path:
-        node = node[p]
-    return node
 
 
 # The keys the loader requires (dropping one must name it) and the tables it reads, in order.

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support.trees import paths
 
 from archipel.shared.scenario import (
     Peak,
@@ -439,19 +440,8 @@ _junk = st.recursive(
 )
 
 
-def _paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
-    out = [prefix] if prefix else []
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out += _paths(v, (*prefix, k))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            out += _paths(v, (*prefix, i))
-    return out
-
-
-_PAPER_PATHS = _paths(paper_dict())
-_CONTESTED_PATHS = _paths(contested_dict())
+_PAPER_PATHS = paths(paper_dict())
+_CONTESTED_PATHS = paths(contested_dict())
 
 
 @settings(max_examples=300, deadline=None)
