@@ -1,8 +1,10 @@
 """Helpers shared by the benchmark scripts: summaries, a plain table, JSON output, and what
 the machine was doing meanwhile (load average, CPU steal), so a reader can judge the noise.
 
-Not part of the archipel package; the scripts in this folder import it as ``_common`` (the
-folder of a script run as ``python bench/x.py`` is first on ``sys.path``).
+Not part of the archipel package; the scripts in this folder import it, and its siblings
+``_procs`` (child processes and /proc readings) and ``_samples`` (sample data of the paper
+scenario), by their plain names (the folder of a script run as ``python bench/x.py`` is
+first on ``sys.path``). No script imports another script.
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[Any]], digits: int = 3
     return "\n".join(out)
 
 
-def _cpu_times() -> list[int] | None:
+def cpu_times() -> list[int] | None:
     """The aggregate 'cpu' line of /proc/stat (jiffies), or None off Linux."""
     try:
         with open("/proc/stat") as f:
@@ -93,11 +95,11 @@ class Machine:
     def __init__(self) -> None:
         self.t0 = time.time()
         self.load0 = os.getloadavg()
-        self.cpu0 = _cpu_times()
+        self.cpu0 = cpu_times()
 
     def report(self) -> dict[str, Any]:
         """The environment and the noise indicators since construction."""
-        cpu1 = _cpu_times()
+        cpu1 = cpu_times()
         steal = busy_others = math.nan
         if self.cpu0 is not None and cpu1 is not None:
             d = [b - a for a, b in zip(self.cpu0, cpu1, strict=False)]

@@ -51,9 +51,9 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 from _common import ROOT, Machine, Summary, table, write_json  # noqa: E402
+from _procs import CLI  # noqa: E402
 
 SCRIPT = ROOT / "deploy" / "netns" / "cluster.sh"
-CLI = [sys.executable, "-m", "archipel"]
 PORT = 7447
 RUN = "bench"
 PROBE_KEY = "archipel-bench/probe"  # outside archipel's key space: a plain sample stream
@@ -371,8 +371,7 @@ def probe(a: argparse.Namespace) -> None:
             stop.wait()
             sub.undeclare()
         elif a.role in ("send", "recv"):
-            sys.path.insert(0, str(ROOT / "bench"))
-            from bench_islands import emigrant_arrays
+            from _samples import emigrant_arrays
 
             arrays, dims = emigrant_arrays(str(ROOT / "scenarios" / "paper.toml"), 5)
             limits = codec.Limits(n_var=dims[0], n_obj=dims[1], n_con=dims[2])

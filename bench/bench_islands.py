@@ -60,10 +60,6 @@ import math  # noqa: E402
 import resource  # noqa: E402
 import shlex  # noqa: E402
 import shutil  # noqa: E402
-import signal  # noqa: E402
-import socket  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -76,17 +72,25 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import (  # noqa: E402
     PAPER,
-    ROOT,
     Machine,
     Summary,
-    _cpu_times,
+    cpu_times,
     rotated,
     table,
     write_json,
 )
+from _procs import (  # noqa: E402
+    CLK_TCK,
+    Child,
+    archipel,
+    children_of,
+    proc_cpu_s,
+    proc_kib,
+    wait_listening,
+)
+from _samples import emigrant_arrays  # noqa: E402
 
 MIB = 1024.0  # kB per MiB (/proc reports kB)
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 # -- statistics -------------------------------------------------------------------------------
@@ -110,94 +114,6 @@ def spread(values: Sequence[float]) -> dict[str, float | int]:
 def percentile(values: Sequence[float], q: float) -> float:
     """The q-th percentile (NaN for no values)."""
     return float(np.percentile(values, q)) if len(values) else math.nan
-
-
-# -- child processes --------------------------------------------------------------------------
-def archipel(*args: str) -> list[str]:
-    """The argv of an ``archipel`` command run by this interpreter."""
-    return [sys.executable, "-m", "archipel", *args]
-
-
-class Child:
-    """A command in its own session (process group), output to a log file. :meth:`close`
-    ends the whole group -- SIGTERM, then SIGKILL -- and waits for the leader; use it in a
-    ``finally`` (or as a context manager)."""
-
-    def __init__(self, argv: list[str], log: Path, cpus: set[int] | None = None) -> None:
-        self.argv = argv
-        self.log_path = log
-        self._log = open(log, "wb")  # noqa: SIM115 - closed in close()
-        self.t0 = time.perf_counter()
-        self.proc = subprocess.Popen(
-            argv, cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True
-        )
-        if cpus:
-            with contextlib.suppress(OSError):  # its children inherit the affinity
-                os.sched_setaffinity(self.proc.pid, cpus)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def poll(self) -> int | None:
-        return self.proc.poll()
-
-    def wait(self, timeout: float) -> int:
-        """The exit code; TimeoutError after ``timeout`` seconds."""
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            msg = f"{' '.join(self.argv[2:5])}: still running after {timeout:g} s"
-            raise TimeoutError(msg) from None
-
-    def tail(self, n: int = 15) -> str:
-        """The last lines of the log."""
-        with contextlib.suppress(OSError):
-            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
-        return ""
-
-    def _group_alive(self) -> bool:
-        try:
-            os.killpg(self.proc.pid, 0)
-        except (ProcessLookupError, PermissionError):
-            return False
-        return True
-
-    def close(self) -> None:
-        """End the process group (leader and any child left) and wait for the leader."""
-        for sig, grace in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
-            if self.proc.poll() is not None and not self._group_alive():
-                break
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(self.proc.pid, sig)
-            deadline = time.monotonic() + grace
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(grace)
-            while self._group_alive() and time.monotonic() < deadline:
-                time.sleep(0.05)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            self.proc.wait(5.0)
-        self._log.close()
-
-    def __enter__(self) -> Child:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def wait_listening(port: int, timeout: float = 30.0, proc: Child | None = None) -> None:
-    """Wait until something accepts TCP connections on 127.0.0.1:port."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"exited with {proc.poll()} before listening:\n{proc.tail()}")
-        with socket.socket() as s:
-            s.settimeout(0.2)
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on port {port} after {timeout:g} s")
 
 
 # -- run folders ------------------------------------------------------------------------------
@@ -307,7 +223,7 @@ def run_archipel(
     if out.exists():
         shutil.rmtree(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    ru0, cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN), _cpu_times()
+    ru0, cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN), cpu_times()
     child = Child(archipel("run", *args, "--out", str(out), "--quiet"), out.with_suffix(".log"))
     try:
         deadline = time.monotonic() + timeout
@@ -323,7 +239,7 @@ def run_archipel(
     finally:
         child.close()
     folder = RunFolder.read(out, wall)
-    ru1, cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN), _cpu_times()
+    ru1, cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN), cpu_times()
     folder.tree_cpu_s = ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime
     if cpu0 is not None and cpu1 is not None:  # user nice system idle iowait irq softirq
         d = [b - a for a, b in zip(cpu0, cpu1, strict=False)]
@@ -931,29 +847,6 @@ def _latency_sender(
         close_session(session)
 
 
-def emigrant_arrays(scenario: str, size: int) -> tuple[dict[str, np.ndarray], tuple[int, ...]]:
-    """``size`` emigrants of a scenario's population after 20 generations (as an island
-    selects them), and the problem's (n_var, n_obj, n_con)."""
-    from archipel.island.migration import select_emigrants
-    from archipel.island.solve import island_rng
-    from archipel.shared.moea.nsga3 import make_algorithm
-    from archipel.shared.problems.uav import UAVProblem
-    from archipel.shared.scenario import load_scenario
-
-    sc = load_scenario(scenario)
-    problem = UAVProblem(sc)
-    algo = make_algorithm("dsnsga3", problem, sc.algorithm, 100)
-    state = algo.init(island_rng(1))
-    for _ in range(20):
-        state = algo.step(state)
-    idx = select_emigrants(state.pop, size, algo.ref_dirs, state.memory, island_rng(1, 1))
-    p = state.pop.take(np.asarray(idx))
-    arrays = {k: np.ascontiguousarray(getattr(p, k), dtype=np.float64) for k in "XFV"}
-    arrays["CV"] = np.ascontiguousarray(p.CV, dtype=np.float64)
-    dims = (problem.n_var, problem.n_obj, len(problem.constraint_names))
-    return arrays, dims
-
-
 def latency_once(
     a: argparse.Namespace, mode: str, arrays: dict[str, np.ndarray], dims: tuple[int, ...]
 ) -> dict[str, Any]:
@@ -1168,41 +1061,6 @@ def print_quality(res: dict[str, Any]) -> None:
 
 
 # -- 5. memory --------------------------------------------------------------------------------
-STATUS_KEYS = ("VmHWM", "VmRSS", "RssAnon", "RssFile", "RssShmem")
-
-
-def proc_kib(pid: int) -> dict[str, int]:
-    """VmHWM, VmRSS and its parts RssAnon (private), RssFile and RssShmem (shared memory:
-    zenoh's /dev/shm segments) in kB from /proc/<pid>/status, and Pss from smaps_rollup
-    ({} if the process is gone)."""
-    out: dict[str, int] = {}
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                if key in STATUS_KEYS:
-                    out[key] = int(value.split()[0])
-        with open(f"/proc/{pid}/smaps_rollup") as f:
-            for line in f:
-                if line.startswith("Pss:"):
-                    out["Pss"] = int(line.split()[1])
-    except (OSError, ValueError):
-        return out
-    return out
-
-
-def children_of(pid: int) -> list[int]:
-    """Direct children of a process (every thread's children file)."""
-    kids: list[int] = []
-    try:
-        for task in os.listdir(f"/proc/{pid}/task"):
-            with open(f"/proc/{pid}/task/{task}/children") as f:
-                kids += [int(x) for x in f.read().split()]
-    except OSError:
-        pass
-    return kids
-
-
 def kind_of(pid: int) -> str:
     """``island`` for a multiprocessing spawn child, ``resource_tracker``, or ``other``."""
     try:
@@ -1213,16 +1071,6 @@ def kind_of(pid: int) -> str:
     if "spawn_main" in cmd:
         return "island"
     return "resource_tracker" if "resource_tracker" in cmd else "other"
-
-
-def proc_cpu_s(pid: int) -> float | None:
-    """User + system CPU seconds of a process from /proc/<pid>/stat (None if gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            rest = f.read().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-    return (int(rest[11]) + int(rest[12])) / CLK_TCK
 
 
 class ProcSampler:

@@ -35,30 +35,18 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from _common import PAPER, ROOT, Machine, Summary, table, write_json  # noqa: E402
+from _procs import CLI, proc_cpu_s  # noqa: E402
 
-CLI = [sys.executable, "-m", "archipel"]
 TIMEOUT_S = 600.0
-TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def own_cpu_s(pid: int) -> float | None:
-    """User + system CPU seconds of process ``pid`` itself (not its children), or None."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / TICKS
 
 
 def run_cli(args: list[str], out: Path) -> dict[str, float]:
@@ -78,7 +66,7 @@ def run_cli(args: list[str], out: Path) -> dict[str, float]:
             pid, status, usage = os.wait4(p.pid, os.WNOHANG)
             if pid:
                 break
-            coord = own_cpu_s(p.pid) or coord
+            coord = proc_cpu_s(p.pid) or coord
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{args[:2]} did not finish in {TIMEOUT_S:g} s")
             time.sleep(0.05)

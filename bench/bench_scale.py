@@ -77,7 +77,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 from _common import PAPER, ROOT, Machine, table, write_json  # noqa: E402
-from bench_islands import Child, archipel, children_of, proc_cpu_s, proc_kib, wait_listening  # noqa: E402
+from _procs import Child, archipel, children_of, proc_cpu_s, proc_kib, wait_listening  # noqa: E402
 
 KINDS = ("stats", "front", "migrants", "checkpoint", "coordinator_front", "topology", "control",
          "events")  # fmt: skip
