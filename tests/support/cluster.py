@@ -122,6 +122,9 @@ class Cluster(Procs):
             time.sleep(0.05)
         return p
 
+    def __exit__(self, *exc: object) -> None:
+        self.down()
+
     def down(self) -> None:
         """Kill and reap every process, then remove the namespaces."""
         try:
@@ -148,9 +151,6 @@ def running_cluster(n: int, tmp: Path) -> Iterator[Cluster]:
     why = unavailable()
     if why is not None:
         pytest.skip(why)
-    c = Cluster(n, tmp)
-    try:
+    with Cluster(n, tmp) as c:
         c.sh("up", str(n))
         yield c
-    finally:
-        c.down()
