@@ -82,14 +82,27 @@ def test_verify_passes_on_an_async_three_island_run(async_log):
     assert "every island re-executed bit for bit" in r.stdout
     report = json.loads(archipel("replay", str(async_log), "--verify", "--json").stdout)
     assert [v["island"] for v in report["islands"]] == ["0", "1", "2"]
+    sent = emigration_generations(async_log)
     for v in report["islands"]:
         assert v["ok"] and v["generations"] == 40 and v["lives"] == 1
         assert v["stats"] >= 41 and v["checkpoints"] >= 4 and v["fronts"] >= 5
-        assert v["emigrations"] == 10  # every 4th generation, to its ring neighbour
+        assert v["emigrations"] == len(sent[v["island"]])  # every emigration compared
+    # every 4th generation while the island has an out-neighbour: islands that finish
+    # leave the ring, so only the first to finish is sure to have emigrated all 10 times
+    assert max(len(g) for g in sent.values()) == 10
     one = json.loads(
         archipel("replay", str(async_log), "--verify", "--island", "2", "--json").stdout
     )
     assert [v["island"] for v in one["islands"]] == ["2"]
+
+
+def emigration_generations(log_path: Path) -> dict[str, set[int]]:
+    """The generations at which each island sent emigrants, from the log's migrant batches."""
+    out: dict[str, set[int]] = {}
+    for r in read_log(log_path).records():
+        if r.message is not None and r.message.kind == "migrants":
+            out.setdefault(r.message.body["src"], set()).add(r.message.body["gen"])
+    return out
 
 
 def consumed_batches(log_path: Path) -> list[tuple[str, int, str, int]]:
