@@ -115,8 +115,12 @@ def test_a_finished_runs_log_rebuilds_its_archive_histories_and_checkpoints(fini
         results.write_history(tmp_path, rec.history, name=f"h{i}")
         got, want = rows(tmp_path / f"h{i}.csv"), rows(finished / "islands" / i / "history.csv")
         assert len(got) == len(want) == 151
+        # time_s is when a row was received: the log's receive time here, the live
+        # coordinator's own (later, by however far it lagged under load) there
+        times = [float(g.pop("time_s")) for g in got]
+        assert times == sorted(times) and times[0] >= 0
         for g, w in zip(got, want, strict=True):
-            assert abs(float(g.pop("time_s")) - float(w.pop("time_s"))) < 0.5
+            w.pop("time_s")
             assert g == w
         assert rec.checkpoint is not None and rec.checkpoint["reason"] == "final"
         assert rec.checkpoint["gen"] == 150
