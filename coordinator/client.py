@@ -11,10 +11,15 @@ from typing import Any
 
 import zenoh
 
-from archipel.coordinator.errors import zenoh_error
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
-from archipel.shared.bus.session import close_session, make_config, open_session, query
+from archipel.shared.bus.session import (
+    close_session,
+    make_config,
+    open_session,
+    query,
+    zenoh_error,
+)
 
 __all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient"]
 

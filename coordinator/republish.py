@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import sys
 import threading
 import time
 from collections import Counter, deque
@@ -32,21 +33,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import click
 import numpy as np
 import zenoh
 
-from archipel.coordinator.cmd_record import Unreachable, _wait_connected
-from archipel.coordinator.errors import InputError
 from archipel.coordinator.service import IslandRecord
 from archipel.coordinator.topology import natural_key
 from archipel.shared.bus import keys as bus_keys
-from archipel.shared.bus.session import MSGPACK, BusWriter, close_session, make_config, open_session
+from archipel.shared.bus.session import (
+    MSGPACK,
+    BusWriter,
+    close_session,
+    make_config,
+    open_session,
+    wait_connected,
+)
+from archipel.shared.errors import ArchipelError, InputError, Unreachable
 from archipel.shared.log.reader import Log, LogError, Record, read_log
 
 __all__ = ["RepublishOptions", "RepublishResult", "ReplayStatus", "republish", "run_republish"]
 
-EXIT_INTERRUPTED = 130
 SENDER = "replay"  # the sender of the status, config and command replies
 CONNECT_TIMEOUT_S = 5.0  # for the endpoint to answer
 SUBSCRIBER_WAIT_S = 2.0  # for a subscriber to match before the first message
@@ -500,7 +505,7 @@ def _open(opts: RepublishOptions) -> zenoh.Session:
         if opts.listen:
             raise InputError(f"cannot listen on {where}: {why}") from None
         raise Unreachable(f"cannot open a zenoh session on {where}: {why}") from None
-    if opts.connect and not _wait_connected(session, CONNECT_TIMEOUT_S):
+    if opts.connect and not wait_connected(session, CONNECT_TIMEOUT_S):
         close_session(session)
         raise Unreachable(
             f"nothing answered on {where} within {CONNECT_TIMEOUT_S:g} s "
@@ -509,9 +514,19 @@ def _open(opts: RepublishOptions) -> zenoh.Session:
     return session
 
 
-def run_republish(file: Path, opts: RepublishOptions, *, strict: bool = False) -> None:
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def run_republish(
+    file: Path,
+    opts: RepublishOptions,
+    *,
+    strict: bool = False,
+    say: Callable[[str], None] = _stderr,
+) -> RepublishResult:
     """The ``replay --republish`` command: read FILE (salvaging an unfinished one unless
-    ``strict``), republish it, report on stderr; exit 130 when interrupted."""
+    ``strict``), republish it until the end or SIGINT/SIGTERM, report through ``say``."""
     from archipel.shared.log.recorder import stop_on_signals
 
     if opts.run is not None:
@@ -524,11 +539,7 @@ def run_republish(file: Path, opts: RepublishOptions, *, strict: bool = False) -
     except LogError as e:
         raise InputError(str(e)) from None
     if lg.salvaged:
-        click.echo(f"warning: {lg.note}", err=True)
-
-    def say(line: str) -> None:
-        click.echo(line, err=True)
-
+        say(f"warning: {lg.note}")
     where = ", ".join(opts.connect or opts.listen)
     with stop_on_signals() as stop:
         session = _open(opts)
@@ -538,7 +549,7 @@ def run_republish(file: Path, opts: RepublishOptions, *, strict: bool = False) -
         except LogError as e:  # the file changed while it was being republished
             raise InputError(str(e)) from None
         except zenoh.ZError as e:
-            raise click.ClickException(f"republishing on {where} failed: {e}") from None
+            raise ArchipelError(f"republishing on {where} failed: {e}") from None
         finally:
             close_session(session)
     say(
@@ -547,5 +558,4 @@ def run_republish(file: Path, opts: RepublishOptions, *, strict: bool = False) -
         f"run {res.run}, {res.position_s:.1f} of {res.duration_s:.1f} s recorded, in "
         f"{res.elapsed_s:.1f} s"
     )
-    if res.interrupted:
-        raise SystemExit(EXIT_INTERRUPTED)
+    return res

@@ -32,14 +32,14 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from archipel.coordinator.problem_spec import ProblemSpec
-from archipel.coordinator.run_options import RunSetup
+from archipel.coordinator.run_setup import RunSetup
 from archipel.coordinator.service import Coordinator, CoordinatorOptions
 from archipel.coordinator.termination import TerminationRules
 from archipel.coordinator.topology import natural_key
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.log.reader import Log, LogError, read_log
+from archipel.shared.problems.spec import ProblemSpec
 from archipel.shared.runconfig import RunConfig, settings_from_dict
 
 __all__ = ["LogChain", "check_options", "describe", "next_log_path", "read_chain", "resume"]

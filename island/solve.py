@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from archipel.island.evolve import GenerationStats, evolve, generation_stats
-from archipel.shared.moea.nsga3 import NSGA3, State
+from archipel.island.evolve import GenerationStats, evolve, generation_stats, hv_box
+from archipel.island.progress import Progress
+from archipel.shared.errors import InputError
+from archipel.shared.moea.nsga3 import NSGA3, State, make_algorithm
+from archipel.shared.problems.spec import ProblemSpec
+from archipel.shared.report import write_result_folder
 
 
 def island_rng(seed: int, island: int = 0) -> np.random.Generator:
@@ -23,6 +29,8 @@ def island_rng(seed: int, island: int = 0) -> np.random.Generator:
 
 @dataclass
 class SolveResult:
+    """The last state of a solve, its per-generation history and how it ended."""
+
     state: State
     history: list[dict[str, Any]] = field(default_factory=list)
     interrupted: bool = False
@@ -54,3 +62,65 @@ def solve(
         result.interrupted = True
     result.wall_time = time.perf_counter() - t0
     return result
+
+
+def solve_to_folder(
+    spec: ProblemSpec,
+    algorithm: str,
+    *,
+    population: int | None,
+    generations: int | None,
+    seed: int,
+    pc_rule: str | None,
+    out: Path | None,
+    scenario_path: Path | None,
+    quiet: bool = True,
+) -> tuple[SolveResult, Path]:
+    """`archipel solve`: evolve ``spec`` with ``algorithm`` (None values: the scenario's
+    settings) with a status line on stderr unless ``quiet``, and write the result folder;
+    returns the result and the folder. InputError on settings the algorithm refuses."""
+    settings = spec.settings
+    if pc_rule is not None:
+        settings = dataclasses.replace(settings, pc_rule=pc_rule)
+    n = population if population is not None else settings.population
+    gens = generations if generations is not None else settings.generations
+    settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
+    try:
+        algo = make_algorithm(algorithm, spec.problem, settings, n)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    out = out or Path("results") / f"solve-{spec.label}-{algorithm}-s{seed}"
+    progress = Progress(gens, spec.problem.objective_names, quiet)
+    result = solve(algo, gens, seed, progress)
+    progress.close()
+    ideal, ref = hv_box(spec.problem)
+    summary = {
+        "command": "solve",
+        "problem": spec.problem.name,
+        "scenario": str(scenario_path) if scenario_path else None,
+        "algorithm": algorithm,
+        "seed": seed,
+        "population": n,
+        "reference_points": algo.ref_dirs.n_points,
+        "generations_requested": gens,
+        "generations_done": result.state.gen,
+        "evaluations": result.state.n_eval,
+        "interrupted": result.interrupted,
+        "settings": dataclasses.asdict(settings),
+        "hypervolume_box": {
+            "space": "minimised objectives (coordination negated), normalised to "
+            "(F - ideal) / (reference - ideal); reference point 1 in each objective",
+            "ideal": ideal.tolist(),
+            "reference": ref.tolist(),
+        },
+    }
+    write_result_folder(
+        out,
+        spec.problem,
+        result.state.pop,
+        result.history,
+        summary,
+        spec.scenario,
+        title=f"{algorithm} on {spec.label}, seed {seed}",
+    )
+    return result, out

@@ -5,6 +5,7 @@ Matplotlib with the Agg backend and fixed metadata, so the same data give the sa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import FancyArrowPatch  # noqa: E402
 
 from archipel.shared.scenario.model import Scenario  # noqa: E402
 
@@ -225,3 +227,95 @@ def plot_hypervolume(
         ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     _save(fig, path)
+
+
+# -- a recorded run (archipel replay) -----------------------------------------------------
+REPLAY_PICTURES = ("migration_graph.png", "hypervolume.png", "front.png")
+
+
+def plot_migration_graph(summary: dict[str, Any], path: Path) -> None:
+    """Islands as nodes on a circle, one arrow per src -> dst pair, labelled and thickened
+    by its batch count (pairs in both directions bend apart)."""
+    islands = list(summary["islands"])
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    n = len(islands)
+    pos = {
+        isl: (
+            math.cos(math.pi / 2 - 2 * math.pi * i / n),
+            math.sin(math.pi / 2 - 2 * math.pi * i / n),
+        )
+        for i, isl in enumerate(islands)
+    }
+    migs = summary["migrations"]
+    top = max((m["batches"] for m in migs), default=1)
+    for m in migs:
+        if m["src"] not in pos or m["dst"] not in pos or m["src"] == m["dst"]:
+            continue
+        (x0, y0), (x1, y1) = pos[m["src"]], pos[m["dst"]]
+        arrow = FancyArrowPatch(
+            (x0, y0),
+            (x1, y1),
+            connectionstyle="arc3,rad=0.15",
+            arrowstyle="-|>",
+            mutation_scale=14,
+            lw=0.8 + 3.0 * m["batches"] / top,
+            color="tab:blue",
+            alpha=0.7,
+            shrinkA=16,
+            shrinkB=16,
+        )
+        ax.add_patch(arrow)
+        # label at the bent midpoint: offset to the right of the src -> dst direction
+        mx, my, dx, dy = (x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0
+        ax.text(
+            mx + 0.075 * dy,
+            my - 0.075 * dx,
+            str(m["batches"]),
+            fontsize=8,
+            ha="center",
+            va="center",
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+        )
+    for i, isl in enumerate(islands):
+        x, y = pos[isl]
+        ax.scatter([x], [y], s=600, color=COLOURS[i % 10], zorder=3, edgecolors="black")
+        ax.text(x, y, isl, ha="center", va="center", fontsize=9, zorder=4, color="white")
+    if not islands:
+        ax.text(0, 0, "no islands in the log", ha="center", va="center")
+    elif not migs:
+        ax.text(0, 0, "no migrations recorded", ha="center", va="center")
+    total = sum(m["batches"] for m in migs)
+    ax.set(xlim=(-1.35, 1.35), ylim=(-1.35, 1.35), aspect="equal")
+    ax.axis("off")
+    ax.set_title(f"migrations: {total} batches (arrow labels: batches src -> dst)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def write_replay_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
+    """The three pictures of a recorded run's summary (:func:`shared.log.reader.summarise`)
+    in ``out`` (created): migration graph, hypervolume over time, final front."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / p for p in REPLAY_PICTURES]
+    plot_migration_graph(summary, paths[0])
+    hv = summary["hypervolume"]
+    islands = {k: (v["t"], v["hv"]) for k, v in hv["islands"].items()}
+    merged = hv["merged"]
+    m = (merged["t"], merged["hv"]) if merged["source"] == "coordinator/front" else ([], [])
+    title = f"hypervolume (box from {hv['box']['source']}; merged from {merged['source']})"
+    plot_hypervolume(islands, m, paths[1], title=title, xlabel="time since the first message (s)")
+    f = summary["final_front"]
+    names = summary["objectives"]["names"]
+    if f and f["size"]:
+        F = np.asarray(f["F"], dtype=float)
+        signs = np.asarray(summary["objectives"]["signs"], dtype=float)
+        if signs.shape[0] != F.shape[1]:
+            signs = np.ones(F.shape[1])
+            names = [f"f{i + 1}" for i in range(F.shape[1])]
+        feasible = np.asarray(f["CV"], dtype=float) <= 0
+        title = f"final merged front: {f['size']} solutions (green feasible, red infeasible)"
+        plot_parallel(F * signs, feasible, names, paths[2], title=title)
+    else:
+        plot_parallel(np.zeros((0, len(names))), np.zeros(0, bool), names, paths[2],
+                      title="final merged front: none recorded")  # fmt: skip
+    return paths

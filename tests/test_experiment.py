@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from archipel.coordinator.cli import main
+from archipel.cli.main import main
 from archipel.experiment.analysis import converged_at
 from archipel.experiment.protocol import ABLATION, PARTS, Job, build_plan, paper_contender
 from archipel.experiment.runner import fingerprint, load_run, run_job, run_path

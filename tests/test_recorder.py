@@ -417,7 +417,7 @@ def test_record_command_fails_fast_on_a_dead_endpoint(children, tmp_path):
 
 @pytest.mark.timeout(90)
 def test_replay_prints_the_summary_and_draws_it(recorded, tmp_path):
-    from archipel.coordinator.cli import main
+    from archipel.cli.main import main
 
     path, info = recorded
     out = tmp_path / "pics"
@@ -458,7 +458,7 @@ def test_replay_prints_the_summary_and_draws_it(recorded, tmp_path):
 
 @pytest.mark.timeout(90)
 def test_replay_reports_salvage_and_bad_files(recorded, tmp_path):
-    from archipel.coordinator.cli import main
+    from archipel.cli.main import main
 
     path, _ = recorded
     data = path.read_bytes()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from archipel.coordinator.cli import main
+from archipel.cli.main import main
 from archipel.island.solve import island_rng, solve
 from archipel.shared.bus.codec import state_from_body, state_to_body
 from archipel.shared.moea.grea import (

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from archipel.coordinator.cli import main
+from archipel.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = {

@@ -21,7 +21,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from archipel.coordinator.cmd_evaluate import evaluate as evaluate_cmd
+from archipel.cli.evaluate import evaluate as evaluate_cmd
 from archipel.shared.problems.terrain import TerrainModel
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.scenario import dump_toml, load_scenario, scenario_to_dict

@@ -23,6 +23,7 @@ import json
 import logging
 import multiprocessing
 import os
+import re
 import socket
 import threading
 import time
@@ -701,3 +702,22 @@ class AliveWatch:
             self._sub.undeclare()
         except Exception as e:
             log.debug("undeclare failed: %s", e)
+
+
+def zenoh_error(e: BaseException) -> str:
+    """A zenoh error as one line, without the Rust source locations it carries."""
+    text = re.sub(r"\s+at /[^\s\]]+", "", str(e)).strip().rstrip(".")
+    return " ".join(text.split())[:300]
+
+
+def wait_connected(session: zenoh.Session, timeout: float) -> bool:
+    """True once the session sees a peer or a router (a peer-mode session opens even when
+    its connect endpoints are down, and keeps retrying in the background)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        info = session.info
+        if list(info.peers_zid()) or list(info.routers_zid()):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)

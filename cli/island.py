@@ -8,12 +8,13 @@ import time
 
 import click
 
-from archipel.coordinator.bus_options import mode_option, zenoh_config_option
+from archipel.cli.errors import Command
+from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
 from archipel.coordinator.client import BadReply, NoAnswer, RunClient
-from archipel.coordinator.errors import InputError
 from archipel.coordinator.launcher import Launcher
-from archipel.coordinator.run_options import Interrupts
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.errors import InputError
+from archipel.shared.interrupts import Interrupts
 
 EXIT_NO_COORDINATOR = 3
 EXIT_CANNOT_RESUME = 4  # as island.process.EXIT_NO_CHECKPOINT
@@ -21,8 +22,8 @@ ALIVE_CHECK_S = 1.0  # seconds to look for a running island's token before --res
 log = logging.getLogger("archipel.island")
 
 
-@click.command(short_help="Island processes for a run coordinated elsewhere.")
-@click.option(
+@click.command(cls=Command, short_help="Island processes for a run coordinated elsewhere.")
+@option(
     "--connect",
     metavar="ENDPOINT",
     required=True,
@@ -30,25 +31,24 @@ log = logging.getLogger("archipel.island")
     help="The coordinator's endpoint (peer mode) or a zenoh router's (client mode); "
     "repeat it to give a client routers to fall back on.",
 )
-@click.option("--run", "run_name", metavar="NAME", required=True, help="The run to join.")
-@click.option(
+@option("--run", "run_name", metavar="NAME", required=True, help="The run to join.")
+@option(
     "--count",
     type=click.IntRange(1, 1024),
     default=1,
-    show_default=True,
     help="Island processes to start.",
 )
-@click.option(
+@option(
     "--id",
     "island_id",
     metavar="ID",
     default=None,
+    show_default="a new id from the coordinator",
     help="Join as this island id (one island; it resumes from the coordinator's "
     "checkpoint for that id if there is one) instead of asking for a new one.",
 )
-@click.option(
+@flag(
     "--resume",
-    is_flag=True,
     help="With --id: continue that island from the checkpoint the coordinator holds for it "
     "(after a crash, or after the coordinator was resumed from its log); fail with exit "
     "code 4 when it holds none, or when that island is still running, instead of starting "
@@ -56,14 +56,13 @@ log = logging.getLogger("archipel.island")
 )
 @mode_option
 @zenoh_config_option
-@click.option(
+@option(
     "--timeout",
     type=click.FloatRange(0.1, 3600),
     default=10.0,
-    show_default=True,
     help="Seconds to wait for the coordinator to answer.",
 )
-@click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+@verbose_option
 def island(
     connect: tuple[str, ...],
     run_name: str,
@@ -81,6 +80,11 @@ def island(
     Exit codes: 0 done, 2 bad input or configuration, 3 no coordinator answered within
     --timeout, 4 --resume but the coordinator holds no checkpoint for the island, or the
     island is still running.
+
+    \b
+    Examples:
+      archipel island --connect tcp/coordinator-host:7447 --run r1 --count 4
+      archipel island --mode client --connect tcp/router:7447 --run r1 --id 3 --resume
     """
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
     logging.basicConfig(level=level, format="%(name)s: %(levelname)s %(message)s")

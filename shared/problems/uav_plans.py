@@ -1,8 +1,9 @@
-"""`archipel evaluate`: the objectives and constraint violations of given trajectories.
+"""Trajectory plans for the UAV problem given as JSON: checked point by point and evaluated.
 
-Reads a scenario and a JSON file of trajectories in grid coordinates, checks every point
-(count, finiteness, slice x, start/target, y and altitude bounds, speeds), evaluates them with
-the same vectorised UAVProblem the optimiser uses and prints JSON.
+A plan file holds, in grid coordinates, one object ``{"trajectories": [[[x, y, z], ...], ...],
+"speeds": [[v, ...], ...]}`` or a list of them. Every point is checked (count, finiteness,
+slice x, start/target, y and altitude bounds, speeds), with errors naming the file and the
+JSON path; the plans are then evaluated with the same vectorised UAVProblem the optimiser uses.
 """
 
 from __future__ import annotations
@@ -12,38 +13,14 @@ import math
 from pathlib import Path
 from typing import Any
 
-import click
 import numpy as np
 
-from archipel.coordinator.errors import InputError
+from archipel.shared.errors import InputError
 from archipel.shared.problems.uav import UAVProblem
 from archipel.shared.scenario import ScenarioError, load_scenario
 
 _TOL = 1e-6  # grid units: how far x may be from its slice, start/target from the scenario's
 _KEYS = ("trajectories", "speeds")
-
-HELP = """Evaluate trajectories on SCENARIO; print objectives and violations as JSON.
-
-TRAJ is a JSON file in grid coordinates, one object
-
-\b
-    {"trajectories": [[[x, y, z], ... n+1 points], ... one list per UAV],
-     "speeds": [[v, ... n per UAV], ...]}
-
-or a JSON list of such objects. Each trajectory starts at its UAV's start and ends at the
-common target; point j lies on the slice x = x_start + (x_target - x_start) j / n (to within
-1e-6); y lies in space.y and the interior points' z in uavs.altitude. "speeds" (metric, in
-uavs.speed_range) is required exactly when the scenario makes speeds decision variables.
-
-Output, one object per input object (a list for a list):
-
-\b
-    {"objectives": {"distance": .., "time": .., "threat": .., "coordination": ..},
-     "violations": {"clearance": .., "length": .., "safety": .., "time_window": ..},
-     "cv": .., "feasible": true|false}
-
-coordination is reported positive (it is maximised); feasible means every violation is 0.
-"""
 
 
 def _num(v: float) -> str:
@@ -221,7 +198,8 @@ def _report(problem: UAVProblem, F: np.ndarray, V: np.ndarray, cv: float) -> dic
 
 
 def evaluate_file(scenario: Path, traj: Path) -> Any:
-    """The JSON-ready result for the files (an object, or a list for a list); InputError."""
+    """The objectives and violations of the plans in ``traj`` on ``scenario``, JSON-ready (an
+    object, or a list for a list); InputError naming the file and place of bad input."""
     try:
         sc = load_scenario(scenario)
     except ScenarioError as exc:
@@ -253,11 +231,3 @@ def evaluate_file(scenario: Path, traj: Path) -> Any:
     ev = problem.evaluate(problem.encode(pts, speeds))
     results = [_report(problem, ev.F[i], ev.V[i], ev.CV[i]) for i in range(len(items))]
     return results if many else results[0]
-
-
-@click.command(help=HELP, short_help="Objectives and violations of given trajectories.")
-@click.argument("scenario", type=click.Path(path_type=Path))
-@click.argument("traj", type=click.Path(path_type=Path))
-def evaluate(scenario: Path, traj: Path) -> None:
-    result = evaluate_file(scenario, traj)
-    click.echo(json.dumps(result, indent=2))

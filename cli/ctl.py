@@ -9,11 +9,10 @@ from typing import Any, NoReturn
 
 import click
 
-from archipel.coordinator.bus_options import mode_option, zenoh_config_option
+from archipel.cli.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_UNREACHABLE, Group
+from archipel.cli.options import flag, mode_option, option, zenoh_config_option
 from archipel.coordinator.client import BadEndpoint, BadReply, NoAnswer, RunClient
-from archipel.coordinator.errors import InputError
-
-EXIT_NO_ANSWER = 3
+from archipel.shared.errors import InputError
 
 
 def _fmt(v: Any, spec: str = "") -> str:
@@ -104,13 +103,26 @@ def _parse_assignments(items: tuple[str, ...]) -> dict[str, Any]:
 
 
 class Ctl:
-    """The group's options, handed to each subcommand."""
+    """The group's options, handed to each subcommand; checked when a subcommand runs, so
+    every subcommand's --help works without them."""
 
-    def __init__(self, connect: list[str], run: str, mode: str, timeout: float, as_json: bool):
-        self.connect, self.run, self.mode = connect, run, mode
+    def __init__(
+        self, connect: list[str], run: str | None, mode: str, timeout: float, as_json: bool
+    ):
+        self.connect, self.run, self.mode = connect, run or "", mode
         self.timeout, self.as_json = timeout, as_json
+        self.given_run = run is not None
 
     def client(self) -> RunClient:
+        """A client of the run's coordinator; InputError for missing or bad options."""
+        usage = "(archipel ctl --connect ENDPOINT --run NAME SUBCOMMAND)"
+        if not self.connect:
+            raise InputError(f"missing option --connect ENDPOINT {usage}")
+        if not self.given_run:
+            raise InputError(f"missing option --run NAME {usage}")
+        for e in self.connect:
+            if "/" not in e:
+                raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
         try:
             return RunClient(self.connect, self.run, self.mode, self.timeout)
         except ValueError as e:
@@ -121,50 +133,54 @@ def _no_answer(e: NoAnswer | BadReply | BadEndpoint) -> NoReturn:
     if isinstance(e, BadEndpoint):
         raise InputError(str(e)) from None
     click.echo(f"error: {e}", err=True)
-    sys.exit(EXIT_NO_ANSWER if isinstance(e, NoAnswer) else 1)
+    sys.exit(EXIT_UNREACHABLE if isinstance(e, NoAnswer) else EXIT_FAILED)
 
 
-@click.group(short_help="Status of a running run, and commands to it.")
-@click.option(
+@click.group(cls=Group, short_help="Status of a running run, and commands to it.")
+@option(
     "--connect",
     "connect",
     metavar="ENDPOINT",
     multiple=True,
-    required=True,
-    help="The coordinator's (or a router's) endpoint, e.g. tcp/127.0.0.1:7447.",
+    help="The coordinator's (or a router's) endpoint, e.g. tcp/127.0.0.1:7447 (repeatable); "
+    "required.",
 )
-@click.option("--run", "run_name", metavar="NAME", required=True, help="The run's name.")
+@option("--run", "run_name", metavar="NAME", help="The run's name; required.")
 @mode_option
 @zenoh_config_option
-@click.option(
+@option(
     "--timeout",
     type=click.FloatRange(0.1, 600),
     default=5.0,
-    show_default=True,
     help="Seconds to wait for an answer.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print JSON (for scripts).")
+@flag("--json", "as_json", help="Print JSON (for scripts).")
 @click.pass_context
 def ctl(
     ctx: click.Context,
     connect: tuple[str, ...],
-    run_name: str,
+    run_name: str | None,
     mode: str,
     timeout: float,
     as_json: bool,
 ) -> None:
     """Look at and steer a running run: status, watch, pause, resume, stop, set, checkpoint.
 
+    --connect and --run come before the subcommand.
+
     Exit codes: 0 done, 1 an error reply, 2 bad input or a refused command, 3 nothing
     answered in --timeout.
+
+    \b
+    Examples:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 status
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 set migration_interval=5
+      archipel ctl --mode client --connect tcp/router:7447 --run r1 stop
     """
-    for e in connect:
-        if "/" not in e:
-            raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
     ctx.obj = Ctl(list(connect), run_name, mode, timeout, as_json)
 
 
-_json_opt = click.option("--json", "as_json", is_flag=True, help="Print JSON (for scripts).")
+_json_opt = flag("--json", "as_json", help="Print JSON (for scripts).")
 
 
 @ctl.command()
@@ -172,7 +188,12 @@ _json_opt = click.option("--json", "as_json", is_flag=True, help="Print JSON (fo
 @click.pass_obj
 def status(c: Ctl, as_json: bool) -> None:
     """Per island: generation, evaluations/s, front size, pc1/pc2, last migration, alive;
-    and the merged archive."""
+    and the merged archive.
+
+    \b
+    Example:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 status --json
+    """
     try:
         with c.client() as cl:
             st = cl.status()
@@ -186,10 +207,20 @@ def status(c: Ctl, as_json: bool) -> None:
 
 @ctl.command()
 @_json_opt
-@click.option("--interval", type=click.FloatRange(0.1, 3600), default=1.0, show_default=True)
+@option(
+    "--interval",
+    type=click.FloatRange(0.1, 3600),
+    default=1.0,
+    help="Seconds between refreshes.",
+)
 @click.pass_obj
 def watch(c: Ctl, as_json: bool, interval: float) -> None:
-    """The status, refreshed every --interval seconds until Ctrl-C (or the run ends)."""
+    """The status, refreshed every --interval seconds until Ctrl-C (or the run ends).
+
+    \b
+    Example:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 watch --interval 2
+    """
     tty = sys.stdout.isatty()
     try:
         with c.client() as cl:
@@ -220,17 +251,18 @@ def _command(c: Ctl, command: str, args: dict[str, Any], target: tuple[str, ...]
     if not reply["ok"]:
         if not c.as_json:
             click.echo(f"error: {command} refused: {reply['message']}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_INPUT)
     if not c.as_json:
         click.echo(f"ok: {reply['message']} (control seq {reply.get('seq')})")
 
 
-_target = click.option(
+_target = option(
     "--island",
     "target",
     multiple=True,
     metavar="ID",
-    help="Only these islands (repeatable) [default: all].",
+    show_default="all",
+    help="Only these islands (repeatable).",
 )
 
 
@@ -238,7 +270,12 @@ _target = click.option(
 @_target
 @click.pass_obj
 def pause(c: Ctl, target: tuple[str, ...]) -> None:
-    """Pause the islands (they keep draining the bus and send a heartbeat)."""
+    """Pause the islands (they keep draining the bus and send a heartbeat).
+
+    \b
+    Example:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 pause --island 0 --island 2
+    """
     _command(c, "pause", {}, target)
 
 
@@ -246,15 +283,29 @@ def pause(c: Ctl, target: tuple[str, ...]) -> None:
 @_target
 @click.pass_obj
 def resume(c: Ctl, target: tuple[str, ...]) -> None:
-    """Resume paused islands."""
+    """Resume paused islands.
+
+    \b
+    Example:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 resume
+    """
     _command(c, "resume", {}, target)
 
 
 @ctl.command()
-@click.option("--reason", default="stop: requested by ctl", show_default=True)
+@option(
+    "--reason",
+    default="stop: requested by ctl",
+    help="Why, as the run's termination reason records it.",
+)
 @click.pass_obj
 def stop(c: Ctl, reason: str) -> None:
-    """Stop the run: islands send their final fronts and the coordinator writes results."""
+    """Stop the run: islands send their final fronts and the coordinator writes results.
+
+    \b
+    Example:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 stop --reason "good enough"
+    """
     if not reason.startswith("stop"):
         reason = f"stop: {reason}"
     _command(c, "stop", {"reason": reason}, ())
@@ -266,7 +317,13 @@ def stop(c: Ctl, reason: str) -> None:
 @click.pass_obj
 def set_(c: Ctl, assignments: tuple[str, ...], target: tuple[str, ...]) -> None:
     """Change settings while running: migration_interval, migration_size, topology
-    (ring|full|random|none), k, checkpoint_every, front_every."""
+    (ring|full|random|none), k, checkpoint_every, front_every.
+
+    \b
+    Examples:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 set topology=random k=3
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 set migration_size=10 --island 1
+    """
     _command(c, "set", _parse_assignments(assignments), target)
 
 
@@ -274,5 +331,10 @@ def set_(c: Ctl, assignments: tuple[str, ...], target: tuple[str, ...]) -> None:
 @_target
 @click.pass_obj
 def checkpoint(c: Ctl, target: tuple[str, ...]) -> None:
-    """Ask the islands for a checkpoint now."""
+    """Ask the islands for a checkpoint now.
+
+    \b
+    Example:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 checkpoint
+    """
     _command(c, "checkpoint", {}, target)

@@ -11,32 +11,46 @@ from typing import Any
 import click
 from click.core import ParameterSource
 
-from archipel.coordinator.bus_options import mode_option, zenoh_config_option
-from archipel.coordinator.cmd_record import Unreachable, _wait_connected
-from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.cli.errors import EXIT_INTERRUPTED, Command
+from archipel.cli.options import (
+    mode_option,
+    option,
+    run_options,
+    verbose_option,
+    zenoh_config_option,
+)
+from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_folder import write_run_folder
-from archipel.coordinator.run_options import (
-    Interrupts,
-    Progress,
+from archipel.coordinator.run_setup import (
     RunSetup,
     build_run,
     coordinator_options,
     log_summary,
-    run_options,
     run_summary,
 )
 from archipel.coordinator.service import REJOIN_WAIT_S, Coordinator
+from archipel.shared.bus.session import wait_connected, zenoh_error
+from archipel.shared.errors import InputError, Unreachable
+from archipel.shared.interrupts import Interrupts
 
 
-@click.command(short_help="A run's coordinator; islands join from elsewhere.")
+@click.command(cls=Command, short_help="A run's coordinator; islands join from elsewhere.")
 @run_options
-@click.option(
+@option(
+    "--run",
+    "run_name",
+    metavar="NAME",
+    default=None,
+    help="Run name on the bus ([A-Za-z0-9_.-]+); islands and ctl name it. Required, "
+    "except with --resume (the recorded one).",
+)
+@option(
     "--listen",
     metavar="ENDPOINT",
     multiple=True,
     help="Listen here for islands, e.g. tcp/0.0.0.0:7447 (repeatable).",
 )
-@click.option(
+@option(
     "--connect",
     metavar="ENDPOINT",
     multiple=True,
@@ -44,14 +58,15 @@ from archipel.coordinator.service import REJOIN_WAIT_S, Coordinator
 )
 @mode_option
 @zenoh_config_option
-@click.option(
+@option(
     "--islands",
     type=click.IntRange(1, 100_000),
     default=None,
+    show_default="start at once",
     help="Wait for this many islands before the run starts (islands that join first wait "
     "paused); without it the run starts at once and islands may join at any time.",
 )
-@click.option(
+@option(
     "--resume",
     "resume_path",
     metavar="FILE",
@@ -62,23 +77,21 @@ from archipel.coordinator.service import REJOIN_WAIT_S, Coordinator
     "come from it. Records into a new log (<out>/bus.<n>.mcap when bus.mcap exists); --out "
     "defaults to FILE's folder.",
 )
-@click.option(
+@option(
     "--rejoin-wait",
     type=click.FloatRange(0, 3600),
     default=REJOIN_WAIT_S,
-    show_default=True,
     help="With --resume: seconds to wait for the islands the log shows running to come "
     "back before counting them as lost.",
 )
-@click.option(
+@option(
     "--connect-timeout",
     type=click.FloatRange(0, 3600),
     default=10.0,
-    show_default=True,
     help="Without --listen: seconds to wait for a router or peer on --connect before giving "
     "up with exit code 3 (0: wait as long as it takes).",
 )
-@click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+@verbose_option
 @click.pass_context
 def coordinator(
     ctx: click.Context,
@@ -92,8 +105,8 @@ def coordinator(
     verbose: int,
     **kw: Any,
 ) -> None:
-    """Coordinate run --run NAME on SCENARIO (or a built-in --problem) for islands started
-    elsewhere (`archipel island --connect ENDPOINT --run NAME`).
+    """Coordinate run --run NAME on SCENARIO (a built-in name or a TOML file; or a built-in
+    --problem) for islands started elsewhere (`archipel island --connect ENDPOINT --run NAME`).
 
     Serves the run configuration, hands out island ids, assigns the topology over the
     islands present, merges their fronts, takes `archipel ctl` commands and stops on the
@@ -109,6 +122,12 @@ def coordinator(
 
     Exit codes: 0 done, 2 bad input, 3 nothing answered on --connect (within
     --connect-timeout, without --listen), 130 interrupted (the results so far are written).
+
+    \b
+    Examples:
+      archipel coordinator paper --run r1 --listen tcp/0.0.0.0:7447 --islands 8
+      archipel coordinator paper --run r1 --mode client --connect tcp/router:7447
+      archipel coordinator --resume results/r1/bus.mcap --listen tcp/0.0.0.0:7447
     """
     logging.basicConfig(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],
@@ -167,7 +186,7 @@ def coordinator(
                 raise bad(f"cannot open the zenoh session on {where}: {why}") from None
             if connect and not listen and connect_timeout > 0:  # a peer retries forever
                 assert coord.session is not None
-                if not _wait_connected(coord.session, connect_timeout):
+                if not wait_connected(coord.session, connect_timeout):
                     raise Unreachable(
                         f"nothing answered on {', '.join(connect)} within {connect_timeout:g} s "
                         "(is the router up? --connect-timeout 0 waits as long as it takes)"
@@ -190,13 +209,13 @@ def coordinator(
                 summary["resumed_from"] = resumed_from
             summary = write_run_folder(setup.out, coord, summary, title=setup.title)
     except KeyboardInterrupt:
-        sys.exit(130)
+        sys.exit(EXIT_INTERRUPTED)
     finally:
         coord.close()
     click.echo((setup.out / "summary.txt").read_text())
     click.echo(f"stopped by {coord.stop_reason}; results in {setup.out}/")
     if interrupted:
-        sys.exit(130)
+        sys.exit(EXIT_INTERRUPTED)
 
 
 def _resume(

@@ -1,18 +1,16 @@
-"""`archipel replay`: summarise a recorded run (an MCAP file) and draw it.
+"""`archipel replay`: summarise a recorded run (an MCAP file) and draw it, re-execute it
+(``--verify``) or put it back on a bus (``--republish``).
 
 Reads the file with :func:`shared.log.reader.summarise` (a full read with CRC validation;
 an unfinished or damaged file is salvaged and the command says how much was read and where
-it stopped), prints the summary (or ``--json``), and writes three pictures:
-``migration_graph.png`` (islands on a circle, arrows labelled with batch counts),
-``hypervolume.png`` (per island and merged, over time) and ``front.png`` (the final merged
-front in parallel coordinates). ``--export-json`` writes a JSON-encoded MCAP mirror for
-viewers that cannot decode msgpack.
+it stopped), prints the summary (or ``--json``), and writes the pictures of
+:func:`shared.plots.write_replay_pictures`. ``--export-json`` writes a JSON-encoded MCAP
+mirror for viewers that cannot decode msgpack.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -20,10 +18,9 @@ from typing import Any
 
 import click
 
-from archipel.coordinator.bus_options import mode_option, zenoh_config_option
-from archipel.coordinator.errors import InputError
-
-PICTURES = ("migration_graph.png", "hypervolume.png", "front.png")
+from archipel.cli.errors import EXIT_FAILED, EXIT_INTERRUPTED, Command
+from archipel.cli.options import flag, mode_option, option, zenoh_config_option
+from archipel.shared.errors import InputError
 
 
 def _human(n: float) -> str:
@@ -45,6 +42,10 @@ def _table(head: list[str], rows: list[list[str]], right: set[int]) -> list[str]
         return "  " + "  ".join(cells).rstrip()
 
     return [line(head), *(line(r) for r in rows)]
+
+
+def _say(line: str) -> None:
+    click.echo(line, err=True)
 
 
 def summary_text(s: dict[str, Any]) -> str:
@@ -115,142 +116,42 @@ def summary_text(s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-# -- pictures --------------------------------------------------------------------------------
-def plot_migration_graph(summary: dict[str, Any], path: Path) -> None:
-    """Islands as nodes on a circle, one arrow per src -> dst pair, labelled and thickened
-    by its batch count (pairs in both directions bend apart)."""
-    from matplotlib.patches import FancyArrowPatch
-
-    from archipel.shared.plots import COLOURS, PNG_META, plt
-
-    islands = list(summary["islands"])
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
-    n = len(islands)
-    pos = {
-        isl: (
-            math.cos(math.pi / 2 - 2 * math.pi * i / n),
-            math.sin(math.pi / 2 - 2 * math.pi * i / n),
-        )
-        for i, isl in enumerate(islands)
-    }
-    migs = summary["migrations"]
-    top = max((m["batches"] for m in migs), default=1)
-    for m in migs:
-        if m["src"] not in pos or m["dst"] not in pos or m["src"] == m["dst"]:
-            continue
-        (x0, y0), (x1, y1) = pos[m["src"]], pos[m["dst"]]
-        arrow = FancyArrowPatch(
-            (x0, y0),
-            (x1, y1),
-            connectionstyle="arc3,rad=0.15",
-            arrowstyle="-|>",
-            mutation_scale=14,
-            lw=0.8 + 3.0 * m["batches"] / top,
-            color="tab:blue",
-            alpha=0.7,
-            shrinkA=16,
-            shrinkB=16,
-        )
-        ax.add_patch(arrow)
-        # label at the bent midpoint: offset to the right of the src -> dst direction
-        mx, my, dx, dy = (x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0
-        ax.text(
-            mx + 0.075 * dy,
-            my - 0.075 * dx,
-            str(m["batches"]),
-            fontsize=8,
-            ha="center",
-            va="center",
-            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
-        )
-    for i, isl in enumerate(islands):
-        x, y = pos[isl]
-        ax.scatter([x], [y], s=600, color=COLOURS[i % 10], zorder=3, edgecolors="black")
-        ax.text(x, y, isl, ha="center", va="center", fontsize=9, zorder=4, color="white")
-    if not islands:
-        ax.text(0, 0, "no islands in the log", ha="center", va="center")
-    elif not migs:
-        ax.text(0, 0, "no migrations recorded", ha="center", va="center")
-    total = sum(m["batches"] for m in migs)
-    ax.set(xlim=(-1.35, 1.35), ylim=(-1.35, 1.35), aspect="equal")
-    ax.axis("off")
-    ax.set_title(f"migrations: {total} batches (arrow labels: batches src -> dst)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=PNG_META)
-    plt.close(fig)
-
-
-def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
-    """The three pictures of a summary, in ``out`` (created); returns their paths."""
-    import numpy as np
-
-    from archipel.shared.plots import plot_hypervolume, plot_parallel
-
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [out / p for p in PICTURES]
-    plot_migration_graph(summary, paths[0])
-    hv = summary["hypervolume"]
-    islands = {k: (v["t"], v["hv"]) for k, v in hv["islands"].items()}
-    merged = hv["merged"]
-    m = (merged["t"], merged["hv"]) if merged["source"] == "coordinator/front" else ([], [])
-    title = f"hypervolume (box from {hv['box']['source']}; merged from {merged['source']})"
-    plot_hypervolume(islands, m, paths[1], title=title, xlabel="time since the first message (s)")
-    f = summary["final_front"]
-    names = summary["objectives"]["names"]
-    if f and f["size"]:
-        F = np.asarray(f["F"], dtype=float)
-        signs = np.asarray(summary["objectives"]["signs"], dtype=float)
-        if signs.shape[0] != F.shape[1]:
-            signs = np.ones(F.shape[1])
-            names = [f"f{i + 1}" for i in range(F.shape[1])]
-        feasible = np.asarray(f["CV"], dtype=float) <= 0
-        title = f"final merged front: {f['size']} solutions (green feasible, red infeasible)"
-        plot_parallel(F * signs, feasible, names, paths[2], title=title)
-    else:
-        plot_parallel(np.zeros((0, len(names))), np.zeros(0, bool), names, paths[2],
-                      title="final merged front: none recorded")  # fmt: skip
-    return paths
-
-
-@click.command(short_help="Summarise and draw a recorded run (MCAP).")
+@click.command(cls=Command, short_help="Summarise and draw a recorded run (MCAP).")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
+@option(
     "--out",
     "out_dir",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
-    help="Folder for the pictures (default: replay/ next to FILE).",
+    show_default="replay/ next to FILE",
+    help="Folder for the pictures.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-@click.option(
+@flag("--json", "as_json", help="Print the summary as JSON.")
+@option(
     "--export-json",
     "export_to",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
     help="Also write a JSON-encoded MCAP mirror here (message_encoding json).",
 )
-@click.option("--no-plots", is_flag=True, help="Do not write the pictures.")
-@click.option(
-    "--strict",
-    is_flag=True,
-    help="Fail unless the file is complete and passes every CRC check.",
-)
-@click.option("--force", is_flag=True, help="Overwrite the --export-json file if it exists.")
-@click.option(
+@flag("--no-plots", help="Do not write the pictures.")
+@flag("--strict", help="Fail unless the file is complete and passes every CRC check.")
+@flag("--force", help="Overwrite the --export-json file if it exists.")
+@flag(
     "--verify",
-    is_flag=True,
     help="Re-execute the islands from the recorded configuration, seed and consumed "
     "batches and check every statistic, front, checkpoint and emigrant batch bit for bit "
     "(exit 1 on the first difference).",
 )
-@click.option(
+@option(
     "--island",
     "verify_islands",
     metavar="ID",
     multiple=True,
+    show_default="every island",
     help="With --verify: only this island (repeatable).",
 )
-@click.option(
+@option(
     "--republish",
     "republish_to",
     metavar="ENDPOINT",
@@ -258,31 +159,30 @@ def write_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
     help="Instead: put the messages back on the bus at ENDPOINT (a router in client mode, "
     "or a listening peer), serving coordinator/status so `archipel ctl watch` shows the run.",
 )
-@click.option(
+@option(
     "--republish-listen",
     metavar="ENDPOINT",
     default=None,
     help="Like --republish, but listen on ENDPOINT: `ctl`/`record --connect ENDPOINT` reach it.",
 )
-@click.option(
+@option(
     "--speed",
     type=click.FloatRange(0),
     default=1.0,
-    show_default=True,
     help="With --republish: times the recorded pace (0: as fast as possible).",
 )
-@click.option(
+@option(
     "--run",
     "as_run",
     metavar="NAME",
     default=None,
-    help="With --republish: republish under this run name [default: the recorded one].",
+    show_default="the recorded one",
+    help="With --republish: republish under this run name.",
 )
-@click.option(
+@option(
     "--linger",
     type=click.FloatRange(0, 3600),
     default=3.0,
-    show_default=True,
     help="With --republish: seconds the status stays up after the last message.",
 )
 @mode_option
@@ -314,7 +214,14 @@ def replay(
 
     With --republish (or --republish-listen), put the recorded messages back on a bus at
     --speed times the recorded pace instead, serving the run's status for `archipel ctl`.
-    Exit codes: 0 done, 2 bad input, 3 nothing answered on ENDPOINT, 130 interrupted."""
+    Exit codes: 0 done, 2 bad input, 3 nothing answered on ENDPOINT, 130 interrupted.
+
+    \b
+    Examples:
+      archipel replay results/run/bus.mcap
+      archipel replay results/run/bus.mcap --verify
+      archipel replay results/run/bus.mcap --republish-listen tcp/127.0.0.1:7448 --speed 10
+    """
     from archipel.shared.log.reader import LogError, export_json, read_log, summarise
 
     if not file.is_file():
@@ -339,7 +246,8 @@ def replay(
             run=as_run,
             linger=linger,
         )
-        run_republish(file, opts, strict=strict)
+        if run_republish(file, opts, strict=strict, say=_say).interrupted:
+            sys.exit(EXIT_INTERRUPTED)
         return
     try:
         lg = read_log(file, strict=strict)
@@ -350,7 +258,9 @@ def replay(
         click.echo(f"warning: {lg.note}", err=True)
     pictures: list[Path] = []
     if not no_plots:
-        pictures = write_pictures(summary, out_dir or file.parent / "replay")
+        from archipel.shared.plots import write_replay_pictures
+
+        pictures = write_replay_pictures(summary, out_dir or file.parent / "replay")
     exported = None
     if export_to is not None:
         try:
@@ -396,7 +306,7 @@ def verify_command(lg: Any, islands: tuple[str, ...] | None, as_json: bool) -> N
     else:
         click.echo(verify_text(report))
     if not report.ok:
-        sys.exit(1)
+        sys.exit(EXIT_FAILED)
 
 
 def verify_text(report: Any) -> str:

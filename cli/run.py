@@ -9,47 +9,49 @@ from typing import Any
 
 import click
 
-from archipel.coordinator.bus_options import zenoh_config_option
-from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.cli.errors import EXIT_INTERRUPTED, Command
+from archipel.cli.options import flag, option, run_options, verbose_option, zenoh_config_option
 from archipel.coordinator.launcher import Launcher
+from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_folder import write_run_folder
-from archipel.coordinator.run_options import (
-    Interrupts,
-    Progress,
-    build_run,
-    coordinator_options,
-    log_summary,
-    run_options,
-    run_summary,
-)
+from archipel.coordinator.run_setup import build_run, coordinator_options, log_summary, run_summary
 from archipel.coordinator.service import Coordinator
-from archipel.shared.bus.session import free_tcp_port, local_endpoint
+from archipel.shared.bus.session import free_tcp_port, local_endpoint, zenoh_error
+from archipel.shared.errors import ArchipelError, InputError
+from archipel.shared.interrupts import Interrupts
 
 log = logging.getLogger("archipel.run")
 
 
-@click.command(short_help="Run N island processes and a coordinator on this machine.")
+@click.command(cls=Command, short_help="Run N island processes and a coordinator on this machine.")
 @run_options
-@click.option(
+@option(
+    "--run",
+    "run_name",
+    metavar="NAME",
+    default=None,
+    show_default="<problem>-s<seed>",
+    help="Run name on the bus ([A-Za-z0-9_.-]+).",
+)
+@option(
     "--islands",
     type=click.IntRange(1, 256),
     default=2,
-    show_default=True,
     help="Island processes to start on this machine.",
 )
-@click.option(
-    "--respawn", is_flag=True, help="Restart a dead island from its last checkpoint (<= 3 times)."
-)
-@click.option(
+@flag("--respawn", help="Restart a dead island from its last checkpoint (<= 3 times).")
+@option(
     "--listen",
     metavar="ENDPOINT",
     default=None,
-    help="The coordinator's zenoh listener [default: tcp/127.0.0.1:<free port>].",
+    show_default="tcp/127.0.0.1:<free port>",
+    help="The coordinator's zenoh listener.",
 )
 @zenoh_config_option
-@click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+@verbose_option
 def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any) -> None:
-    """Optimise SCENARIO (or a built-in --problem) on N island processes of this machine.
+    """Optimise SCENARIO (a built-in name or a TOML file; or a built-in --problem) on N
+    island processes of this machine.
 
     A coordinator (this process) listens on loopback (zenoh peer mode, no multicast
     scouting) and starts N island processes with `spawn`. Each island evolves its own
@@ -64,6 +66,12 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
 
     Exit codes: 0 done, 1 the islands could not run, 2 bad input, 130 interrupted (the
     results gathered so far are written).
+
+    \b
+    Examples:
+      archipel run paper --islands 4 --generations 500 --out results/paper4
+      archipel run contested --islands 2 --migration-mode sync --seed 3
+      archipel run --problem dtlz2 --objectives 3 --islands 3 --no-record
     """
     logging.basicConfig(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],
@@ -137,7 +145,7 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
             progress.close()
             if failed_to_start:
                 codes_text = ", ".join(f"{i}: {x}" for i, x in sorted(failed_to_start.items()))
-                raise click.ClickException(
+                raise ArchipelError(
                     f"island processes exited before joining (exit codes {codes_text}); "
                     "see the messages above"
                 )
@@ -147,7 +155,7 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
             summary["exit_codes"] = dict(codes)
             summary = write_run_folder(setup.out, coord, summary, title=setup.title)
     except KeyboardInterrupt:  # a third Ctrl-C while writing: the folder may be partial
-        sys.exit(130)
+        sys.exit(EXIT_INTERRUPTED)
     finally:
         coord.close()
     click.echo((setup.out / "summary.txt").read_text())
@@ -158,4 +166,4 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
     )
     if interrupted:
         click.echo("interrupted: the results above are those gathered so far", err=True)
-        sys.exit(130)
+        sys.exit(EXIT_INTERRUPTED)

@@ -18,8 +18,10 @@ from typing import Any
 
 import click
 
-from archipel.coordinator.bus_options import zenoh_config_option
-from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.cli.errors import Command
+from archipel.cli.options import option, zenoh_config_option
+from archipel.shared.bus.session import zenoh_error
+from archipel.shared.errors import InputError
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 # zenoh's receive runtime has 2 threads. A router forwards from the receive task of the
@@ -48,44 +50,48 @@ def _for_router(cfg: Any, key: str) -> list[str]:
     return list(value.get("router") or [] if isinstance(value, dict) else value or [])
 
 
-@click.command(short_help="A Zenoh router (what islands on other machines connect to).")
-@click.option(
+@click.command(
+    cls=Command, short_help="A Zenoh router (what islands on other machines connect to)."
+)
+@option(
     "--listen",
     metavar="ENDPOINT",
     multiple=True,
-    help=f"Listen here (repeatable; default {DEFAULT_LISTEN}, or the --zenoh-config file's).",
+    show_default=f"{DEFAULT_LISTEN}, or the --zenoh-config file's",
+    help="Listen here (repeatable).",
 )
-@click.option(
+@option(
     "--connect",
     metavar="ENDPOINT",
     multiple=True,
     help="Another router to mesh with (repeatable); retried until it answers, and "
     "again whenever the link drops.",
 )
-@click.option(
+@option(
     "--multicast/--no-multicast",
     default=False,
-    show_default=True,
     help="Multicast scouting (find routers and peers on the LAN by themselves); with "
     "--zenoh-config, the file decides.",
 )
-@click.option(
+@option(
     "--lease-ms",
     type=click.IntRange(100, 600_000),
     default=None,
-    help="Link lease: a silent node is declared gone after this long [default: 2000].",
+    show_default="2000",
+    help="Link lease: a silent node is declared gone after this long.",
 )
-@click.option(
+@option(
     "--rx-threads",
     type=click.IntRange(2, 512),
     default=None,
-    help=f"Zenoh receive threads [default: {RX_THREADS}]: spare ones keep the router "
+    show_default=str(RX_THREADS),
+    help="Zenoh receive threads: spare ones keep the router "
     "serving live nodes while a link to a host that stopped reading blocks others; give "
     "about one per island behind this router on large runs. Not with the "
     f"{RUNTIME_ENV} environment variable, which then decides.",
 )
 @zenoh_config_option
-@click.option("--verbose", "-v", count=True, help="Print every node that connects or leaves.")
+@option("--verbose", "-v", count=True, help="Print every node that connects or leaves.")
 def router(
     listen: tuple[str, ...],
     connect: tuple[str, ...],
@@ -102,6 +108,11 @@ def router(
     --multicast. See deploy/README.md.
 
     Exit codes: 0 stopped by a signal, 2 bad input or an endpoint it cannot listen on.
+
+    \b
+    Examples:
+      archipel router
+      archipel router --listen tcp/0.0.0.0:7447 --connect tcp/other-host:7447 -v
     """
     import zenoh
 

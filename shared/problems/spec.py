@@ -1,11 +1,12 @@
-"""Turn the CLI's problem options (a scenario file or a built-in name) into a problem."""
+"""The problem a command optimises: a scenario file or a built-in problem name, with the
+algorithm settings that go with it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
-from archipel.coordinator.errors import InputError
+from archipel.shared.errors import InputError
 from archipel.shared.problems.base import Problem
 from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.problems.uav import UAVProblem
@@ -15,6 +16,8 @@ from archipel.shared.scenario.model import AlgorithmSettings, Scenario
 
 @dataclass(frozen=True)
 class ProblemSpec:
+    """A problem, its scenario (None for a built-in problem), settings and label."""
+
     problem: Problem
     scenario: Scenario | None
     settings: AlgorithmSettings

@@ -10,8 +10,10 @@ from typing import Any
 
 import click
 
-from archipel.coordinator.errors import InputError
+from archipel.cli.errors import EXIT_FAILED, EXIT_INTERRUPTED, Group
+from archipel.cli.options import flag, option, scenario_argument
 from archipel.experiment.protocol import PARTS, Job, build_plan
+from archipel.shared.errors import InputError
 from archipel.shared.scenario import ScenarioError, load_scenario
 
 
@@ -21,59 +23,62 @@ def _parts(values: tuple[str, ...]) -> tuple[str, ...]:
     return parts or PARTS
 
 
-@click.group()
+@click.group(cls=Group)
 def experiment() -> None:
-    """Experiments made of many independent runs, stored run by run."""
+    """Experiments made of many independent runs, stored run by run.
+
+    \b
+    Example:
+      archipel experiment paper --runs 5 --only protocol
+    """
 
 
 @experiment.command()
-@click.argument(
-    "scenario",
-    required=False,
-    default="scenarios/paper.toml",
-    type=click.Path(dir_okay=False, path_type=Path),
-)
-@click.option(
+@scenario_argument(required=False, default="paper")
+@option(
     "--runs",
     type=click.IntRange(1, 10_000),
     default=None,
-    help="Independent runs per contender and point [default: the scenario's, 20].",
+    show_default="the scenario's, 20",
+    help="Independent runs per contender and point.",
 )
-@click.option(
+@option(
     "--jobs",
     type=click.IntRange(1, 1024),
     default=None,
-    help="Runs at a time (an island run counts one per island) [default: the CPU count].",
+    show_default="the CPU count",
+    help="Runs at a time (an island run counts one per island).",
 )
-@click.option(
+@option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     default=Path("results/experiment-paper"),
-    show_default=True,
     help="Experiment folder: runs/ (one file per run), tables/, figures/, report.md.",
 )
-@click.option(
+@option(
     "--only",
     "only",
     multiple=True,
     metavar="PART[,PART]",
-    help=f"Parts to run and report (repeatable): {', '.join(PARTS)} [default: all].",
+    show_default="all",
+    help=f"Parts to run and report (repeatable): {', '.join(PARTS)}.",
 )
-@click.option(
+@option(
     "--population",
     type=click.IntRange(4, 100_000),
     default=None,
-    help="Population N of the protocol [default: the scenario's, 100]; Fig. 4 sweeps "
-    "0.5 N..1.5 N, the island runs split N over 2 and 4 islands.",
+    show_default="the scenario's, 100",
+    help="Population N of the protocol; Fig. 4 sweeps 0.5 N..1.5 N, the island runs split "
+    "N over 2 and 4 islands.",
 )
-@click.option(
+@option(
     "--generations",
     type=click.IntRange(1, 10_000_000),
     default=None,
-    help="Generations G of the protocol [default: the scenario's, 1100]; Fig. 3 sweeps "
-    "G/11..12 G/11.",
+    show_default="the scenario's, 1100",
+    help="Generations G of the protocol; Fig. 3 sweeps G/11..12 G/11.",
 )
-@click.option("--quiet", is_flag=True, help="No progress line.")
+@flag("--quiet", help="No progress line.")
 def paper(
     scenario: Path,
     runs: int | None,
@@ -84,7 +89,8 @@ def paper(
     generations: int | None,
     quiet: bool,
 ) -> None:
-    """Run the paper's Section 5 on SCENARIO [default: scenarios/paper.toml] and report.
+    """Run the paper's Section 5 on SCENARIO (a built-in name or a TOML file; default: the
+    built-in paper scenario) and report.
 
     Parts: protocol (DSNSGA-III, NSGA-III, RVEA, GrEA; Fig. 5, Tables 1-2, Figs. 6-7),
     ablation (pc rule formula / prose / fixed 0.8), fig4 (population sweep), fig3
@@ -95,6 +101,12 @@ def paper(
     OUT/tables/*.csv, OUT/figures/*.png and OUT/timings.json.
 
     Exit codes: 0 done, 1 some runs failed, 2 bad input, 130 interrupted (finished runs kept).
+
+    \b
+    Examples:
+      archipel experiment paper --jobs 2
+      archipel experiment paper --runs 3 --population 40 --generations 110 --out results/quick
+      archipel experiment paper my-scenario.toml --only ablation,fig4
     """
     from archipel.experiment.analysis import analyse
     from archipel.experiment.report import write_report
@@ -153,14 +165,14 @@ def paper(
             "same command again to continue",
             err=True,
         )
-        sys.exit(130)
+        sys.exit(EXIT_INTERRUPTED)
     results = write_report(analyse(out, plan, sc), out, _merge_timings(timings_path, timings))
     for c in results["claims"]:
         click.echo(f"{c['id']} {c['verdict']:<10} {c['claim']}")
     click.echo(f"report: {out / 'report.md'}")
     if failures:
         click.echo(f"{len(failures)} run(s) failed; rerun to retry them", err=True)
-        sys.exit(1)
+        sys.exit(EXIT_FAILED)
 
 
 def _merge_timings(path: Path, new: dict[str, Any]) -> dict[str, Any]:

@@ -13,23 +13,16 @@ from __future__ import annotations
 import contextlib
 import logging
 import sys
-import time
 from pathlib import Path
 
 import click
 
-from archipel.coordinator.bus_options import mode_option, zenoh_config_option
-from archipel.coordinator.errors import InputError, zenoh_error
+from archipel.cli.errors import EXIT_FAILED, Command
+from archipel.cli.options import flag, mode_option, option, zenoh_config_option
+from archipel.shared.bus.session import wait_connected, zenoh_error
+from archipel.shared.errors import InputError, Unreachable
 
-EXIT_UNREACHABLE = 3
-EXIT_WRITE_FAILED = 1
 log = logging.getLogger("archipel.record")
-
-
-class Unreachable(InputError):
-    """Nothing answered on the endpoint (exit code 3, one line, no traceback)."""
-
-    exit_code = EXIT_UNREACHABLE
 
 
 def _human(n: float) -> str:
@@ -40,80 +33,64 @@ def _human(n: float) -> str:
     return f"{n:.1f} GB"  # pragma: no cover
 
 
-def _wait_connected(session: object, timeout: float) -> bool:
-    """True once the session sees a peer or a router (a peer-mode session opens even when
-    its connect endpoints are down, and keeps retrying in the background)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        info = session.info  # type: ignore[attr-defined]
-        if list(info.peers_zid()) or list(info.routers_zid()):
-            return True
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.02)
-
-
-@click.command(short_help="Record a run's bus into an MCAP file.")
-@click.option(
+@click.command(cls=Command, short_help="Record a run's bus into an MCAP file.")
+@option(
     "--connect",
     metavar="ENDPOINT",
     multiple=True,
     help="Endpoint of the run (the coordinator's listener, or a zenoh router in client "
     "mode), e.g. tcp/127.0.0.1:7447. Repeatable.",
 )
-@click.option(
+@option(
     "--listen",
     metavar="ENDPOINT",
     multiple=True,
     help="Also listen on this endpoint (peer mode), so publishers can connect here.",
 )
-@click.option("--run", "run_name", metavar="NAME", required=True, help="The run to record.")
-@click.option(
+@option("--run", "run_name", metavar="NAME", required=True, help="The run to record.")
+@option(
     "-o",
     "--output",
     type=click.Path(dir_okay=False, path_type=Path),
     required=True,
     help="The MCAP file to write.",
 )
-@click.option(
+@option(
     "--duration",
     type=click.FloatRange(0, min_open=True),
     default=None,
-    help="Stop after this many seconds (default: until SIGINT/SIGTERM).",
+    show_default="until SIGINT/SIGTERM",
+    help="Stop after this many seconds.",
 )
 @mode_option
 @zenoh_config_option
-@click.option(
+@option(
     "--timeout",
     "connect_timeout",
     type=click.FloatRange(0.1, 600),
     default=5.0,
-    show_default=True,
     help="Seconds to wait for the endpoint to answer before giving up.",
 )
-@click.option(
+@option(
     "--config/--no-config",
     "ask_config",
     default=True,
-    show_default=True,
     help="Ask the coordinator for the run configuration and store it in the file.",
 )
-@click.option(
+@option(
     "--chunk-size",
     type=click.IntRange(1024, 64 << 20),
     default=128 * 1024,
-    show_default=True,
     help="Uncompressed bytes per MCAP chunk.",
 )
-@click.option(
+@option(
     "--flush-interval",
     type=click.FloatRange(0.05, 60),
     default=1.0,
-    show_default=True,
     help="Seconds between forced chunk flushes (the most a killed recorder loses).",
 )
-@click.option("--force", is_flag=True, help="Overwrite the output file if it exists.")
-@click.option("--quiet", "-q", is_flag=True, help="No progress lines.")
+@flag("--force", help="Overwrite the output file if it exists.")
+@flag("--quiet", "-q", help="No progress lines.")
 def record(
     connect: tuple[str, ...],
     listen: tuple[str, ...],
@@ -129,7 +106,16 @@ def record(
     quiet: bool,
 ) -> None:
     """Record run NAME's bus (archipel/NAME/**) into an MCAP file until SIGINT/SIGTERM or
-    --duration, then finish the file and print the counts. Read it with `archipel replay`."""
+    --duration, then finish the file and print the counts. Read it with `archipel replay`.
+
+    Exit codes: 0 done, 1 writing the file failed, 2 bad input, 3 nothing answered on
+    --connect within --timeout.
+
+    \b
+    Examples:
+      archipel record --connect tcp/127.0.0.1:7447 --run r1 -o r1.mcap
+      archipel record --mode client --connect tcp/router:7447 --run r1 -o r1.mcap --duration 60
+    """
     from archipel.shared.bus import keys as bus_keys
 
     try:
@@ -172,7 +158,7 @@ def record(
             bad = Unreachable if "Unable to connect" in why else InputError
             raise bad(f"cannot open a zenoh session on {where}: {why}") from None
         try:
-            if connect and not _wait_connected(session, connect_timeout):
+            if connect and not wait_connected(session, connect_timeout):
                 raise Unreachable(
                     f"nothing answered on {where} within {connect_timeout:g} s "
                     "(is the run up? is the endpoint right?)"
@@ -224,4 +210,4 @@ def record(
     )
     if final.error:
         click.echo(f"error: writing {output} failed: {final.error}", err=True)
-        sys.exit(EXIT_WRITE_FAILED)
+        sys.exit(EXIT_FAILED)

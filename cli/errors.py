@@ -1,0 +1,73 @@
+"""How every command reports the project's errors: one ``error: ...`` line on stderr and an
+exit code by kind (2 bad input, 3 nothing answered, 1 anything else), no traceback."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import IO, Any
+
+import click
+
+from archipel.shared.errors import ArchipelError, InputError, Unreachable
+
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_UNREACHABLE = 3
+EXIT_INTERRUPTED = 130
+
+
+def exit_code(e: ArchipelError) -> int:
+    """The exit code for an error of the project."""
+    if isinstance(e, InputError):
+        return EXIT_BAD_INPUT
+    if isinstance(e, Unreachable):
+        return EXIT_UNREACHABLE
+    return EXIT_FAILED
+
+
+class CliError(click.ClickException):
+    """An error click prints as ``error: <message>`` before exiting with ``exit_code``."""
+
+    def __init__(self, message: str, code: int = EXIT_FAILED) -> None:
+        super().__init__(message)
+        self.exit_code = code
+
+    def show(self, file: IO[Any] | None = None) -> None:
+        click.echo(f"error: {self.format_message()}", err=True, file=file)
+
+
+@contextmanager
+def reported() -> Iterator[None]:
+    """Turn an ArchipelError raised inside into the CliError click reports."""
+    try:
+        yield
+    except ArchipelError as e:
+        raise CliError(str(e), exit_code(e)) from None
+
+
+class Command(click.Command):
+    """A command whose option callbacks and body may raise the project's errors."""
+
+    def make_context(self, *args: Any, **kwargs: Any) -> click.Context:
+        with reported():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx: click.Context) -> Any:
+        with reported():
+            return super().invoke(ctx)
+
+
+class Group(click.Group):
+    """A group that reports the project's errors, of commands that do too."""
+
+    command_class = Command
+    group_class = type  # subgroups are of this class
+
+    def make_context(self, *args: Any, **kwargs: Any) -> click.Context:
+        with reported():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx: click.Context) -> Any:
+        with reported():
+            return super().invoke(ctx)

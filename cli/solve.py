@@ -1,0 +1,95 @@
+"""`archipel solve`: one island in one process, no bus; a result folder at the end."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from archipel.cli.errors import EXIT_INTERRUPTED, Command
+from archipel.cli.options import (
+    flag,
+    generations_option,
+    option,
+    pc_rule_option,
+    population_option,
+    problem_options,
+    seed_option,
+)
+from archipel.island.solve import solve_to_folder
+from archipel.shared.moea.nsga3 import ALGORITHMS
+from archipel.shared.problems.spec import build_problem
+
+
+@click.command(cls=Command, short_help="Optimise on one island, without a bus.")
+@problem_options
+@option(
+    "--algorithm",
+    type=click.Choice(sorted(ALGORITHMS)),
+    default="dsnsga3",
+    help="The optimiser.",
+)
+@population_option
+@generations_option
+@seed_option
+@pc_rule_option
+@option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    show_default="results/solve-<problem>-<algorithm>-s<seed>",
+    help="Result folder.",
+)
+@flag("--quiet", help="No progress line.")
+def solve(
+    scenario: Path | None,
+    problem_name: str | None,
+    objectives: int | None,
+    variables: int | None,
+    algorithm: str,
+    population: int | None,
+    generations: int | None,
+    seed: int,
+    pc_rule: str | None,
+    out: Path | None,
+    quiet: bool,
+) -> None:
+    """Optimise SCENARIO (a built-in name or a TOML file) or a built-in --problem on one
+    island, without a bus.
+
+    Writes to --out: front.csv/json (the final first front: objectives, cv, feasible,
+    x0..), best.json (the best solution for each objective, with trajectories),
+    history.csv/json (per generation: objective means, pc1, pc2, feasible share,
+    hypervolume), summary.json/txt and pictures. The same seed gives the same files, bit
+    for bit.
+
+    Exit codes: 0 done, 2 bad input, 130 interrupted (results so far are written).
+
+    \b
+    Examples:
+      archipel solve paper --generations 200 --out results/paper
+      archipel solve my-scenario.toml --algorithm nsga3 --seed 7
+      archipel solve --problem dtlz2 --objectives 3 --population 92
+    """
+    spec = build_problem(scenario, problem_name, objectives, variables)
+    result, out = solve_to_folder(
+        spec,
+        algorithm,
+        population=population,
+        generations=generations,
+        seed=seed,
+        pc_rule=pc_rule,
+        out=out,
+        scenario_path=scenario,
+        quiet=quiet,
+    )
+    click.echo((out / "summary.txt").read_text())
+    click.echo(
+        f"{result.state.gen} generations in {result.wall_time:.1f} s "
+        f"({1000 * result.wall_time / max(result.state.gen, 1):.2f} ms/generation); "
+        f"results in {out}/"
+    )
+    if result.interrupted:
+        click.echo("interrupted: the results above are those of the last full generation", err=True)
+        sys.exit(EXIT_INTERRUPTED)
