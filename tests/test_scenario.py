@@ -43,7 +43,7 @@ def contested_dict() -> dict[str, Any]:
 
 def generator_module() -> Any:
     spec = importlib.util.spec_from_file_location(
-        "make_contested", SCENARIOS / "make_contested_terrain.py"
+        "make_contested", SCENARIOS.parent / "scripts" / "make_contested_terrain.py"
     )
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

@@ -6,10 +6,10 @@ north-south ridge at x ~ 32 with a pass near y = 58, and seeded Gaussian hills. 
 
 The check builds an explicit witness trajectory for every UAV (straight in plan view, a
 constant cruise altitude per UAV, stacked 40 m apart so they are separated at the shared
-target) with one constant speed per UAV, and evaluates every SCENARIO.md constraint on it:
-clearance on bilinear terrain, length, pairwise safety, time window (weather halves speed).
+target) with one constant speed per UAV, and evaluates every constraint of docs/scenario.md
+on it: clearance on bilinear terrain, length, pairwise safety, time window (weather halves speed).
 
-Run from the repository root: ``python scenarios/make_contested_terrain.py [--check]``.
+Run it from anywhere: ``python scripts/make_contested_terrain.py [--check]``.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-RASTER = HERE / "contested_terrain.npy"
-SCENARIO = HERE / "contested.toml"
+ROOT = Path(__file__).resolve().parent.parent
+RASTER = ROOT / "scenarios" / "contested_terrain.npy"
+SCENARIO = ROOT / "scenarios" / "contested.toml"
 SEED = 20220607
 SHAPE = (101, 101)
 
@@ -148,7 +148,7 @@ def main() -> None:
     args = parser.parse_args()
     if not args.check:
         np.save(RASTER, make_terrain())
-        print(f"wrote {RASTER.relative_to(HERE.parent)}")
+        print(f"wrote {RASTER.relative_to(ROOT)}")
     for key, value in check().items():
         print(f"{key}: {value}")
 
