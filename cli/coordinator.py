@@ -12,13 +12,8 @@ import click
 from click.core import ParameterSource
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command
-from archipel.cli.options import (
-    mode_option,
-    option,
-    run_options,
-    verbose_option,
-    zenoh_config_option,
-)
+from archipel.cli.options import mode_option, option, verbose_option, zenoh_config_option
+from archipel.cli.run_options import run_options
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_folder import write_run_folder
 from archipel.coordinator.run_setup import (

@@ -10,7 +10,8 @@ from typing import Any
 import click
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command
-from archipel.cli.options import flag, option, run_options, verbose_option, zenoh_config_option
+from archipel.cli.options import flag, option, verbose_option, zenoh_config_option
+from archipel.cli.run_options import run_options
 from archipel.coordinator.launcher import Launcher
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_folder import write_run_folder

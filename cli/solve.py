@@ -8,10 +8,9 @@ from pathlib import Path
 import click
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command
-from archipel.cli.options import (
-    flag,
+from archipel.cli.options import flag, option
+from archipel.cli.run_options import (
     generations_option,
-    option,
     pc_rule_option,
     population_option,
     problem_options,

@@ -26,8 +26,8 @@ import pytest
 from cluster import ROOT, Cluster, cluster  # noqa: F401 - the fixture
 from test_archipelago import CLI, DTLZ, finish, gens, load_front, procs  # noqa: F401
 
-from archipel.coordinator.archive import dominated_or_equal
 from archipel.cli.router import RX_THREADS
+from archipel.coordinator.archive import dominated_or_equal
 from archipel.shared.bus.session import (
     BLOCK_WAIT_KEY,
     CLUSTER,

@@ -42,8 +42,8 @@ from hypothesis import strategies as st
 from test_archipelago import DTLZ, ROOT, WAIT, Watch, finish, procs, run_args  # noqa: F401
 from test_log_reader import build_log
 
-from archipel.coordinator.archive import Archive
 from archipel.cli.main import main as cli_main
+from archipel.coordinator.archive import Archive
 from archipel.coordinator.topology import build_topology
 from archipel.island.evolve import front_mask, generation_stats
 from archipel.island.migration import select_emigrants

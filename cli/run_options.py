@@ -1,0 +1,197 @@
+"""Click options of the commands that optimise (solve, run, coordinator): the problem, the
+algorithm and the archipelago with its stopping rules."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from archipel.cli.options import flag, option, scenario_argument
+from archipel.coordinator.topology import KINDS
+from archipel.shared.moea.nsga3 import ALGORITHMS
+
+
+def problem_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """SCENARIO or a built-in --problem with --objectives and --variables."""
+    opts = [
+        scenario_argument(required=False),
+        option(
+            "--problem",
+            "problem_name",
+            metavar="NAME",
+            help="A built-in problem instead of a scenario: dtlz1, dtlz2, dtlz3, dtlz4.",
+        ),
+        option(
+            "--objectives",
+            type=click.IntRange(2, 30),
+            default=None,
+            show_default="4",
+            help="Objectives of a built-in problem.",
+        ),
+        option(
+            "--variables",
+            type=click.IntRange(1, 10_000),
+            default=None,
+            show_default="M + k - 1",
+            help="Variables of a built-in problem.",
+        ),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+population_option = option(
+    "--population",
+    type=click.IntRange(4, 100_000),
+    default=None,
+    show_default="the scenario's, 100",
+    help="Population size N (per island).",
+)
+generations_option = option(
+    "--generations",
+    type=click.IntRange(0, 10_000_000),
+    default=None,
+    show_default="the scenario's, 1100",
+    help="Generations (per island).",
+)
+seed_option = option(
+    "--seed",
+    type=click.IntRange(0, 2**63 - 1),
+    default=1,
+    help="Root seed: the same seed gives the same results.",
+)
+pc_rule_option = option(
+    "--pc-rule",
+    type=click.Choice(["formula", "prose"]),
+    default=None,
+    show_default="the scenario's, formula",
+    help="DSNSGA-III dynamic crossover rule.",
+)
+
+
+def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """Decorate a command with the problem, migration and termination options of a run."""
+    opts = [
+        problem_options,
+        option(
+            "--algorithm",
+            metavar="NAME[,NAME...]",
+            default="dsnsga3",
+            help=f"One of {', '.join(sorted(ALGORITHMS))}; a comma-separated list gives the "
+            "islands different algorithms (island i runs the (i mod k)-th).",
+        ),
+        population_option,
+        generations_option,
+        seed_option,
+        pc_rule_option,
+        option(
+            "--pc-scope",
+            type=click.Choice(["local", "global"]),
+            default=None,
+            show_default="the scenario's, local",
+            help="Dynamic crossover from this island's means (local) or all islands' "
+            "population-weighted means (global).",
+        ),
+        option(
+            "--migration-interval",
+            type=click.IntRange(1, 1_000_000),
+            default=10,
+            help="Generations between emigrations.",
+        ),
+        option(
+            "--migration-size",
+            type=click.IntRange(0, 100_000),
+            default=5,
+            help="Migrants per batch (0: no migration).",
+        ),
+        option(
+            "--topology",
+            type=click.Choice(list(KINDS)),
+            default="ring",
+            help="Migration topology over the current islands.",
+        ),
+        option(
+            "--migration-mode",
+            type=click.Choice(["async", "sync"]),
+            default="async",
+            help="async: an island uses the migrants that have arrived; sync: epoch "
+            "barriers, it waits for every in-neighbour's batch (reproducible from the seed).",
+        ),
+        option(
+            "--k",
+            type=click.IntRange(1, 4096),
+            default=2,
+            help="Out-degree of the random topology.",
+        ),
+        option(
+            "--front-every",
+            type=click.IntRange(1, 1_000_000),
+            default=10,
+            help="Generations between the fronts an island sends the coordinator.",
+        ),
+        option(
+            "--checkpoint-every",
+            type=click.IntRange(0, 1_000_000),
+            default=50,
+            help="Generations between island checkpoints (0: on request only).",
+        ),
+        option(
+            "--archive-size",
+            type=click.IntRange(1, 10_000_000),
+            default=None,
+            show_default="population x islands, >= 200",
+            help="Capacity of the merged archive.",
+        ),
+        option(
+            "--max-evaluations",
+            type=click.IntRange(1, 2**62),
+            default=None,
+            show_default="no limit",
+            help="Stop when all islands together made this many evaluations.",
+        ),
+        option(
+            "--wall-time",
+            type=click.FloatRange(0, None, min_open=True),
+            default=None,
+            show_default="no limit",
+            help="Stop after this many seconds.",
+        ),
+        option(
+            "--hv-window",
+            type=click.IntRange(1, 10_000_000),
+            default=None,
+            show_default="off",
+            help="Stop when the merged hypervolume gains less than --hv-threshold over this "
+            "many generations (of the slowest island).",
+        ),
+        option(
+            "--hv-threshold",
+            type=click.FloatRange(0, None),
+            default=1e-4,
+            help="Relative hypervolume gain for --hv-window.",
+        ),
+        option(
+            "--out",
+            type=click.Path(file_okay=False, path_type=Path),
+            default=None,
+            show_default="results/run-<problem>-<algorithm>-i<islands>-s<seed>",
+            help="Result folder.",
+        ),
+        option(
+            "--record",
+            "record_path",
+            type=click.Path(dir_okay=False, path_type=Path),
+            default=None,
+            show_default="<out>/bus.mcap",
+            help="Record the whole bus into this MCAP file.",
+        ),
+        flag("--no-record", help="Do not record the bus (no bus.mcap)."),
+        flag("--quiet", help="No progress display."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
