@@ -12,13 +12,11 @@ from archipel.cli.errors import Command
 from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
 from archipel.coordinator.client import BadReply, NoAnswer, RunClient
 from archipel.coordinator.launcher import Launcher
-from archipel.shared.bus import keys as bus_keys
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
 EXIT_NO_COORDINATOR = 3
 EXIT_CANNOT_RESUME = 4  # as island.process.EXIT_NO_CHECKPOINT
-ALIVE_CHECK_S = 1.0  # seconds to look for a running island's token before --resume
 log = logging.getLogger("archipel.island")
 
 
@@ -100,7 +98,7 @@ def island(
     try:
         with RunClient(endpoints, run_name, mode, timeout) as cl:
             cl.config()  # a coordinator is there, and serves this run
-            if resume and _running(cl, run_name, island_id):
+            if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
                     f"error: cannot resume island {island_id}: it is running (its liveliness "
                     f"token is on the bus of run {run_name!r}); --resume continues a stopped "
@@ -132,17 +130,6 @@ def island(
     bad = [c for c in codes.values() if c]
     if bad:
         sys.exit(max(bad) if all(c > 0 for c in bad) else 1)
-
-
-def _running(cl: RunClient, run: str, island_id: str | None) -> bool:
-    """Whether island ``island_id`` of ``run`` holds its liveliness token now: as the
-    coordinator sees it (a new peer may not have met the island yet), or as we do."""
-    assert cl.session is not None and island_id is not None
-    islands = cl.status().get("islands", [])
-    if any(i.get("id") == island_id and i.get("alive") for i in islands):
-        return True
-    key = bus_keys.alive_island(run, island_id)
-    return any(r.ok is not None for r in cl.session.liveliness().get(key, timeout=ALIVE_CHECK_S))
 
 
 def _one(

@@ -23,6 +23,8 @@ from archipel.shared.bus.session import (
 
 __all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient"]
 
+ALIVE_CHECK_S = 1.0  # seconds to look for a running island's liveliness token
+
 
 class NoAnswer(RuntimeError):
     """Nothing answered within the timeout."""
@@ -108,6 +110,17 @@ class RunClient:
     def config(self) -> dict[str, Any]:
         """The run configuration map."""
         return self._ask(bus_keys.config(self.run), ("config", "checkpoint"))[0].body["config"]
+
+    def island_running(self, island: str, wait: float = ALIVE_CHECK_S) -> bool:
+        """Whether ``island`` of the run holds its liveliness token now: as the coordinator
+        sees it (a new peer may not have met the island yet), or as this session does
+        within ``wait`` seconds."""
+        assert self.session is not None
+        islands = self.status().get("islands", [])
+        if any(i.get("id") == island and i.get("alive") for i in islands):
+            return True
+        key = bus_keys.alive_island(self.run, island)
+        return any(r.ok is not None for r in self.session.liveliness().get(key, timeout=wait))
 
     def command(
         self, command: str, args: dict[str, Any] | None = None, target: list[str] | None = None
