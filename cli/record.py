@@ -1,17 +1,8 @@
-"""`archipel record`: record a run's bus into an MCAP file, standalone.
-
-Opens its own zenoh session (peer or client mode, multicast scouting off) connected to the
-run's endpoint, records ``archipel/<run>/**`` and the run's liveliness tokens with
-:class:`shared.log.recorder.Recorder` until SIGINT/SIGTERM or ``--duration``, then finishes
-the file (summary and footer) and prints the counts. It also asks the coordinator's
-``config`` queryable once, so the file carries the run configuration and scenario when a
-coordinator is up (queries are not pub/sub, so the recorder would not see them otherwise).
-"""
+"""`archipel record`: record a run's bus into an MCAP file, standalone
+(:func:`shared.log.standalone.record_run`), then print the counts."""
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import sys
 from pathlib import Path
 
@@ -19,10 +10,6 @@ import click
 
 from archipel.cli.errors import EXIT_FAILED, Command
 from archipel.cli.options import flag, mode_option, option, zenoh_config_option
-from archipel.shared.bus.session import wait_connected, zenoh_error
-from archipel.shared.errors import InputError, Unreachable
-
-log = logging.getLogger("archipel.record")
 
 
 def _human(n: float) -> str:
@@ -116,88 +103,30 @@ def record(
       archipel record --connect tcp/127.0.0.1:7447 --run r1 -o r1.mcap
       archipel record --mode client --connect tcp/router:7447 --run r1 -o r1.mcap --duration 60
     """
-    from archipel.shared.bus import keys as bus_keys
+    from archipel.shared.log.recorder import RecorderStats
+    from archipel.shared.log.standalone import RecordOptions, record_run
 
-    try:
-        run = bus_keys.check_name(run_name, "run name")
-    except ValueError as e:
-        raise InputError(str(e)) from None
-    if not connect and not listen:
-        raise InputError("give --connect ENDPOINT (or --listen ENDPOINT)")
-    if mode == "client" and listen:
-        raise InputError("--listen needs --mode peer (a zenoh client does not listen)")
-    if output.exists() and not force:
-        raise InputError(f"{output}: exists (pass --force to overwrite)")
-    if not output.parent.is_dir():
-        raise InputError(f"{output.parent}: no such folder")
-
-    import zenoh
-
-    from archipel.shared.bus.session import close_session, make_config, open_session, query
-    from archipel.shared.log.recorder import Recorder, RecorderStats, stop_on_signals
+    def say(line: str) -> None:
+        if not quiet:
+            click.echo(line, err=True)
 
     def progress(st: RecorderStats) -> None:
-        if not quiet:
-            click.echo(
-                f"recording {run}: {st.messages} messages, {_human(st.bytes)}, "
-                f"{len(st.channels)} keys, {st.dropped} dropped",
-                err=True,
-            )
+        say(
+            f"recording {run_name}: {st.messages} messages, {_human(st.bytes)}, "
+            f"{len(st.channels)} keys, {st.dropped} dropped"
+        )
 
-    where = ", ".join(connect or listen)
-    with stop_on_signals() as stop:
-        try:
-            cfg = make_config(mode, listen=listen, connect=connect, multicast=False)
-            if connect and mode == "client":  # retry the router until the timeout, then fail
-                cfg.insert_json5("connect/timeout_ms", str(int(connect_timeout * 1000)))
-            session = open_session(cfg)
-        except ValueError as e:
-            raise InputError(str(e)) from None
-        except zenoh.ZError as e:  # a bad endpoint; client mode: no router answered in time
-            why = zenoh_error(e)
-            bad = Unreachable if "Unable to connect" in why else InputError
-            raise bad(f"cannot open a zenoh session on {where}: {why}") from None
-        try:
-            if connect and not wait_connected(session, connect_timeout):
-                raise Unreachable(
-                    f"nothing answered on {where} within {connect_timeout:g} s "
-                    "(is the run up? is the endpoint right?)"
-                )
-            try:
-                rec = Recorder(
-                    session,
-                    run,
-                    output,
-                    overwrite=force,
-                    chunk_size=chunk_size,
-                    flush_interval=flush_interval,
-                )
-            except OSError as e:
-                raise InputError(f"{output}: {e.strerror or e}") from None
-            if not quiet:
-                click.echo(f"recording run {run} from {where} into {output}", err=True)
-            if ask_config and not stop.is_set():
-                try:
-                    replies = query(
-                        session, bus_keys.config(run), expect=("config", "checkpoint"), timeout=2.0
-                    )
-                except Exception as e:  # a bad reply must not stop the recording
-                    replies = []
-                    log.debug("config query failed: %s", e)
-                body = next((m.body for m in replies if m.kind == "config"), None)
-                if body is not None:
-                    rec.add_config(body.get("config"), body.get("scenario"))
-                if not quiet:
-                    click.echo(
-                        "run configuration stored"
-                        if body is not None
-                        else "no coordinator answered the config query; recording without it",
-                        err=True,
-                    )
-            final = rec.run_until(stop, duration, progress, progress_every=5.0)
-        finally:
-            with contextlib.suppress(Exception):
-                close_session(session)
+    opts = RecordOptions(
+        connect=connect,
+        listen=listen,
+        mode=mode,
+        connect_timeout=connect_timeout,
+        ask_config=ask_config,
+        chunk_size=chunk_size,
+        flush_interval=flush_interval,
+        force=force,
+    )
+    final = record_run(run_name, output, opts, duration, say, progress)
 
     rows = sorted(final.channels.items())
     width = max((len(k) for k, _ in rows), default=3)

@@ -1,0 +1,89 @@
+"""The command line as a whole: built-in scenario names, help that works without the options
+a subcommand needs, every option documented, one line per error, --version."""
+
+import json
+from pathlib import Path
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from archipel import __version__
+from archipel.cli.main import COMMANDS, main
+from archipel.shared.errors import InputError
+from archipel.shared.scenario.catalog import builtin_names, builtin_scenarios, resolve_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _invoke(*args: str) -> click.testing.Result:
+    return CliRunner().invoke(main, list(args))
+
+
+def _commands() -> list[tuple[list[str], click.Command]]:
+    """Every command and subcommand with its words after `archipel`."""
+    ctx = click.Context(main)
+    out = []
+    for name in COMMANDS:
+        cmd = main.get_command(ctx, name)
+        assert cmd is not None
+        out.append(([name], cmd))
+        if isinstance(cmd, click.Group):
+            out += [([name, sub], c) for sub, c in cmd.commands.items()]
+    return out
+
+
+def test_builtin_names_resolve_to_the_packaged_files_and_paths_stay_paths(tmp_path):
+    assert {"paper", "contested"} <= set(builtin_names())
+    assert resolve_scenario("paper") == ROOT / "scenarios" / "paper.toml"
+    own = tmp_path / "paper"  # a file of that name wins: it is what the user points at
+    own.write_text("")
+    assert resolve_scenario(own) == own
+    assert resolve_scenario("results/missing.toml") == Path("results/missing.toml")
+    with pytest.raises(InputError, match="unknown scenario 'papr': the built-in ones are"):
+        resolve_scenario("papr")
+    assert all(s.description and s.path.is_file() for s in builtin_scenarios())
+
+
+def test_an_unknown_scenario_name_is_one_line_naming_the_builtin_ones():
+    res = _invoke("solve", "papr", "--quiet")
+    assert res.exit_code == 2
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("error: unknown scenario 'papr'")
+    assert all(name in res.stderr for name in builtin_names())
+
+
+def test_scenarios_lists_the_builtin_ones():
+    res = _invoke("scenarios")
+    assert res.exit_code == 0
+    names = [line.split()[0] for line in res.stdout.splitlines()]
+    assert names == builtin_names()
+    rows = json.loads(_invoke("scenarios", "--json").stdout)
+    assert [r["name"] for r in rows] == builtin_names()
+    assert all(r["description"] in res.stdout for r in rows)
+
+
+def test_version():
+    for flag in ("--version", "-V"):
+        res = _invoke(flag)
+        assert res.exit_code == 0 and res.stdout == f"archipel, version {__version__}\n"
+
+
+def test_every_help_works_alone_and_documents_every_option_with_examples():
+    for words, cmd in _commands():
+        res = _invoke(*words, "--help")
+        assert res.exit_code == 0, (words, res.output)
+        assert "Example" in res.stdout, words
+        for p in cmd.params:
+            if isinstance(p, click.Option) and p.name != "help":
+                assert p.help, (words, p.name)
+                if p.is_flag and not p.secondary_opts:
+                    assert p.show_default == "off", (words, p.name)
+
+
+def test_ctl_subcommands_need_connect_and_run_only_when_they_run():
+    res = _invoke("ctl", "status")
+    assert res.exit_code == 2 and res.stderr.startswith("error: missing option --connect")
+    res = _invoke("ctl", "--connect", "tcp/127.0.0.1:1", "pause")
+    assert res.exit_code == 2 and res.stderr.startswith("error: missing option --run")
+    res = _invoke("ctl", "--connect", "nowhere", "--run", "r", "stop")
+    assert res.exit_code == 2 and "not of the form tcp/HOST:PORT" in res.stderr
