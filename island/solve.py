@@ -16,7 +16,6 @@ from archipel.island.progress import Progress
 from archipel.shared.errors import InputError
 from archipel.shared.moea.nsga3 import NSGA3, State, make_algorithm
 from archipel.shared.problems.spec import ProblemSpec
-from archipel.shared.report import write_result_folder
 
 
 def island_rng(seed: int, island: int = 0) -> np.random.Generator:
@@ -79,6 +78,8 @@ def solve_to_folder(
     """`archipel solve`: evolve ``spec`` with ``algorithm`` (None values: the scenario's
     settings) with a status line on stderr unless ``quiet``, and write the result folder;
     returns the result and the folder. InputError on settings the algorithm refuses."""
+    from archipel.shared.report import write_result_folder  # matplotlib: only when writing
+
     settings = spec.settings
     if pc_rule is not None:
         settings = dataclasses.replace(settings, pc_rule=pc_rule)
