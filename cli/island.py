@@ -8,14 +8,13 @@ import time
 
 import click
 
-from archipel.cli.errors import Command
+from archipel.cli.errors import EXIT_FAILED, EXIT_UNREACHABLE, Command
 from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
 from archipel.coordinator.client import BadReply, NoAnswer, RunClient
 from archipel.coordinator.launcher import Launcher
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
-EXIT_NO_COORDINATOR = 3
 EXIT_CANNOT_RESUME = 4  # as island.process.EXIT_NO_CHECKPOINT
 log = logging.getLogger("archipel.island")
 
@@ -111,10 +110,10 @@ def island(
         raise InputError(str(e)) from None
     except NoAnswer as e:
         click.echo(f"error: {e}", err=True)
-        sys.exit(EXIT_NO_COORDINATOR)
+        sys.exit(EXIT_UNREACHABLE)
     except BadReply as e:
         click.echo(f"error: {e}", err=True)
-        sys.exit(1)
+        sys.exit(EXIT_FAILED)
     if count == 1:
         _one(endpoints, run_name, island_id, mode, timeout, resume)
         return
