@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import sys
 import time
-from typing import Any, NoReturn
+from typing import Any
 
 import click
 
-from archipel.cli.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_UNREACHABLE, Group
+from archipel.cli.errors import EXIT_BAD_INPUT, Group
 from archipel.cli.options import flag, mode_option, option, zenoh_config_option
-from archipel.coordinator.client import BadEndpoint, BadReply, NoAnswer, RunClient
+from archipel.coordinator.client import RunClient
 from archipel.shared.errors import InputError
 
 
@@ -129,13 +129,6 @@ class Ctl:
             raise InputError(str(e)) from None
 
 
-def _no_answer(e: NoAnswer | BadReply | BadEndpoint) -> NoReturn:
-    if isinstance(e, BadEndpoint):
-        raise InputError(str(e)) from None
-    click.echo(f"error: {e}", err=True)
-    sys.exit(EXIT_UNREACHABLE if isinstance(e, NoAnswer) else EXIT_FAILED)
-
-
 @click.group(cls=Group, short_help="Status of a running run, and commands to it.")
 @option(
     "--connect",
@@ -194,11 +187,8 @@ def status(c: Ctl, as_json: bool) -> None:
     Example:
       archipel ctl --connect tcp/127.0.0.1:7447 --run r1 status --json
     """
-    try:
-        with c.client() as cl:
-            st = cl.status()
-    except (NoAnswer, BadReply, BadEndpoint) as e:
-        _no_answer(e)
+    with c.client() as cl:
+        st = cl.status()
     if as_json or c.as_json:
         click.echo(json.dumps(st, indent=2))
     else:
@@ -234,18 +224,13 @@ def watch(c: Ctl, as_json: bool, interval: float) -> None:
                 if st.get("state") == "finished":
                     return
                 time.sleep(interval)
-    except (NoAnswer, BadReply, BadEndpoint) as e:
-        _no_answer(e)
     except KeyboardInterrupt:
         return
 
 
 def _command(c: Ctl, command: str, args: dict[str, Any], target: tuple[str, ...]) -> None:
-    try:
-        with c.client() as cl:
-            reply = cl.command(command, args, list(target) or None)
-    except (NoAnswer, BadReply, BadEndpoint) as e:
-        _no_answer(e)
+    with c.client() as cl:
+        reply = cl.command(command, args, list(target) or None)
     if c.as_json:
         click.echo(json.dumps(reply))
     if not reply["ok"]:

@@ -8,9 +8,9 @@ import time
 
 import click
 
-from archipel.cli.errors import EXIT_FAILED, EXIT_UNREACHABLE, Command
+from archipel.cli.errors import Command
 from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
-from archipel.coordinator.client import BadReply, NoAnswer, RunClient
+from archipel.coordinator.client import RunClient
 from archipel.coordinator.launcher import Launcher
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
@@ -108,12 +108,6 @@ def island(
         log.debug("the coordinator answered in %.2f s", time.monotonic() - t0)
     except ValueError as e:
         raise InputError(str(e)) from None
-    except NoAnswer as e:
-        click.echo(f"error: {e}", err=True)
-        sys.exit(EXIT_UNREACHABLE)
-    except BadReply as e:
-        click.echo(f"error: {e}", err=True)
-        sys.exit(EXIT_FAILED)
     if count == 1:
         _one(endpoints, run_name, island_id, mode, timeout, resume)
         return

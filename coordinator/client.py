@@ -20,22 +20,23 @@ from archipel.shared.bus.session import (
     query,
     zenoh_error,
 )
+from archipel.shared.errors import ArchipelError, InputError, Unreachable
 
 __all__ = ["BadEndpoint", "BadReply", "NoAnswer", "RunClient"]
 
 ALIVE_CHECK_S = 1.0  # seconds to look for a running island's liveliness token
 
 
-class NoAnswer(RuntimeError):
+class NoAnswer(Unreachable):
     """Nothing answered within the timeout."""
 
 
-class BadReply(RuntimeError):
+class BadReply(ArchipelError):
     """The coordinator answered with an error (e.g. a refused request) or garbage."""
 
 
-class BadEndpoint(ValueError):
-    """zenoh refused the endpoints or the session settings (bad input, exit code 2)."""
+class BadEndpoint(InputError):
+    """zenoh refused the endpoints or the session settings."""
 
 
 class RunClient:
