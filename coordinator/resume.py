@@ -34,14 +34,14 @@ from typing import Any
 
 from archipel.coordinator.node import Coordinator
 from archipel.coordinator.options import CoordinatorOptions
-from archipel.coordinator.problem_spec import ProblemSpec
-from archipel.coordinator.run_options import RunSetup
+from archipel.coordinator.run_setup import RunSetup
 from archipel.coordinator.termination import TerminationRules
 from archipel.coordinator.topology import natural_key
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.schema import Limits
 from archipel.shared.log.reader import Log, LogError, read_log
+from archipel.shared.problems.spec import ProblemSpec
 from archipel.shared.runconfig import RunConfig, settings_from_dict
 
 __all__ = ["LogChain", "check_options", "describe", "next_log_path", "read_chain", "resume"]

@@ -27,8 +27,8 @@ from support.cluster import Cluster
 from support.processes import CLI, ROOT, finish
 from support.runs import DTLZ, gens, load_front
 
+from archipel.cli.router import RX_THREADS
 from archipel.coordinator.archive import dominated_or_equal
-from archipel.coordinator.cmd_router import RX_THREADS
 from archipel.shared.bus.session import (
     BLOCK_WAIT_KEY,
     CLUSTER,

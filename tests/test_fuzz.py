@@ -44,8 +44,8 @@ from support.recorded_log import build_log
 from support.runs import DTLZ, run_args
 from support.trees import get, paths
 
+from archipel.cli.main import main as cli_main
 from archipel.coordinator.archive import Archive
-from archipel.coordinator.cli import main as cli_main
 from archipel.coordinator.summary import summarise
 from archipel.coordinator.topology import build_topology
 from archipel.island.checkpoint import state_from_body, state_to_body

@@ -125,10 +125,8 @@ def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def _is_cli(module: str) -> bool:
-    """The command line: a ``cli`` package (or module) anywhere in the package, and the
-    command modules ``coordinator/cmd_*.py``."""
-    parts = module.split(".")
-    return "cli" in parts or (parts[-2:-1] == ["coordinator"] and parts[-1].startswith("cmd_"))
+    """The command line: the ``archipel.cli`` package."""
+    return module == "archipel.cli" or module.startswith("archipel.cli.")
 
 
 def test_the_layout_reads_the_whole_package() -> None:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from archipel.coordinator.cli import main
+from archipel.cli.main import main
 from archipel.island.checkpoint import state_from_body, state_to_body
 from archipel.island.identity import island_rng
 from archipel.island.solve import solve

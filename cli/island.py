@@ -8,21 +8,19 @@ import time
 
 import click
 
-from archipel.coordinator.bus_options import mode_option, zenoh_config_option
-from archipel.coordinator.client import BadReply, NoAnswer, RunClient
-from archipel.coordinator.errors import InputError
-from archipel.coordinator.run_options import Interrupts
+from archipel.cli.errors import Command
+from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
+from archipel.coordinator.client import RunClient
 from archipel.island.launcher import Launcher
-from archipel.shared.bus import keys as bus_keys
+from archipel.shared.errors import InputError
+from archipel.shared.interrupts import Interrupts
 
-EXIT_NO_COORDINATOR = 3
 EXIT_CANNOT_RESUME = 4  # as island.process.EXIT_NO_CHECKPOINT
-ALIVE_CHECK_S = 1.0  # seconds to look for a running island's token before --resume
 log = logging.getLogger("archipel.island")
 
 
-@click.command(short_help="Island processes for a run coordinated elsewhere.")
-@click.option(
+@click.command(cls=Command, short_help="Island processes for a run coordinated elsewhere.")
+@option(
     "--connect",
     metavar="ENDPOINT",
     required=True,
@@ -30,25 +28,24 @@ log = logging.getLogger("archipel.island")
     help="The coordinator's endpoint (peer mode) or a zenoh router's (client mode); "
     "repeat it to give a client routers to fall back on.",
 )
-@click.option("--run", "run_name", metavar="NAME", required=True, help="The run to join.")
-@click.option(
+@option("--run", "run_name", metavar="NAME", required=True, help="The run to join.")
+@option(
     "--count",
     type=click.IntRange(1, 1024),
     default=1,
-    show_default=True,
     help="Island processes to start.",
 )
-@click.option(
+@option(
     "--id",
     "island_id",
     metavar="ID",
     default=None,
+    show_default="a new id from the coordinator",
     help="Join as this island id (one island; it resumes from the coordinator's "
     "checkpoint for that id if there is one) instead of asking for a new one.",
 )
-@click.option(
+@flag(
     "--resume",
-    is_flag=True,
     help="With --id: continue that island from the checkpoint the coordinator holds for it "
     "(after a crash, or after the coordinator was resumed from its log); fail with exit "
     "code 4 when it holds none, or when that island is still running, instead of starting "
@@ -56,14 +53,13 @@ log = logging.getLogger("archipel.island")
 )
 @mode_option
 @zenoh_config_option
-@click.option(
+@option(
     "--timeout",
     type=click.FloatRange(0.1, 3600),
     default=10.0,
-    show_default=True,
     help="Seconds to wait for the coordinator to answer.",
 )
-@click.option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+@verbose_option
 def island(
     connect: tuple[str, ...],
     run_name: str,
@@ -81,6 +77,11 @@ def island(
     Exit codes: 0 done, 2 bad input or configuration, 3 no coordinator answered within
     --timeout, 4 --resume but the coordinator holds no checkpoint for the island, or the
     island is still running.
+
+    \b
+    Examples:
+      archipel island --connect tcp/coordinator-host:7447 --run r1 --count 4
+      archipel island --mode client --connect tcp/router:7447 --run r1 --id 3 --resume
     """
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
     logging.basicConfig(level=level, format="%(name)s: %(levelname)s %(message)s")
@@ -96,7 +97,7 @@ def island(
     try:
         with RunClient(endpoints, run_name, mode, timeout) as cl:
             cl.config()  # a coordinator is there, and serves this run
-            if resume and _running(cl, run_name, island_id):
+            if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
                     f"error: cannot resume island {island_id}: it is running (its liveliness "
                     f"token is on the bus of run {run_name!r}); --resume continues a stopped "
@@ -107,12 +108,6 @@ def island(
         log.debug("the coordinator answered in %.2f s", time.monotonic() - t0)
     except ValueError as e:
         raise InputError(str(e)) from None
-    except NoAnswer as e:
-        click.echo(f"error: {e}", err=True)
-        sys.exit(EXIT_NO_COORDINATOR)
-    except BadReply as e:
-        click.echo(f"error: {e}", err=True)
-        sys.exit(1)
     if count == 1:
         _one(endpoints, run_name, island_id, mode, timeout, resume)
         return
@@ -128,17 +123,6 @@ def island(
     bad = [c for c in codes.values() if c]
     if bad:
         sys.exit(max(bad) if all(c > 0 for c in bad) else 1)
-
-
-def _running(cl: RunClient, run: str, island_id: str | None) -> bool:
-    """Whether island ``island_id`` of ``run`` holds its liveliness token now: as the
-    coordinator sees it (a new peer may not have met the island yet), or as we do."""
-    assert cl.session is not None and island_id is not None
-    islands = cl.status().get("islands", [])
-    if any(i.get("id") == island_id and i.get("alive") for i in islands):
-        return True
-    key = bus_keys.alive_island(run, island_id)
-    return any(r.ok is not None for r in cl.session.liveliness().get(key, timeout=ALIVE_CHECK_S))
 
 
 def _one(

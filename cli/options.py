@@ -1,0 +1,79 @@
+"""Click options shared by several commands (the bus session, the scenario argument) and the
+option class that shows every default one way. Light: `archipel ctl` imports it."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from archipel.shared.bus.session import ZENOH_CONFIG_ENV
+
+Decorator = Callable[[Callable[..., Any]], Callable[..., Any]]
+
+
+class Option(click.Option):
+    """A click option that shows a written default (``show_default="the scenario's"``) as
+    ``[default: the scenario's]``, like a value, rather than in click's parentheses."""
+
+    def get_help_extra(self, ctx: click.Context) -> Any:
+        extra = super().get_help_extra(ctx)
+        if isinstance(self.show_default, str):
+            extra["default"] = self.show_default
+        return extra
+
+
+def option(*decls: str, **kw: Any) -> Decorator:
+    """``click.option`` with :class:`Option`."""
+    return click.option(*decls, cls=Option, **kw)
+
+
+def flag(*decls: str, help: str) -> Decorator:  # noqa: A002 - click's name
+    """An on/off flag, off unless given (its help says so)."""
+    return option(*decls, is_flag=True, show_default="off", help=help)
+
+
+verbose_option = option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
+
+mode_option = option(
+    "--mode",
+    type=click.Choice(["peer", "client"]),
+    default="peer",
+    help="Zenoh session mode (client: through a router).",
+)
+
+
+def _set_zenoh_config(ctx: click.Context, param: click.Parameter, value: Path | None) -> Any:
+    """Export the file for this process's sessions and the island processes it spawns."""
+    if value is not None:
+        os.environ[ZENOH_CONFIG_ENV] = str(value.resolve())
+    return value
+
+
+zenoh_config_option = option(
+    "--zenoh-config",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    expose_value=False,
+    callback=_set_zenoh_config,
+    is_eager=True,
+    envvar=ZENOH_CONFIG_ENV,
+    show_default="none",
+    help="A zenoh JSON5 config file to start every session from (TLS, user/password, "
+    "access control; see deploy/); the command line still sets mode and endpoints.",
+)
+
+
+def _scenario(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | None:
+    from archipel.shared.scenario.catalog import resolve_scenario
+
+    return None if value is None else resolve_scenario(value)
+
+
+def scenario_argument(**kw: Any) -> Decorator:
+    """The SCENARIO argument: a built-in name (``archipel scenarios``) or a TOML file."""
+    metavar = "SCENARIO" if kw.get("required", True) else "[SCENARIO]"
+    return click.argument("scenario", metavar=metavar, callback=_scenario, **kw)
