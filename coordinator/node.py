@@ -88,7 +88,8 @@ class Coordinator:
         self.state = RunState(options, clock(), respawn=on_failed)
         p = self.state.problem
         self.limits = codec.Limits(n_var=p.n_var, n_obj=p.n_obj, n_con=self.state.n_con)
-        self._lock = threading.Lock()  # guards the state against the queryables
+        self._lock = threading.RLock()  # guards the state against the queryables (reentrant:
+        # the respawn callback, run within a step, may read the state through the node)
         self._status: dict[str, Any] = {}
         self.session: zenoh.Session | None = None
         self.writer: BusWriter | None = None
