@@ -39,11 +39,16 @@ class CliError(click.ClickException):
 
 @contextmanager
 def reported() -> Iterator[None]:
-    """Turn an ArchipelError raised inside into the CliError click reports."""
+    """Turn an ArchipelError raised inside into the CliError click reports, and a Ctrl-C
+    that reaches the command before it handles signals itself (while it starts) into exit
+    130, as after any other interruption (click's own default is "Aborted!" and 1)."""
     try:
         yield
     except ArchipelError as e:
         raise CliError(str(e), exit_code(e)) from None
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        raise click.exceptions.Exit(EXIT_INTERRUPTED) from None
 
 
 class Command(click.Command):

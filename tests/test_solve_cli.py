@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -129,6 +130,21 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
 
 
 @pytest.mark.timeout(120)
+def _first_line_starting(stream, prefix: str, timeout: float) -> str | None:
+    """The first line of a text pipe that starts with ``prefix``, or None after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        ready, _, _ = select.select([stream], [], [], left)
+        if not ready:
+            break
+        line = stream.readline()
+        if not line:  # the process ended
+            break
+        if line.startswith(prefix):
+            return line
+    return None
+
+
 def test_ctrl_c_writes_what_was_computed(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
@@ -151,7 +167,8 @@ def test_ctrl_c_writes_what_was_computed(tmp_path):
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     try:
-        time.sleep(4.0)
+        first = _first_line_starting(proc.stderr, "gen ", timeout=120)
+        assert first is not None, "no progress line within 120 s"
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
