@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -14,19 +13,17 @@ from click.core import ParameterSource
 from archipel.cli.errors import EXIT_INTERRUPTED, Command
 from archipel.cli.options import mode_option, option, verbose_option, zenoh_config_option
 from archipel.cli.run_options import run_options
-from archipel.coordinator.node import Coordinator
 from archipel.coordinator.options import REJOIN_WAIT_S
 from archipel.coordinator.progress import Progress
-from archipel.coordinator.run_folder import write_run_folder
-from archipel.coordinator.run_setup import (
-    RunSetup,
-    build_run,
-    coordinator_options,
-    log_summary,
-    run_summary,
+from archipel.coordinator.run_setup import build_run
+from archipel.coordinator.serve import (
+    Resumed,
+    check_endpoints,
+    new_coordinator,
+    resume_coordinator,
+    serve_run,
 )
-from archipel.shared.bus.session import wait_connected, zenoh_error
-from archipel.shared.errors import InputError, Unreachable
+from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
 
@@ -129,11 +126,8 @@ def coordinator(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],
         format="%(name)s: %(levelname)s %(message)s",
     )
-    if not listen and not connect:
-        raise InputError("give --listen ENDPOINT and/or --connect ENDPOINT")
-    for e in (*listen, *connect):
-        if "/" not in e:
-            raise InputError(f"endpoint {e!r} is not of the form tcp/HOST:PORT")
+    check_endpoints(list(listen), list(connect))
+    endpoints: dict[str, Any] = {"listen": list(listen), "connect": list(connect)}
     resumed_from: list[str] = []
     if resume_path is not None:
         given = {
@@ -141,111 +135,54 @@ def coordinator(
             for p in ctx.command.params
             if p.name and ctx.get_parameter_source(p.name) not in (None, ParameterSource.DEFAULT)
         }
-        endpoints = {"listen": list(listen), "connect": list(connect), "mode": mode}
-        setup, coord, resumed_from = _resume(
-            resume_path, kw, given, islands, rejoin_wait, endpoints
+        resumed = resume_coordinator(
+            resume_path, kw, given, islands=islands, rejoin_wait=rejoin_wait, mode=mode, **endpoints
         )
-        if coord.done:
+        if _report_resumed(resumed):
             return
+        setup, coord, resumed_from = resumed.setup, resumed.coord, resumed.logs
     else:
         if kw["run_name"] is None:
             raise InputError("--run NAME is required (the islands and ctl use it)")
         setup = build_run(islands or 1, kw)
-        opts = coordinator_options(
-            setup, listen=list(listen), connect=list(connect), mode=mode, expected=islands
-        )
-        try:
-            coord = Coordinator(opts)
-        except ValueError as e:
-            raise InputError(str(e)) from None
-    progress = Progress(kw["quiet"])
-    ints = Interrupts()
-    interrupted = False
-
-    def on_tick(c: Coordinator) -> None:
-        nonlocal interrupted
-        if ints.requested and c.stop_reason is None:
-            interrupted = True
-            c.stop(f"interrupted: {ints.requested}")
-        progress(c)
-
-    where = ", ".join((*listen, *connect))
+        coord = new_coordinator(setup, mode=mode, islands=islands, **endpoints)
     if not kw["quiet"]:
-        click.echo(f"coordinator of run {setup.run!r} on {where}", err=True)
+        click.echo(
+            f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}", err=True
+        )
     try:
-        with ints:
-            try:
-                coord.open()
-            except Exception as e:  # a listener that cannot bind, an unreachable router
-                why = zenoh_error(e)
-                bad = Unreachable if "Unable to connect" in why else InputError
-                raise bad(f"cannot open the zenoh session on {where}: {why}") from None
-            if connect and not listen and connect_timeout > 0:  # a peer retries forever
-                assert coord.session is not None
-                if not wait_connected(coord.session, connect_timeout):
-                    raise Unreachable(
-                        f"nothing answered on {', '.join(connect)} within {connect_timeout:g} s "
-                        "(is the router up? --connect-timeout 0 waits as long as it takes)"
-                    )
-            if resumed_from:
-                names = ", ".join(Path(p).name for p in resumed_from)
-                coord.event("note", None, f"resumed from {names}", logs=resumed_from)
-            try:
-                coord.serve(on_tick)
-            except KeyboardInterrupt:
-                interrupted = True
-            coord.linger(timeout=0.5 if interrupted else 3.0)
-            progress(coord, force=True)
-            progress.close()
-            n = len([r for r in coord.islands.values() if r.joined_at is not None])
-            summary = run_summary("coordinator", setup, coord, n)
-            summary["recorder"] = log_summary(coord)
-            summary["interrupted"] = interrupted
-            if resumed_from:
-                summary["resumed_from"] = resumed_from
-            summary = write_run_folder(setup.out, coord, summary, title=setup.title)
+        served = serve_run(
+            setup,
+            coord,
+            connect_timeout=connect_timeout,
+            resumed_from=resumed_from,
+            progress=Progress(kw["quiet"]),
+            interrupts=Interrupts(),
+            **endpoints,
+        )
     except KeyboardInterrupt:
         sys.exit(EXIT_INTERRUPTED)
-    finally:
-        coord.close()
-    click.echo((setup.out / "summary.txt").read_text())
-    click.echo(f"stopped by {coord.stop_reason}; results in {setup.out}/")
-    if interrupted:
+    click.echo((served.out / "summary.txt").read_text())
+    click.echo(f"stopped by {served.stop_reason}; results in {served.out}/")
+    if served.interrupted:
         sys.exit(EXIT_INTERRUPTED)
 
 
-def _resume(
-    path: Path,
-    kw: dict[str, Any],
-    given: set[str],
-    islands: int | None,
-    rejoin_wait: float,
-    endpoints: dict[str, Any],
-) -> tuple[RunSetup, Coordinator, list[str]]:
-    """Rebuild the coordinator from the log at ``path`` and say what was read; a run the
-    log shows terminated gets its result folder (unless there is one) and comes back done."""
-    from archipel.coordinator.resume import describe, resume
-
-    t = time.perf_counter()
-    try:
-        setup, coord, chain = resume(
-            path, kw, given, islands=islands, rejoin_wait=rejoin_wait, **endpoints
-        )
-    except ValueError as e:
-        raise InputError(f"--resume: {e}") from None
-    for note in chain.notes:
+def _report_resumed(resumed: Resumed) -> bool:
+    """Say what the log held; for a run it shows terminated, write its result folder (unless
+    there is one) and say so. True when there is nothing left to serve."""
+    for note in resumed.notes:
         click.echo(f"note: {note}", err=True)
-    click.echo(describe(coord, chain, time.perf_counter() - t), err=True)
-    logs = [str(p) for p in chain.paths]
-    if coord.done:
-        said = f"the run had already terminated ({coord.stop_reason})"
-        if (setup.out / "summary.json").exists():
-            click.echo(f"{said}; its results are in {setup.out}/ (--out DIR writes them again)")
-        else:
-            click.echo(f"{said}; writing its results", err=True)
-            summary = run_summary("coordinator", setup, coord, len(chain.islands))
-            summary.update(resumed_from=logs, log=None)
-            write_run_folder(setup.out, coord, summary, title=setup.title)
-            click.echo((setup.out / "summary.txt").read_text())
-            click.echo(f"stopped by {coord.stop_reason}; results in {setup.out}/")
-    return setup, coord, logs
+    click.echo(resumed.description, err=True)
+    setup, coord = resumed.setup, resumed.coord
+    if not coord.done:
+        return False
+    said = f"the run had already terminated ({coord.stop_reason})"
+    if resumed.results_exist():
+        click.echo(f"{said}; its results are in {setup.out}/ (--out DIR writes them again)")
+    else:
+        click.echo(f"{said}; writing its results", err=True)
+        resumed.write_results()
+        click.echo((setup.out / "summary.txt").read_text())
+        click.echo(f"stopped by {coord.stop_reason}; results in {setup.out}/")
+    return True

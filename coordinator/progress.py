@@ -3,8 +3,28 @@
 from __future__ import annotations
 
 import sys
+from typing import Protocol
 
 from archipel.coordinator.node import Coordinator
+
+
+class ProgressSink(Protocol):
+    """Where a run's progress goes: called after every tick (``force`` at the end), closed
+    once the run is over."""
+
+    def __call__(self, coord: Coordinator, force: bool = False) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class NoProgress:
+    """A progress sink that shows nothing (a run driven from Python)."""
+
+    def __call__(self, coord: Coordinator, force: bool = False) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
 
 class Progress:

@@ -1,0 +1,156 @@
+"""The local archipelago: a coordinator and N island processes on this machine, composed.
+
+Island and coordinator are peers; this top layer starts both, stops the run when it can no
+longer go on, and writes the run folder. No printing, no exit: the caller reports.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from archipel.coordinator.node import Coordinator
+from archipel.coordinator.progress import NoProgress, ProgressSink
+from archipel.coordinator.run_folder import write_run_folder
+from archipel.coordinator.run_setup import RunSetup, coordinator_options, log_summary, run_summary
+from archipel.island.launcher import Launcher
+from archipel.shared.bus.session import free_tcp_port, local_endpoint, zenoh_error
+from archipel.shared.errors import ArchipelError, InputError
+from archipel.shared.interrupts import Interrupts
+
+
+@dataclass
+class RunOutcome:
+    """What a finished local run left: its summary (as written to the run folder), why it
+    stopped, whether it was interrupted, the island processes' exit codes."""
+
+    summary: dict[str, Any]
+    stop_reason: str | None
+    interrupted: bool
+    out: Path
+    elapsed_s: float
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+
+
+def run_local(
+    setup: RunSetup,
+    islands: int,
+    *,
+    respawn: bool = False,
+    listen: str | None = None,
+    island_log_level: int = logging.WARNING,
+    progress: ProgressSink | None = None,
+    interrupts: Interrupts | None = None,
+) -> RunOutcome:
+    """Run ``setup`` on ``islands`` island processes of this machine and a coordinator in
+    this process (listening on ``listen``, a free loopback port by default), and write the
+    run folder. Raises InputError for a bad listener, ArchipelError when islands exit
+    before joining; KeyboardInterrupt (a third Ctrl-C while writing) propagates."""
+    if listen is None:
+        listen = local_endpoint(free_tcp_port())
+    elif "/" not in listen:
+        raise InputError(f"--listen: {listen!r} is not of the form tcp/HOST:PORT")
+    progress = progress if progress is not None else NoProgress()
+    ints = interrupts if interrupts is not None else Interrupts()
+    ids = tuple(str(i) for i in range(islands))
+    launcher = Launcher(listen, setup.run, log_level=island_log_level)
+
+    def respawn_island(island: str) -> bool:
+        if not (respawn and launcher.respawn(island)):
+            return False
+        coord.record(island).pid = launcher.pid(island)
+        return True
+
+    opts = coordinator_options(setup, listen=[listen], expected=islands, reserved_ids=ids)
+    try:
+        coord = Coordinator(opts, on_failed=respawn_island)
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    interrupted = False
+    failed_to_start: dict[str, int | None] = {}
+    rules = _StoppingRules(launcher, ints, progress, failed_to_start)
+
+    try:
+        coord.open()
+    except Exception as e:  # the port is taken, or the endpoint is not a valid locator
+        coord.close()
+        raise InputError(f"--listen {listen}: {zenoh_error(e)}") from None
+    try:
+        with ints:
+            try:
+                launcher.start_many(ids)
+                for i in ids:
+                    rec = coord.record(i)
+                    rec.host, rec.pid = socket.gethostname(), launcher.pid(i)
+                try:
+                    coord.serve(rules)
+                except KeyboardInterrupt:  # a second Ctrl-C: stop waiting for final fronts
+                    interrupted = True
+            finally:
+                interrupted = interrupted or rules.interrupted
+                codes = launcher.stop_all(wait=0.0 if interrupted else 10.0)
+            coord.linger(timeout=0.5 if interrupted else 2.0)
+            progress(coord, force=True)
+            progress.close()
+            if failed_to_start:
+                codes_text = ", ".join(f"{i}: {x}" for i, x in sorted(failed_to_start.items()))
+                raise ArchipelError(
+                    f"island processes exited before joining (exit codes {codes_text}); "
+                    "see the messages above"
+                )
+            summary = run_summary("run", setup, coord, islands)
+            summary["recorder"] = log_summary(coord)
+            summary["interrupted"] = interrupted
+            summary["exit_codes"] = dict(codes)
+            summary = write_run_folder(setup.out, coord, summary, title=setup.title)
+    finally:
+        coord.close()
+    return RunOutcome(
+        summary=summary,
+        stop_reason=coord.stop_reason,
+        interrupted=interrupted,
+        out=setup.out,
+        elapsed_s=coord.now_s(),
+        exit_codes=dict(codes),
+    )
+
+
+class _StoppingRules:
+    """The per-tick rules of a local run: an interrupt, an island that died before joining
+    (it would keep the others waiting forever), every island process gone; then progress."""
+
+    def __init__(
+        self,
+        launcher: Launcher,
+        ints: Interrupts,
+        progress: Callable[[Coordinator], None],
+        failed_to_start: dict[str, int | None],
+    ) -> None:
+        self.launcher = launcher
+        self.ints = ints
+        self.progress = progress
+        self.failed_to_start = failed_to_start
+        self.interrupted = False
+
+    def __call__(self, c: Coordinator) -> None:
+        if self.ints.requested and c.stop_reason is None:
+            self.interrupted = True
+            c.stop(f"interrupted: {self.ints.requested}")
+        if c.stop_reason is None and not c.started:
+            dead = {i: x for i, x in self.launcher.exited().items() if not c.islands[i].joined_at}
+            if dead:
+                self.failed_to_start.update(dead)
+                c.stop(f"islands: island {', '.join(dead)} exited before joining")
+        # every process gone, and no verdict or respawn pending (a killed island is
+        # respawned even after the others finished)
+        pending = any(
+            r.gone_at is not None or r.state == "respawning" or (r.alive and not r.final)
+            for r in c.islands.values()
+        )  # (alive: its token not withdrawn yet, so no verdict yet either)
+        if c.stop_reason is None and not self.launcher.running() and not pending:
+            c.stop("islands: every island process exited")
+        self.progress(c)
