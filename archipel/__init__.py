@@ -1,8 +1,9 @@
 """archipel: a distributed island-model many-objective optimiser.
 
 The library lives in sub-packages: ``archipel.shared`` (scenario, problems, MOEA core, bus,
-log), ``archipel.island``, ``archipel.coordinator``, ``archipel.experiment``; the command
-line is ``archipel.cli`` (also ``python -m archipel``).
+log), ``archipel.island``, ``archipel.coordinator``, ``archipel.experiment``; ``archipel.local``
+composes a coordinator and island processes on this machine; the command line is
+``archipel.cli`` (also ``python -m archipel``).
 """
 
 from importlib.metadata import PackageNotFoundError, version
