@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import sys
 from typing import Protocol
 
 from archipel.coordinator.node import Coordinator
+from archipel.shared.status_line import StatusLine
 
 
 class ProgressSink(Protocol):
@@ -27,13 +27,12 @@ class NoProgress:
         pass
 
 
-class Progress:
+class Progress(StatusLine):
     """One live status line on stderr (rewritten in place on a terminal, every few
     seconds otherwise): generation and evaluations per island, merged front, hypervolume."""
 
     def __init__(self, quiet: bool, every: float | None = None) -> None:
-        self.quiet = quiet
-        self.tty = sys.stderr.isatty()
+        super().__init__(quiet)
         self.every = every if every is not None else (0.25 if self.tty else 5.0)
         self.last = -1e9
 
@@ -58,11 +57,4 @@ class Progress:
             f"evals {evals} ({rate / 1000:.1f}k/s)  merged front {a.get('size', 0)}  "
             f"hv {a.get('hv', 0.0):.4f}"
         )
-        sys.stderr.write(("\r" + line + "\x1b[K") if self.tty else line + "\n")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        """End the line a terminal was rewriting."""
-        if self.tty and not self.quiet:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.write(line)

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import sys
-
 from archipel.island.evolve import GenerationStats
+from archipel.shared.status_line import StatusLine
 
 
-class Progress:
+class Progress(StatusLine):
     """One status line on stderr: rewritten in place on a terminal, every 10% otherwise."""
 
     def __init__(self, generations: int, names: tuple[str, ...], quiet: bool) -> None:
-        self.generations, self.names, self.quiet = generations, names, quiet
-        self.tty = sys.stderr.isatty()
+        super().__init__(quiet)
+        self.generations, self.names = generations, names
         self.next_report = 0
 
     def __call__(self, s: GenerationStats, elapsed: float) -> None:
@@ -30,11 +29,4 @@ class Progress:
             f"  hv {s.hv:.4f}  pc {s.pc1:.2f}/{s.pc2:.2f}  {means}  "
             f"{rate:.0f} gen/s  eta {eta:.0f}s"
         )
-        sys.stderr.write(("\r" + line + "\x1b[K") if self.tty else line + "\n")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        """End the line a terminal was rewriting."""
-        if self.tty and not self.quiet:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.write(line)
