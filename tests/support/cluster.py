@@ -15,7 +15,9 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import re
 import shutil
+import signal
 import subprocess
 import time
 from collections.abc import Iterator
@@ -63,7 +65,7 @@ class Cluster(Procs):
 
     def __init__(self, n: int, tmp: Path, prefix: str | None = None) -> None:
         super().__init__(tmp)
-        self.prefix = prefix or f"ar{os.getpid() % 100_000}x{next(_ids)}"
+        self.prefix = prefix or f"ar{os.getpid()}x{next(_ids)}"
         self.hosts = [Host(f"{self.prefix}-h{i}", i, f"10.77.0.{i}") for i in range(1, n + 1)]
 
     def sh(self, *args: str) -> str:
@@ -145,12 +147,45 @@ class HostWatch(Watch):
         self._start(c.command(i, args + WATCH_ARGS), c.tmp / f"watch{c.n}.err", c.procs)
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale() -> list[str]:
+    """Remove the clusters of test runs that are gone without tearing down (a pytest
+    killed by a signal runs no teardown): their processes are killed, their namespaces
+    removed. Returns the prefixes removed."""
+    listing = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    stale = set()
+    for name in (line.split()[0] for line in listing.splitlines() if line.strip()):
+        m = re.fullmatch(r"(ar(\d+)x\d+)-(?:h\d+|br)", name)
+        if m and not _alive(int(m.group(2))):
+            stale.add(m.group(1))
+            pids = subprocess.run(["ip", "netns", "pids", name], capture_output=True, text=True)
+            for pid in pids.stdout.split():
+                with contextlib.suppress(ProcessLookupError, ValueError):
+                    os.kill(int(pid), signal.SIGKILL)
+    for prefix in sorted(stale):
+        subprocess.run(
+            ["bash", str(SCRIPT), "down", "--prefix", prefix], capture_output=True, timeout=60
+        )
+    return sorted(stale)
+
+
 @contextlib.contextmanager
 def running_cluster(n: int, tmp: Path) -> Iterator[Cluster]:
-    """A cluster of ``n`` hosts for the block; skips the test when none can be built."""
+    """A cluster of ``n`` hosts for the block (after removing those of test runs that died
+    without tearing down); skips the test when none can be built."""
     why = unavailable()
     if why is not None:
         pytest.skip(why)
+    remove_stale()
     with Cluster(n, tmp) as c:
         c.sh("up", str(n))
         yield c
