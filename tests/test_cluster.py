@@ -464,7 +464,7 @@ def test_islands_that_finish_while_the_only_router_is_down_send_their_final_fron
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(600)
 def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tmp_path):  # noqa: F811
     """(d) Kill the coordinator (host 1) mid-run; the islands on hosts 2 and 3 evolve on;
     `archipel coordinator --resume` from its log, on host 1 again, takes them back and the
@@ -489,7 +489,9 @@ def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tm
     assert before, "nothing merged before the kill"
     resume = ["coordinator", "--resume", str(log), "--connect", e, "--mode", "client"]
     p2 = c.start([*resume, "--rejoin-wait", "30", "--quiet"], "resumed", 1)
-    assert finish(c, p2, timeout=120) == 0, c.output(p2)
+    # the islands still have most of their 6000 generations to go: about a minute on a
+    # quiet machine, over two when both cores are loaded
+    assert finish(c, p2, timeout=420) == 0, c.output(p2)
     for i in islands:
         assert finish(c, i) == 0, c.output(i)
     summary = json.loads((out / "summary.json").read_text())
