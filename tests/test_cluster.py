@@ -392,7 +392,7 @@ def finished_without_failures(
 ) -> tuple[dict, list[dict]]:
     """Wait for the coordinator and the islands to exit 0; the run ended on the generations
     rule with every island finished and none ever failed. Its summary and events."""
-    assert finish(c, p, timeout=90) == 0, c.output(p)
+    assert finish(c, p, timeout=300) == 0, c.output(p)  # generous: loaded cores run slower
     for i in islands:
         assert finish(c, i) == 0, c.output(i)
     summary = json.loads((out / "summary.json").read_text())
@@ -404,7 +404,7 @@ def finished_without_failures(
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(480)
 def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster, tmp_path):  # noqa: F811
     """One router, every session its client: while it is down the coordinator loses every
     token, but the outage is its own, so it defers the verdicts; when the router is back the
@@ -412,7 +412,10 @@ def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster,
     c = cluster
     r1 = c.router(1)
     out = tmp_path / "out"
-    p = coordinator(c, out, "d", "--population", "40", "--generations", "8000")
+    # enough generations that no island finishes during the outage (a few seconds; an
+    # island does ~50-150 generations a second here), not so many that the rest of the run
+    # outlasts the bound when both cores are loaded
+    p = coordinator(c, out, "d", "--population", "40", "--generations", "4000")
     islands = [island(c, 2, "d"), island(c, 3, "d")]
     w = c.watch(2, c.host(1).endpoint(), "d")
     w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 100, "both islands running")
@@ -425,7 +428,7 @@ def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster,
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(480)
 def test_islands_that_finish_while_the_only_router_is_down_send_their_final_front_again(
     cluster,  # noqa: F811
     tmp_path,
@@ -441,7 +444,10 @@ def test_islands_that_finish_while_the_only_router_is_down_send_their_final_fron
     p = coordinator(c, out, "f", "--population", "40", "--generations", str(limit))
     islands = [island(c, 2, "f"), island(c, 3, "f")]
     w = c.watch(2, c.host(1).endpoint(), "f")
-    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= limit - 400, "islands near")
+    # well before the limit: the status a watch shows lags the islands (seconds when the
+    # cores are loaded), and an island that reaches its limit before the router is gone
+    # confirms its final and leaves, which is not the case under test
+    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= limit - 700, "islands near")
     os.killpg(r1.pid, signal.SIGKILL)
     r1.wait(10)
     waiting = "no coordinator in sight"
