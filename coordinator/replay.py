@@ -56,9 +56,10 @@ class _Snapshots:
     stride: int  # the hypervolume of every stride-th snapshot (and the last) is computed
     seen: int = 0
     latest: Mapping[str, Any] | None = None
-    sources: list[str] = field(default_factory=list)  # the snapshot members' islands
+    keys: list[bytes] = field(default_factory=list)  # the latest snapshot's members (X rows)
     member_src: dict[bytes, str] = field(default_factory=dict)  # X row -> island (members)
     front_src: dict[bytes, str] = field(default_factory=dict)  # X row -> island (since then)
+    prev_src: dict[bytes, str] = field(default_factory=dict)  # the same, the round before
     at: tuple[int, float] = (0, 0.0)  # (size, hv) of the archive as last known
 
 
@@ -79,8 +80,11 @@ class LogReplay:
                 s.archive_at_gen[b["gen"]] = self.snap.at
         elif msg.kind == "front":
             s.on_front(b)
+            r = self.snap
             for k in _rows(b["X"]):
-                self.snap.front_src.setdefault(k, b["island"])
+                r.front_src.setdefault(k, b["island"])
+                if r.member_src.get(k) == "":  # a member recorded before the front it came in
+                    r.member_src[k] = b["island"]
             if sum(len(v) for v in s.pending_fronts.values()) > REPLAY_MAX_PENDING:
                 self.merge(now)
         elif msg.kind == "checkpoint":
@@ -119,12 +123,20 @@ class LogReplay:
 
     def _snapshot(self, now: float, b: Mapping[str, Any]) -> None:
         """A recorded coordinator/front: the archive as it was; who sent each member, and
-        (for at most REPLAY_HV_SAMPLES snapshots) its hypervolume for archive.csv."""
+        (for at most REPLAY_HV_SAMPLES snapshots) its hypervolume for archive.csv.
+
+        The recorder hears islands and coordinator on separate streams, so a front may be
+        recorded just after the snapshot that holds it, or just before the one before it:
+        fronts of the last two rounds are looked up, and a later front names a member
+        still unknown."""
         s, r = self.state, self.snap
         r.seen += 1
         keys = _rows(b["X"])
-        r.sources = [r.member_src.get(k) or r.front_src.get(k, "") for k in keys]
-        r.member_src, r.front_src = dict(zip(keys, r.sources, strict=True)), {}
+        sources = [
+            r.member_src.get(k) or r.front_src.get(k) or r.prev_src.get(k, "") for k in keys
+        ]
+        r.keys, r.member_src = keys, dict(zip(keys, sources, strict=True))
+        r.prev_src, r.front_src = r.front_src, {}
         if s.migration["mode"] != "sync":
             r.latest = b
             s.pending_fronts = {}  # every front received so far is in it
@@ -139,7 +151,7 @@ class LogReplay:
         r.at = (len(F), hv)
         if int(b["version"]) == 0:
             return  # the empty archive a coordinator publishes at its start
-        counts = Counter(src for src in r.sources if src)
+        counts = Counter(src for src in sources if src)
         s.archive_history.append(
             {
                 "time_s": round(now - s.t0, 4),
@@ -162,7 +174,7 @@ class LogReplay:
         p = s.problem
         a = Archive(s.archive.capacity, s.algorithm.ref_dirs, p.n_var, p.n_obj, s.n_con)
         X, F, V, CV = (np.asarray(b[k]) for k in ("X", "F", "V", "CV"))
-        src = np.asarray(r.sources, dtype=np.str_)
+        src = np.asarray([r.member_src.get(k, "") for k in r.keys], dtype=np.str_)
         cuts = [0, *(np.flatnonzero(src[1:] != src[:-1]) + 1).tolist(), len(src)]
         for i, j in zip(cuts[:-1], cuts[1:], strict=True):  # runs of one source, in order
             if j > i:
