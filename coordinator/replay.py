@@ -132,9 +132,7 @@ class LogReplay:
         s, r = self.state, self.snap
         r.seen += 1
         keys = _rows(b["X"])
-        sources = [
-            r.member_src.get(k) or r.front_src.get(k) or r.prev_src.get(k, "") for k in keys
-        ]
+        sources = [r.member_src.get(k) or r.front_src.get(k) or r.prev_src.get(k, "") for k in keys]
         r.keys, r.member_src = keys, dict(zip(keys, sources, strict=True))
         r.prev_src, r.front_src = r.front_src, {}
         if s.migration["mode"] != "sync":
