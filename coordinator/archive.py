@@ -6,21 +6,35 @@ constrained front and, above capacity, truncates it by NSGA-III reference-point 
 fresh normalisation and an rng seeded by the archive version, so the archive is a
 deterministic function of the sequence of inputs (a restarted coordinator replaying the log
 rebuilds the same archive).
+
+Objective values from the bus are never believed. Given the run's problem, the archive
+re-evaluates every incoming row that would become a member (and only those: rows that are
+dominated, repeated or truncated away cost nothing), refuses the rows whose claimed values
+the evaluation does not confirm (:mod:`archipel.shared.moea.recheck`) and merges again
+without them; members hold the coordinator's own values.
 """
 
 from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
 
 import numpy as np
 
 from archipel.shared.moea.indicators import normalised_hypervolume
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.moea.recheck import counts, recheck, screen
 from archipel.shared.moea.refpoints import RefDirs, as_ref_dirs
 from archipel.shared.moea.survival import nsga3_survival
+from archipel.shared.problems.base import Problem
 
 __all__ = ["Archive", "dominated_or_equal"]
 
 _BLOCK = 1024  # rows of ``front`` compared at once by dominated_or_equal (bounds memory)
+
+# one merge step's outcome: members, their sources, the version, and the incoming rows kept
+_Step = tuple[Population, np.ndarray, int, np.ndarray]
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -36,11 +50,20 @@ class Archive:
     of minimum CV (under constrained domination infeasible solutions compare by CV alone,
     so these are the infeasible "non-dominated" ones, kept to show progress towards
     feasibility). No repeated X, at most ``capacity`` members. ``version`` counts changes;
-    ``sources`` records which island sent each member.
+    ``sources`` records which island sent each member. With a ``problem``, incoming rows
+    are checked against it before they become members (see the module docstring);
+    ``refused`` counts the rows refused, by source and reason, ``rechecked`` the rows
+    re-evaluated.
     """
 
     def __init__(
-        self, capacity: int, ref_dirs: RefDirs | np.ndarray, n_var: int, n_obj: int, n_con: int
+        self,
+        capacity: int,
+        ref_dirs: RefDirs | np.ndarray,
+        n_var: int,
+        n_obj: int,
+        n_con: int,
+        problem: Problem | None = None,
     ) -> None:
         if int(capacity) < 1:
             raise ValueError(f"archive capacity must be >= 1, got {capacity}")
@@ -51,9 +74,15 @@ class Archive:
                 f"reference directions have {self.ref_dirs.n_obj} objectives, expected {n_obj}"
             )
         self.n_var, self.n_obj, self.n_con = int(n_var), int(n_obj), int(n_con)
+        self.problem = problem
+        bounds = (-np.inf, np.inf) if problem is None else (problem.xl, problem.xu)
+        self._xl, self._xu = (np.broadcast_to(np.asarray(b, float), (self.n_var,)) for b in bounds)
         self.version = 0
         self._pop = Population.empty(self.n_var, self.n_obj, self.n_con)
         self._sources = np.zeros(0, dtype=np.str_)
+        self.refused: dict[str, Counter[str]] = {}
+        self.last_refused: dict[str, dict[str, int]] = {}  # by the latest add
+        self.rechecked = 0
 
     def __len__(self) -> int:
         return len(self._pop)
@@ -75,8 +104,7 @@ class Archive:
         return {str(i): int(c) for i, c in zip(ids, counts, strict=True) if i != ""}
 
     def _check(self, pop: Population) -> Population:
-        """``pop`` as float64 arrays of the archive's shapes, rows with non-finite values or a
-        NaN/negative CV dropped (the codec rejects those; this keeps moocore safe)."""
+        """``pop`` as float64 arrays of the archive's shapes (ValueError otherwise)."""
         X, F, V, CV = (np.asarray(a, dtype=np.float64) for a in (pop.X, pop.F, pop.V, pop.CV))
         r = X.shape[0] if X.ndim else 0
         want = ((r, self.n_var), (r, self.n_obj), (r, self.n_con), (r,))
@@ -86,29 +114,37 @@ class Archive:
                 f"match the archive's (n_var={self.n_var}, n_obj={self.n_obj}, "
                 f"n_con={self.n_con})"
             )
-        ok = (
-            np.isfinite(X).all(axis=1)
-            & np.isfinite(F).all(axis=1)
-            & np.isfinite(V).all(axis=1)
-            & np.isfinite(CV)
-            & (CV >= 0.0)
-        )
-        return Population(X, F, V, CV) if ok.all() else Population(X[ok], F[ok], V[ok], CV[ok])
+        return Population(X, F, V, CV)
 
-    def add(self, pop: Population, source: str = "") -> bool:
-        """Merge ``pop`` (sent by island ``source``); True if the member set changed.
+    def _refuse(self, source: str, refused: dict[str, int]) -> None:
+        for reason, n in refused.items():
+            if n:
+                self.refused.setdefault(source, Counter())[reason] += n
+                last = self.last_refused.setdefault(source, {})
+                last[reason] = last.get(reason, 0) + n
+
+    def _screened(self, pop: Population, source: str) -> Population:
+        """``pop`` checked and without the rows the cheap checks refuse (non-finite values,
+        a negative CV, X out of bounds), which are counted."""
+        pop = self._check(pop)
+        reason = screen(pop, self._xl, self._xu)
+        if not reason.any():
+            return pop
+        self._refuse(source, counts(reason))
+        return pop.take(np.flatnonzero(reason == 0))
+
+    def _merge(
+        self, members: Population, sources: np.ndarray, version: int, new: Population, source: str
+    ) -> _Step | None:
+        """One merge of ``new`` into ``members``; None if the member set stays the same.
 
         Union with the members (members first, so a repeated X keeps its first source), drop
         repeated X, keep the first constrained front, then truncate to ``capacity`` with
         NSGA-III niching on the front's objectives (fresh normalisation, rng seeded by the
-        version). The version increments on every change.
-        """
-        new = self._check(pop)
-        if len(new) == 0:
-            return False
-        n_old = len(self._pop)
-        union = Population.concat(self._pop, new)
-        sources = np.concatenate([self._sources, np.full(len(new), source, dtype=np.str_)])
+        version)."""
+        n_old = len(members)
+        union = Population.concat(members, new)
+        every = np.concatenate([sources, np.full(len(new), source, dtype=np.str_)])
         _, first = np.unique(union.X, axis=0, return_index=True)
         keep = np.sort(first)
         keep = keep[constrained_nondominated(union.F[keep], union.CV[keep])]
@@ -121,15 +157,92 @@ class Archive:
                 self.capacity,
                 self.ref_dirs,
                 None,
-                np.random.default_rng(self.version),
+                np.random.default_rng(version),
             )
             keep = keep[np.sort(picks)]
-        if keep.shape[0] == n_old and keep[-1] == n_old - 1:
-            return False  # exactly the old members (indices 0..n_old-1, ascending)
-        self._pop = Population(*(_readonly(a[keep]) for a in (union.X, union.F, union.V, union.CV)))
-        self._sources = _readonly(sources[keep])
-        self.version += 1
+        if keep.shape[0] == n_old and (n_old == 0 or keep[-1] == n_old - 1):
+            return None  # exactly the old members (indices 0..n_old-1, ascending)
+        kept = Population(*(a[keep] for a in (union.X, union.F, union.V, union.CV)))
+        return kept, every[keep], version + 1, keep[keep >= n_old] - n_old
+
+    def add(self, pop: Population, source: str = "") -> bool:
+        """Merge ``pop`` (sent by island ``source``); True if the member set changed."""
+        return self.add_many([(pop, source)])
+
+    def add_many(self, items: Sequence[tuple[Population, str]]) -> bool:
+        """Merge the populations one after the other, each with its source island; True if
+        the member set changed. The version increments on every change.
+
+        With a problem, the incoming rows that became members at any of the merges are
+        re-evaluated together, in one call; if any is refused, or its own values differ in
+        the last bits from the claimed ones, the merges are done again from the start with
+        the refused rows left out and the own values in, until every row that becomes a
+        member has been checked (each row is evaluated at most once)."""
+        self.last_refused = {}
+        batches = [(self._screened(pop, source), source) for pop, source in items]
+        checked = [np.zeros(len(p), dtype=bool) for p, _ in batches]
+        while True:
+            members, sources, version = self._pop, self._sources, self.version
+            entered: list[np.ndarray] = []
+            for new, source in batches:
+                step = self._merge(members, sources, version, new, source) if len(new) else None
+                if step is None:
+                    entered.append(np.zeros(0, dtype=np.intp))
+                    continue
+                members, sources, version, rows = step
+                entered.append(rows)
+            if self.problem is None or not self._verify(batches, checked, entered):
+                break
+        if version == self.version:
+            return False
+        self._pop = Population(
+            *(_readonly(a) for a in (members.X, members.F, members.V, members.CV))
+        )
+        self._sources = _readonly(sources)
+        self.version = version
         return True
+
+    def _verify(
+        self,
+        batches: list[tuple[Population, str]],
+        checked: list[np.ndarray],
+        entered: list[np.ndarray],
+    ) -> bool:
+        """Re-evaluate the rows that entered and were not checked yet (in place: refused rows
+        leave their batch, the others get the problem's values); True if the merges must be
+        done again."""
+        todo = [rows[~checked[i][rows]] for i, rows in enumerate(entered)]
+        if not any(t.shape[0] for t in todo):
+            return False
+        assert self.problem is not None
+        parts = [batches[i][0].take(t) for i, t in enumerate(todo)]
+        result = recheck(self.problem, Population.concat(*parts))
+        self.rechecked += len(result.ok)
+        again, at, own_at = False, 0, 0
+        for i, t in enumerate(todo):
+            if t.shape[0] == 0:
+                continue
+            new, source = batches[i]
+            reason = result.reason[at : at + t.shape[0]]
+            ok = reason == 0
+            at += t.shape[0]
+            n_ok = int(ok.sum())
+            own = [a[own_at : own_at + n_ok] for a in (result.pop.F, result.pop.V, result.pop.CV)]
+            own_at += n_ok
+            F, V, CV = (a.copy() for a in (new.F, new.V, new.CV))
+            good = t[ok]
+            for arr, values in zip((F, V, CV), own, strict=True):
+                again |= bool((arr[good] != values).any())
+                arr[good] = values
+            checked[i][t] = True
+            keep = np.ones(len(new), dtype=bool)
+            keep[t[~ok]] = False
+            if not keep.all():
+                again = True
+                self._refuse(source, counts(reason))
+            batches[i] = (Population(new.X[keep], F[keep], V[keep], CV[keep]), source)
+            checked[i] = checked[i][keep]
+        return again
 
     def hv(self, ideal: np.ndarray, reference: np.ndarray) -> float:
         """Normalised hypervolume (in [0, 1]) of the feasible members in the box

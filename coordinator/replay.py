@@ -169,14 +169,18 @@ class LogReplay:
         b, r.latest = r.latest, None
         if b is None:
             return
-        p = s.problem
-        a = Archive(s.archive.capacity, s.algorithm.ref_dirs, p.n_var, p.n_obj, s.n_con)
+        p, old = s.problem, s.archive
+        a = Archive(old.capacity, s.algorithm.ref_dirs, p.n_var, p.n_obj, s.n_con, problem=p)
+        a.refused, a.rechecked = old.refused, old.rechecked
         X, F, V, CV = (np.asarray(b[k]) for k in ("X", "F", "V", "CV"))
         src = np.asarray([r.member_src.get(k, "") for k in r.keys], dtype=np.str_)
         cuts = [0, *(np.flatnonzero(src[1:] != src[:-1]) + 1).tolist(), len(src)]
-        for i, j in zip(cuts[:-1], cuts[1:], strict=True):  # runs of one source, in order
-            if j > i:
-                a.add(Population(X[i:j], F[i:j], V[i:j], CV[i:j]), source=str(src[i]))
+        runs = [  # runs of one source, in order; the recorded members are re-evaluated too
+            (Population(X[i:j], F[i:j], V[i:j], CV[i:j]), str(src[i]))
+            for i, j in zip(cuts[:-1], cuts[1:], strict=True)
+            if j > i
+        ]
+        a.add_many(runs)
         a.version = int(b["version"])
         s.archive = a
         s.forget_hv()

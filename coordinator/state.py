@@ -31,6 +31,7 @@ from archipel.coordinator.termination import Termination
 from archipel.coordinator.topology import Topology, build_topology, natural_key
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.moea.population import Population
+from archipel.shared.ratelog import RefusalLog
 
 __all__ = ["STARTED_NOTE", "Arrivals", "Output", "RunState"]
 
@@ -82,8 +83,14 @@ class RunState:
         p = self.problem
         self.n_con = len(p.constraint_names)
         self.archive = Archive(
-            options.archive_capacity, self.algorithm.ref_dirs, p.n_var, p.n_obj, self.n_con
+            options.archive_capacity,
+            self.algorithm.ref_dirs,
+            p.n_var,
+            p.n_obj,
+            self.n_con,
+            problem=p,
         )
+        self.refusals = RefusalLog(log, clock=timer)
         self.hv_ideal, self.hv_reference = p.hv_box()
         self._hv_version, self._hv, self._hv_at, self._hv_cost = -1, 0.0, -1e9, 0.0
         self.pending_fronts: dict[str, list[dict[str, Any]]] = {}
@@ -455,11 +462,13 @@ class RunState:
         return True
 
     def on_front(self, b: dict[str, Any]) -> None:
-        """An island's front: held for the next merge, unless it repeats the front of its
-        generation (the final front does, and may be sent again: merging a population
-        twice changes a truncated archive, by arrival order)."""
+        """An island's front: held for the next merge, unless it repeats the last front
+        (the final front repeats its generation's, and may be sent again: merging a
+        population twice changes a truncated archive, by arrival order). A front is
+        believed in nothing: the archive re-evaluates what it keeps."""
         rec = self.record(b["island"])
-        if b["gen"] == rec.front_gen:
+        last = rec.last_front
+        if b["gen"] == rec.front_gen and last is not None and np.array_equal(b["X"], last.X):
             return
         rec.last_front = Population(b["X"], b["F"], b["V"], b["CV"])  # the latest sent
         rec.front_gen = b["gen"]
@@ -486,21 +495,28 @@ class RunState:
             changed = self._merge_in_order(force)
         else:
             pending, self.pending_fronts = self.pending_fronts, {}
-            changed = any([self._add_front(island, bodies) for island, bodies in pending.items()])
+            changed = self._add_fronts([(island, bodies) for island, bodies in pending.items()])
         self._merged_at = self.timer()
         self._merge_cost = self._merged_at - t
         if changed or force:
             self.sample_archive(now, force)
 
-    def _add_front(self, island: str, bodies: list[dict[str, Any]]) -> bool:
-        """Merge front bodies of one island into the archive; True if it changed."""
-        pop = Population.concat(*(Population(b["X"], b["F"], b["V"], b["CV"]) for b in bodies))
+    def _add_fronts(self, fronts: list[tuple[str, list[dict[str, Any]]]]) -> bool:
+        """Merge front bodies into the archive, one population per (island, bodies) in
+        order, in one archive round (one re-evaluation); True if it changed."""
+        items = [
+            (Population.concat(*(Population(b["X"], b["F"], b["V"], b["CV"]) for b in bodies)), i)
+            for i, bodies in fronts
+        ]
         try:
-            return self.archive.add(pop, source=island)
+            changed = self.archive.add_many(items)
         except ValueError as e:  # shapes were validated; be safe anyway
-            self.drops["archive"] += 1
+            self.drops["archive"] += len(fronts)
             log.debug("coordinator fronts: dropped (archive) %s", e)
             return False
+        for island, refused in self.archive.last_refused.items():
+            self.refusals.note(f"coordinator: front rows from island {island}", refused)
+        return changed
 
     def _merge_in_order(self, force: bool) -> bool:
         """Sync mode: merge fronts one by one in (generation, island) order, each generation
@@ -527,7 +543,7 @@ class RunState:
             else:
                 del self.pending_fronts[island]
         due.sort(key=lambda d: d[:3])
-        return any([self._add_front(island, [b]) for *_, island, b in due])
+        return self._add_fronts([(island, [b]) for *_, island, b in due])
 
     def sample_archive(self, now: float, force: bool = False) -> None:
         """A row of archive.csv: time, version, size and hypervolume (when computed)."""
@@ -690,6 +706,7 @@ class RunState:
                 "version": self.archive.version,
                 "hv": self.hv(force_hv),
                 "contributors": self.archive.contributors,
+                "rechecked": self.archive.rechecked,
             },
             "topology": {
                 "version": self.topology.version,
@@ -702,9 +719,15 @@ class RunState:
             "dropped": {
                 "coordinator": dict(dropped),
                 "islands": {i["id"]: i["dropped"] for i in islands if i["dropped"]},
+                "archive": self.archive_refused(),
             },
             "events": self.events[-10:],
         }
+
+    def archive_refused(self) -> dict[str, dict[str, int]]:
+        """Front rows the archive refused, by source island (natural order) and reason."""
+        refused = self.archive.refused
+        return {i: dict(sorted(refused[i].items())) for i in sorted(refused, key=natural_key)}
 
     def merged_history(self) -> list[dict[str, Any]]:
         """One row per generation over the islands that reported it: summed evaluations,

@@ -191,3 +191,120 @@ def test_dominated_or_equal_cases():
         a = P(rng.integers(0, 4, (8, 2)), rng.integers(0, 2, 8) * rng.integers(0, 3, 8))
         b = P(rng.integers(0, 4, (6, 2)), rng.integers(0, 2, 6) * rng.integers(0, 3, 6))
         assert dominated_or_equal(a, b) == brute_dominated_or_equal(a, b)
+
+
+# -- objective values are re-evaluated, never believed ------------------------------------------
+class Toy:
+    """The toy problem of :func:`evaluate` as a Problem on [0, 1]^3, counting the rows and
+    calls it evaluates."""
+
+    name, n_var, n_obj = "toy", 3, 2
+    xl, xu = np.zeros(3), np.ones(3)
+    objective_names, constraint_names = ("f1", "f2"), ("c",)
+
+    def __init__(self) -> None:
+        self.rows = self.calls = 0
+
+    def evaluate(self, X: np.ndarray):
+        self.rows += len(X)
+        self.calls += 1
+        return evaluate(X)
+
+
+def checked(capacity: int = 50) -> tuple[Archive, Toy]:
+    toy = Toy()
+    return Archive(capacity, REFS, 3, 2, 1, problem=toy), toy
+
+
+def honest_front() -> Population:
+    return evaluate(np.column_stack([np.linspace(0.0, 1.0, 6), np.zeros(6), np.zeros(6)]))
+
+
+def rows_of(archive: Archive) -> set[tuple[float, ...]]:
+    return rows(archive.population)
+
+
+def test_forged_objective_values_are_refused_and_counted():
+    archive, _ = checked()
+    assert archive.add(honest_front(), "0")
+    before, version = archive.population.X.copy(), archive.version
+    forged = evaluate([[0.3, 0.2, 0.0], [0.7, 0.1, 0.0]])
+    forged.F[:] = -100.0  # claims to dominate everything
+    assert not archive.add(forged, "9")
+    assert archive.version == version
+    np.testing.assert_array_equal(archive.population.X, before)
+    assert archive.refused == {"9": {"mismatch": 2}} and archive.last_refused == {
+        "9": {"mismatch": 2}
+    }
+
+
+def test_non_finite_out_of_bounds_and_false_feasible_rows_are_refused_by_reason():
+    archive, toy = checked()
+    rows = evaluate([[0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.0], [0.4, 0.0, 0.95]])
+    rows.F[0, 1] = np.nan  # non-finite
+    rows.X[1, 1] = -0.5  # outside [0, 1]
+    rows.V[3], rows.CV[3] = 0.0, 0.0  # infeasible (x2 > 0.7), claimed feasible
+    assert archive.add(rows, "1")
+    assert rows_of(archive) == {(0.3, 0.0, 0.0)}
+    assert archive.refused["1"] == {"non_finite": 1, "out_of_bounds": 1, "false_feasible": 1}
+    assert toy.rows == 2  # the cheap checks refused two rows without evaluating them
+
+
+def test_what_a_forged_row_would_have_shadowed_is_merged_after_all():
+    """A forged row that dominates its batch makes the honest rows look dominated; once it
+    is refused the merge is done again and they enter, checked in their turn."""
+    archive, toy = checked()
+    honest = honest_front()
+    forged = evaluate([[0.5, 0.5, 0.0]])
+    forged.F[:] = -100.0
+    assert archive.add(Population.concat(forged, honest), "0")
+    assert rows_of(archive) == rows(honest)
+    np.testing.assert_array_equal(archive.sources, ["0"] * 6)
+    assert archive.refused == {"0": {"mismatch": 1}}
+    assert toy.calls == 2 and toy.rows == 1 + 6 and archive.rechecked == 7
+
+
+def test_only_rows_that_would_become_members_are_evaluated_all_in_one_call():
+    archive, toy = checked()
+    assert archive.add(honest_front(), "0")
+    assert toy.rows == 6
+    dominated = evaluate([[0.2, 0.3, 0.0], [0.5, 0.1, 0.5], [0.5, 0.0, 0.9]])
+    assert not archive.add(dominated, "1") and toy.rows == 6  # nothing new: no evaluation
+    assert not archive.add(honest_front(), "2") and toy.rows == 6  # repeated X: none either
+    a = evaluate([[0.1, 0.0, 0.0], [0.9, 0.5, 0.0]])  # one new member, one dominated
+    b = evaluate([[0.3, 0.0, 0.0]])
+    calls = toy.calls
+    assert archive.add_many([(a, "1"), (b, "2")])
+    assert toy.calls == calls + 1 and toy.rows == 6 + 2
+    assert archive.contributors == {"0": 6, "1": 1, "2": 1} and not archive.refused
+
+
+def test_values_off_in_the_last_bits_are_kept_with_the_archives_own():
+    archive, _ = checked()
+    pop = honest_front()
+    own = pop.F.copy()
+    pop.F[1:] *= 1 + 1e-13  # another batch, another summation order
+    assert archive.add(pop, "0") and not archive.refused
+    np.testing.assert_array_equal(archive.population.F, own)
+    pop.F[2] *= 1 + 1e-6  # beyond the tolerance
+    archive, _ = checked()
+    assert archive.add(pop, "0")
+    assert archive.refused == {"0": {"mismatch": 1}} and len(archive) == 5
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), sizes=st.lists(st.integers(0, 30), min_size=1, max_size=5))
+def test_with_honest_inputs_checking_changes_nothing(seed, sizes):
+    """Honest rows pass; a checked archive equals an unchecked one, merge by merge, and
+    add_many equals the same adds one by one."""
+    rng = np.random.default_rng(seed)
+    pops = [(random_pop(rng, n), str(i % 2)) for i, n in enumerate(sizes)]
+    plain, (one_by_one, _), (at_once, toy) = Archive(12, REFS, 3, 2, 1), checked(12), checked(12)
+    for pop, src in pops:
+        assert plain.add(pop, src) == one_by_one.add(pop, src)
+    at_once.add_many(pops)
+    assert toy.calls <= 1 and not one_by_one.refused and not at_once.refused
+    for a in (one_by_one, at_once):
+        assert a.version == plain.version
+        np.testing.assert_array_equal(a.population.X, plain.population.X)
+        np.testing.assert_array_equal(a.sources, plain.sources)

@@ -16,6 +16,7 @@ from archipel.coordinator.termination import TerminationRules
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.log.reader import Record, jsonable
+from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.runconfig import RunConfig
 
 DTLZ2 = {"kind": "builtin", "name": "dtlz2", "n_obj": 3}  # 12 variables, no constraints
@@ -71,13 +72,18 @@ def stats(island: str, gen: int, *, paused: bool = False) -> dict[str, Any]:
     }
 
 
+def sphere(rng: np.random.Generator, rows: int, n_obj: int = 3) -> dict[str, np.ndarray]:
+    """X, F, V, CV of ``rows`` random Pareto-optimal DTLZ2 solutions (F on the unit sphere,
+    evaluated: the archive re-evaluates what it keeps)."""
+    X = rng.random((rows, n_obj + 9))
+    X[:, n_obj - 1 :] = 0.5
+    ev = make_dtlz("dtlz2", n_obj).evaluate(X)
+    return {"X": X, "F": ev.F, "V": ev.V, "CV": ev.CV}
+
+
 def front_body(island: str, gen: int, seed: int) -> dict[str, Any]:
     """A front body of ``island`` at ``gen``: four points on the unit sphere."""
-    rng = np.random.default_rng(seed)
-    f = np.abs(rng.normal(size=(4, 3)))
-    f /= np.linalg.norm(f, axis=1, keepdims=True)
-    body = {"island": island, "gen": gen, "X": rng.random((4, 12)), "F": f}
-    return body | {"V": np.zeros((4, 0)), "CV": np.zeros(4)}
+    return {"island": island, "gen": gen, **sphere(np.random.default_rng(seed), 4)}
 
 
 def final_checkpoint(island: str, gen: int) -> dict[str, Any]:
@@ -157,10 +163,13 @@ def test_a_late_front_of_the_same_generation_is_not_merged_again():
     out = step(s, 1.0, Arrivals(fronts=[front_body("0", 5, 1)]))
     assert "coordinator_front" in kinds(out) and s.archive.version == 1
     assert s.islands["0"].front_gen == 5
-    step(s, 2.0, Arrivals(fronts=[front_body("0", 5, 2)]))  # the final repeat
+    step(s, 2.0, Arrivals(fronts=[front_body("0", 5, 1)]))  # the final repeat
     assert s.archive.version == 1 and not s.pending_fronts
     step(s, 3.0, Arrivals(fronts=[front_body("0", 6, 3)]))  # a later one is merged
     assert s.archive.version == 2 and s.archive_history[-1]["version"] == 2
+    # another front that claims a generation already seen does not shadow the island's own
+    step(s, 4.0, Arrivals(fronts=[front_body("0", 6, 4)]))
+    assert s.archive.version == 3
 
 
 def test_sync_mode_holds_fronts_until_every_running_island_sent_that_far():
@@ -331,21 +340,19 @@ def test_sync_merges_do_not_depend_on_which_island_joined_first():
         migration={"mode": "sync"},
     )
     rng = np.random.default_rng(3)
-    fronts = {i: rng.random((8, 4)) for i in ("0", "1", "2")}  # DTLZ2: 13 variables
-    xs = {i: rng.random((8, 13)) for i in fronts}
+    fronts = {i: sphere(rng, 8, 4) for i in ("0", "1", "2")}
     archives = []
     for order in (("1", "0", "2"), ("0", "1", "2"), ("2", "1", "0")):
         opts = CoordinatorOptions("s", cfg, expected=3, archive_capacity=10)
         s = RunState(opts, 0.0, timer=Timer())
         for island in order:
             s.record(island).alive = True
-            body = {"island": island, "gen": 0, "X": xs[island], "F": fronts[island]}
-            s.on_front(body | {"V": np.zeros((8, 0)), "CV": np.zeros(8)})
+            s.on_front({"island": island, "gen": 0, **fronts[island]})
             merge(s, 0.0)
         assert len(s.archive) == 0  # held: the start barrier has not lifted yet
         s.started = True  # what the start barrier does once all three are members
         merge(s, 0.0)
-        assert not s.drops and len(s.archive) == 10  # truncated: order matters
+        assert not (s.drops or s.archive.refused) and len(s.archive) == 10  # truncated
         archives.append((s.archive.version, s.archive.population.F.tobytes()))
     assert archives[0] == archives[1] == archives[2]
 
@@ -361,11 +368,8 @@ def test_sync_merges_do_not_depend_on_when_a_repeated_final_front_arrives():
     )
     rng = np.random.default_rng(5)
     bodies = {}
-    for island in ("0", "1"):
-        f = np.abs(rng.normal(size=(8, 4)))  # on the sphere: all 16 mutually non-dominated
-        f /= np.linalg.norm(f, axis=1, keepdims=True)
-        body = {"island": island, "gen": 150, "X": rng.random((8, 13)), "F": f}
-        bodies[island] = body | {"V": np.zeros((8, 0)), "CV": np.zeros(8)}
+    for island in ("0", "1"):  # on the sphere: all 16 mutually non-dominated
+        bodies[island] = {"island": island, "gen": 150, **sphere(rng, 8, 4)}
     archives = []
     for batches in ((("0", "1"), ("0", "1")), (("0", "0", "1"), ("1",))):
         opts = CoordinatorOptions("s", cfg, expected=2, archive_capacity=10)
@@ -377,7 +381,7 @@ def test_sync_merges_do_not_depend_on_when_a_repeated_final_front_arrives():
             for island in batch:
                 s.on_front(bodies[island])
             merge(s, 0.0)
-        assert not s.drops and len(s.archive) == 10  # truncated: order matters
+        assert not (s.drops or s.archive.refused) and len(s.archive) == 10  # truncated
         archives.append((s.archive.version, s.archive.population.F.tobytes()))
     assert archives[0] == archives[1]
 
