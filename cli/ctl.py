@@ -27,6 +27,11 @@ def _drops(d: dict[str, int]) -> str:
     return " ".join(f"{k}={v}" for k, v in sorted(d.items())) if d else "-"
 
 
+def refused_text(refused: dict[str, dict[str, int]]) -> str:
+    """Rows the archive refused, by source island and reason: ``0: mismatch=3; 9: ...``."""
+    return "; ".join(f"{i}: {_drops(r)}" for i, r in refused.items()) or "-"
+
+
 def status_table(st: dict[str, Any], run: str) -> str:
     """The status as text: one row per island, then archive, topology, drops, termination."""
     lines = [
@@ -84,6 +89,7 @@ def status_table(st: dict[str, Any], run: str) -> str:
     )
     d = st.get("dropped", {})
     lines.append(f"dropped by the coordinator: {_drops(d.get('coordinator') or {})}")
+    lines.append(f"front rows refused by the archive: {refused_text(d.get('archive') or {})}")
     reason = (st.get("termination") or {}).get("reason")
     lines.append(f"termination: {reason or '-'}")
     return "\n".join(lines)

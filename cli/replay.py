@@ -18,6 +18,7 @@ from typing import Any
 
 import click
 
+from archipel.cli.ctl import refused_text
 from archipel.cli.errors import EXIT_FAILED, EXIT_INTERRUPTED, Command
 from archipel.cli.options import flag, mode_option, option, zenoh_config_option
 from archipel.shared.errors import InputError
@@ -98,6 +99,9 @@ def summary_text(s: dict[str, Any]) -> str:
     ev = ", ".join(f"{k} {v}" for k, v in s["events"].items()) or "none"
     live = s["liveliness"]
     lines.append(f"events: {ev}; liveliness: {live['joined']} joined, {live['left']} left")
+    refused = ((s.get("status") or {}).get("dropped") or {}).get("archive")
+    if refused:
+        lines.append(f"front rows refused by the archive: {refused_text(refused)}")
     t = s["termination"]
     lines.append(
         f"termination: {t['reason']} (at {t['t_s']:.3f} s)" if t else "termination: none recorded"

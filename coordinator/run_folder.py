@@ -4,12 +4,14 @@ Top level: exactly what ``archipel solve`` writes (front.csv/json, best.json, hi
 summary.json/txt, convergence.png, front_parallel.png and, for a scenario, the trajectory
 pictures), made from the merged archive and the merged per-generation history. Then
 ``islands/<id>/history.csv|json`` and ``islands/<id>/front.csv|json`` (each island's
-statistics and its last published front), ``archive.csv|json`` (the merged archive's size and
+statistics and its last published front, re-evaluated: rows whose claimed values the
+coordinator's evaluation refutes are left out), ``archive.csv|json`` (the merged archive's size and
 hypervolume at every change), ``events.json`` and ``hypervolume.png``.
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +19,12 @@ from archipel.coordinator.node import Coordinator
 from archipel.coordinator.topology import natural_key
 from archipel.island.identity import island_index
 from archipel.shared import plots, results
+from archipel.shared.moea.recheck import counts, recheck
 from archipel.shared.report import write_result_folder
 
 __all__ = ["RUN_FILES", "write_run_folder"]
+
+log = logging.getLogger("archipel.coordinator")
 
 RUN_FILES = ("archive.csv", "archive.json", "events.json", "hypervolume.png", "islands/")
 
@@ -56,6 +61,8 @@ def write_run_folder(
             "version": coord.archive.version,
             "hv": coord.hv(),
             "contributors": coord.archive.contributors,
+            "rechecked": coord.archive.rechecked,
+            "refused": coord.state.archive_refused(),
         },
         dropped_by_coordinator=coord.coordinator_drops(),
         events=len(coord.events),
@@ -75,7 +82,10 @@ def write_run_folder(
         d.mkdir(parents=True, exist_ok=True)
         results.write_history(d, r.history)
         if r.last_front is not None:
-            results.write_front(d, problem, r.last_front)
+            checked = recheck(problem, r.last_front)
+            if not checked.ok.all():
+                log.warning("island %s: front rows refused: %s", r.id, counts(checked.reason))
+            results.write_front(d, problem, checked.pop)
     results.write_history(out, coord.archive_history, name="archive")
     results._json_dump(coord.events, out / "events.json")
     series = {r.id: (r.history.column("time_s"), r.history.column("hv")) for r in islands}

@@ -1,27 +1,35 @@
 """Migration policies, independent of the algorithm: who emigrates, and which immigrants enter.
 
 Emigrants are diverse elites: members of the island's first constrained front, spread over the
-reference directions the island already niches on. Immigrants are checked once more (shapes,
-finiteness, bounds) before they join the survival pool R = P + Q + immigrants, where the
-algorithm's own environmental selection decides whether they stay.
+reference directions the island already niches on. Batches are taken only from the island's
+in-neighbours in the topology (:class:`NeighbourFilter`), and immigrants are re-evaluated by
+the receiver (shapes, finiteness, bounds, then their claimed values against its own
+evaluation) before they join the survival pool R = P + Q + immigrants, where the algorithm's
+own environmental selection decides whether they stay.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated
+from archipel.shared.moea.recheck import counts, recheck
 from archipel.shared.moea.refpoints import RefDirs, as_ref_dirs
 from archipel.shared.moea.survival import Normalisation, associate, normalise
+from archipel.shared.problems.base import Problem
 
 __all__ = [
     "MIGRATION_MODES",
+    "NEIGHBOUR_GRACE_S",
     "TOPOLOGY_KINDS",
     "MigrationSettings",
+    "NeighbourFilter",
     "immigrant_population",
     "select_emigrants",
 ]
@@ -29,6 +37,7 @@ __all__ = [
 # the same kinds as coordinator.topology.KINDS (island must not import coordinator)
 TOPOLOGY_KINDS: tuple[str, ...] = ("ring", "full", "random", "none")
 MIGRATION_MODES: tuple[str, ...] = ("async", "sync")
+NEIGHBOUR_GRACE_S = 2.0  # the previous topology's in-neighbours, and early batches, for so long
 
 
 def _is_int(v: object) -> bool:
@@ -117,24 +126,21 @@ def select_emigrants(
 
 
 def immigrant_population(
-    batches: Sequence[Population],
-    n_var: int,
-    n_obj: int,
-    n_con: int,
-    xl: np.ndarray | float,
-    xu: np.ndarray | float,
-) -> tuple[Population, int]:
-    """Accepted immigrant batches as one Population, and how many rows were dropped.
+    batches: Sequence[Population], problem: Problem
+) -> tuple[Population, dict[str, int]]:
+    """Accepted immigrant batches as one Population, and the rows refused, by reason.
 
     The codec has validated each message already; this is the last line of defence before
     the survival pool. A batch whose arrays do not have the shapes (r, n_var), (r, n_obj),
-    (r, n_con), (r,) is dropped whole; within a batch, rows with a non-finite value, a
-    negative CV or X outside [xl, xu] are dropped. Batches are concatenated in order.
+    (r, n_con), (r,) is refused whole (``shape``); the rows of the others are re-evaluated
+    together, in one call (:func:`archipel.shared.moea.recheck.recheck`: ``non_finite``,
+    ``out_of_bounds``, ``false_feasible``, ``mismatch``). Accepted rows keep their batch
+    order and carry the receiver's own F, V and CV, so the pool is a function of the
+    decision vectors alone.
     """
-    xl = np.broadcast_to(np.asarray(xl, dtype=float), (n_var,))
-    xu = np.broadcast_to(np.asarray(xu, dtype=float), (n_var,))
+    n_var, n_obj, n_con = problem.n_var, problem.n_obj, len(problem.constraint_names)
     parts: list[Population] = []
-    dropped = 0
+    refused: Counter[str] = Counter()
     for b in batches:  # per batch, not per individual
         X, F, V, CV = (np.asarray(a) for a in (b.X, b.F, b.V, b.CV))
         r = X.shape[0] if X.ndim >= 1 else 0
@@ -145,19 +151,47 @@ def immigrant_population(
             or CV.shape != (r,)
             or any(a.dtype.kind not in "fiu" for a in (X, F, V, CV))
         ):
-            dropped += r
+            refused["shape"] += r
             continue
-        X, F, V, CV = (a.astype(np.float64, copy=False) for a in (X, F, V, CV))
-        ok = (
-            np.isfinite(X).all(axis=1)
-            & np.isfinite(F).all(axis=1)
-            & np.isfinite(V).all(axis=1)
-            & np.isfinite(CV)
-            & (CV >= 0.0)
-            & ((xl <= X) & (xu >= X)).all(axis=1)
-        )
-        dropped += int(r - ok.sum())
-        parts.append(Population(X[ok], F[ok], V[ok], CV[ok]))
+        parts.append(Population(*(a.astype(np.float64, copy=False) for a in (X, F, V, CV))))
     if not parts:
-        return Population.empty(n_var, n_obj, n_con), dropped
-    return Population.concat(*parts), dropped
+        return Population.empty(n_var, n_obj, n_con), dict(refused)
+    result = recheck(problem, Population.concat(*parts))
+    refused.update(counts(result.reason))
+    return result.pop, dict(refused)
+
+
+class NeighbourFilter:
+    """Whose migrant batches an island takes: its in-neighbours in the current topology
+    and, for ``grace`` seconds after it adopted a new one, those of the previous one.
+
+    A batch from anyone else is held for ``grace`` seconds, since its sender may have
+    adopted a newer topology than ours, and refused (counted) if it is still not from an
+    in-neighbour by then. At most ``limit`` batches are held (the oldest are refused)."""
+
+    def __init__(self, grace: float = NEIGHBOUR_GRACE_S, limit: int = 256) -> None:
+        self.grace, self.limit = float(grace), int(limit)
+        self.current: frozenset[str] = frozenset()
+        self.previous: frozenset[str] = frozenset()
+        self.previous_until = -float("inf")
+        self.held: list[tuple[float, Mapping[str, Any]]] = []
+
+    def adopt(self, in_neighbours: Iterable[str], now: float) -> None:
+        """A new topology's in-neighbours, adopted at ``now``."""
+        self.previous, self.previous_until = self.current, now + self.grace
+        self.current = frozenset(in_neighbours)
+
+    def accepts(self, src: str, now: float) -> bool:
+        """Is ``src`` an in-neighbour now (or, within the grace, in the previous topology)?"""
+        return src in self.current or (src in self.previous and now < self.previous_until)
+
+    def admit(
+        self, arrived: Iterable[Mapping[str, Any]], now: float
+    ) -> tuple[list[Mapping[str, Any]], int]:
+        """The batches accepted at ``now`` (held ones first, then those ``arrived``, in
+        order) and how many held ones were refused."""
+        held = [*self.held, *((now, b) for b in arrived)]
+        accepted = [b for _, b in held if self.accepts(b["src"], now)]
+        waiting = [(t, b) for t, b in held if not self.accepts(b["src"], now)]
+        self.held = [(t, b) for t, b in waiting if now - t <= self.grace][-self.limit :]
+        return accepted, len(waiting) - len(self.held)

@@ -3,9 +3,10 @@
 An island joins a run (asks the coordinator for an id unless given one), fetches the run
 configuration, rebuilds problem and algorithm from it, and evolves. Between generations it
 drains its inboxes -- control first, then topology, then migrant batches -- and never waits
-for anything: migrants that have arrived join the next survival pool, in (src, batch) order,
-and the batches consumed are reported in the generation's statistics, so an island's
-evolution is a pure function of its configuration, its seed and those batches (with
+for anything: migrants that have arrived from an in-neighbour of the topology join the next
+survival pool, in (src, batch) order, once the island has re-evaluated them; the batches
+consumed are reported in the generation's statistics, so an island's evolution is a pure
+function of its configuration, its seed and those batches (with
 ``pc_scope = global`` also of the other islands' statistics): one generation is
 :func:`archipel.island.step.step`, which ``replay --verify`` re-executes. Everything it receives is
 validated; a bad message is dropped and counted (reported in ``stats.dropped``), never raised.
@@ -33,6 +34,7 @@ import zenoh
 
 from archipel.island.checkpoint import state_from_body, state_to_body
 from archipel.island.identity import EMIGRATION, island_index, island_rng
+from archipel.island.migration import NeighbourFilter
 from archipel.island.step import PcMeans, emigrants, first_front, state_stats, step
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
@@ -48,6 +50,7 @@ from archipel.shared.bus.session import (
 )
 from archipel.shared.moea.base import State
 from archipel.shared.moea.population import Population
+from archipel.shared.ratelog import RefusalLog
 from archipel.shared.runconfig import RunConfig
 
 __all__ = [
@@ -135,6 +138,7 @@ class Island:
         self.coordinator: TokenPresence | None = None  # the coordinator's token, seen from here
         self.inboxes: list[Inbox] = []
         self.dropped: Counter[str] = Counter()  # island-level rejections (beyond the codec)
+        self.refusals = RefusalLog(log)
         # run state
         self.paused = False
         self.stop_reason: str | None = None
@@ -143,6 +147,7 @@ class Island:
         self.topology_version = -1
         self.out_neighbours: tuple[str, ...] = ()
         self.in_neighbours: tuple[str, ...] = ()
+        self.neighbours = NeighbourFilter(limit=MAX_PENDING)  # whose batches are taken
         self.sync = False  # migration.mode = sync: wait for every in-neighbour at each epoch
         self.waiting_since: float | None = None  # when the current epoch wait began
         self.members: tuple[str, ...] = ()
@@ -355,6 +360,7 @@ class Island:
         self.members = members
         self.out_neighbours = tuple(d for s, d in edges if s == self.id)
         self.in_neighbours = tuple(s for s, d in edges if d == self.id)
+        self.neighbours.adopt(self.in_neighbours, time.monotonic())
         m = b["migration"]
         self.settings["interval"] = m["interval"]
         self.settings["size"] = m["size"]
@@ -378,8 +384,12 @@ class Island:
             self.handle_control(msg)
         for msg in self.topo.drain():
             self.handle_topology(msg)
-        for msg in self.migrants.drain():
-            self.pending.append(msg.body)
+        arrived = [msg.body for msg in self.migrants.drain()]
+        accepted, refused = self.neighbours.admit(arrived, time.monotonic())
+        self.pending.extend(accepted)
+        if refused:
+            self.dropped["not_a_neighbour"] += refused
+            self.refusals.note(f"island {self.id}: migrant batches", {"not_a_neighbour": refused})
         if len(self.pending) > MAX_PENDING:  # a long pause: keep the newest batches
             self.dropped["migrants_overflow"] += len(self.pending) - MAX_PENDING
             self.pending = self.pending[-MAX_PENDING:]
@@ -534,7 +544,8 @@ class Island:
         pc_means = self.global_pc_means(state) if self.stats_in is not None else None
         done = step(self.algo, state, batches, pc_means)
         if done.rejected:
-            self.dropped["immigrant_rows"] += done.rejected
+            self.dropped.update({f"immigrant_{k}": v for k, v in done.rejected.items()})
+            self.refusals.note(f"island {self.id}: immigrant rows", done.rejected)
         state, g = done.state, done.state.gen
         self.publish_stats(done.stats, [[b["src"], b["batch"]] for b in batches], False, pc_means)
         if g % self.settings["front_every"] == 0:

@@ -53,11 +53,11 @@ PcMeans = tuple[np.ndarray, np.ndarray]  # population-weighted means (current, p
 @dataclass(frozen=True)
 class Generation:
     """The outcome of one :func:`step`: the new state, its statistics (:func:`state_stats`)
-    and how many immigrant rows were rejected as invalid (the island counts them as drops)."""
+    and the immigrant rows refused, by reason (the island counts them as drops)."""
 
     state: State
     stats: dict[str, Any]
-    rejected: int
+    rejected: dict[str, int]
 
 
 def state_stats(problem: Problem, state: State) -> dict[str, Any]:
@@ -84,15 +84,14 @@ def step(
     pc_means: PcMeans | None,
 ) -> Generation:
     """One generation from ``state``: the migrant ``batches`` (bodies with X, F, V, CV, in
-    the order consumed) join the survival pool after their rows are checked; ``pc_means``
+    the order consumed) join the survival pool after their rows are re-evaluated and
+    checked (deterministic: the re-execution refuses and keeps the same rows); ``pc_means``
     are the global means the dynamic crossover uses (None: the island's own)."""
-    immigrants, rejected = None, 0
+    immigrants, rejected = None, {}
     p = algo.problem
     if batches:
         pops = [Population(*(b[k] for k in BLOCK)) for b in batches]
-        immigrants, rejected = immigrant_population(
-            pops, p.n_var, p.n_obj, len(p.constraint_names), p.xl, p.xu
-        )
+        immigrants, rejected = immigrant_population(pops, p)
     new = algo.step(state, immigrants, pc_means)
     return Generation(new, state_stats(p, new), rejected)
 

@@ -40,7 +40,7 @@ def test_step_without_batches_is_the_algorithm_step():
     state = algo.init(island_rng(3))
     done = step(algo, state, [], None)
     plain = algo.step(algo.init(island_rng(3)))
-    assert done.rejected == 0 and done.state.gen == 1
+    assert done.rejected == {} and done.state.gen == 1
     assert done.state.pop.X.tobytes() == plain.pop.X.tobytes()
     assert set(STATS_FIELDS) < set(done.stats) and done.stats["gen"] == 1
     assert done.stats["population"] == len(done.state.pop)
@@ -49,13 +49,15 @@ def test_step_without_batches_is_the_algorithm_step():
 def test_step_offers_valid_immigrants_and_counts_rejected_rows():
     algo = _algo()
     donor = algo.step(algo.init(island_rng(9))).pop
-    bad = _batch(donor, [0, 1])
-    bad["X"] = bad["X"].copy()
+    bad = _batch(donor, [0, 1, 5])
+    bad["X"], bad["F"] = bad["X"].copy(), bad["F"].copy()
     bad["X"][1, 0] = 5.0  # outside the DTLZ bounds [0, 1]
+    bad["F"][2] = -100.0  # objective values no evaluation gives
     batches = [_batch(donor, [2, 3, 4]), bad]
     done = step(algo, algo.step(algo.init(island_rng(4))), batches, None)
-    assert done.rejected == 1
+    assert done.rejected == {"out_of_bounds": 1, "mismatch": 1}
     assert done.state.immigrants == 4 == done.stats["immigrants"]
+    assert (done.state.pop.F > -100.0).all()
     # the same inputs (state, generator included, and batches) give the same generation
     again = step(algo, algo.step(algo.init(island_rng(4))), batches, None)
     assert again.state.pop.X.tobytes() == done.state.pop.X.tobytes()

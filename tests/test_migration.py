@@ -7,7 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from archipel.island.migration import MigrationSettings, immigrant_population, select_emigrants
+from archipel.island.migration import (
+    MigrationSettings,
+    NeighbourFilter,
+    immigrant_population,
+    select_emigrants,
+)
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated
 from archipel.shared.moea.refpoints import RefDirs, das_dennis
@@ -111,34 +116,83 @@ def test_infeasible_front_is_the_minimum_cv():
     assert sorted(picks.tolist()) == [1, 2]
 
 
-def batch(X, F=None, CV=None) -> Population:
-    X = np.asarray(X, dtype=float)
-    n = X.shape[0]
-    F = np.zeros((n, 2)) if F is None else np.asarray(F, dtype=float)
-    CV = np.zeros(n) if CV is None else np.asarray(CV, dtype=float)
-    return Population(X, F, CV[:, None], CV)
+class Square:
+    """A toy problem on [0, 1]^2 (or other bounds): F = (x0, x1^2), one constraint
+    x0 + x1 <= 1.5."""
+
+    n_var, n_obj, constraint_names = 2, 2, ("sum",)
+
+    def __init__(self, xl=0.0, xu=1.0) -> None:
+        self.xl, self.xu = np.broadcast_to(xl, (2,)), np.broadcast_to(xu, (2,))
+
+    def evaluate(self, X):
+        X = np.asarray(X, dtype=float)
+        CV = np.maximum(0.0, X.sum(axis=1) - 1.5)
+        return Population(X, np.column_stack([X[:, 0], X[:, 1] ** 2]), CV[:, None], CV)
 
 
-def test_immigrants_concatenated_and_checked():
-    xl, xu = np.zeros(2), np.ones(2)
+def batch(X, problem=None) -> Population:
+    """Rows of X with the values ``problem`` (a Square) gives them: an honest batch."""
+    return (problem or Square()).evaluate(X)
+
+
+def test_immigrants_concatenated_re_evaluated_and_refused_by_reason():
     good = batch([[0.1, 0.2], [0.0, 1.0]])
     out_of_bounds = batch([[0.5, 0.5], [1.5, 0.5], [-0.1, 0.0]])
-    nan = batch([[0.5, 0.5], [0.5, 0.5]], F=[[np.nan, 0.0], [0.0, 0.0]], CV=[0.0, -1.0])
-    wrong_shape = batch([[0.1, 0.2, 0.3]])
-    pop, dropped = immigrant_population([good, out_of_bounds, nan, wrong_shape], 2, 2, 1, xl, xu)
-    assert dropped == 2 + 2 + 1
-    np.testing.assert_array_equal(pop.X, [[0.1, 0.2], [0.0, 1.0], [0.5, 0.5]])
-    assert pop.F.shape == (3, 2) and pop.V.shape == (3, 1) and pop.CV.shape == (3,)
+    nan = batch([[0.5, 0.5], [0.5, 0.5], [0.2, 0.2]])
+    nan.F[0, 0], nan.CV[1] = np.nan, -1.0
+    wrong_shape = Population(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros((1, 1)), np.zeros(1))
+    forged = batch([[0.3, 0.3], [0.9, 0.9], [0.4, 0.4]])
+    forged.F[0] = -100.0  # better than anything
+    forged.V[1], forged.CV[1] = 0.0, 0.0  # infeasible (0.9 + 0.9 > 1.5), claimed feasible
+    pop, refused = immigrant_population([good, out_of_bounds, nan, wrong_shape, forged], Square())
+    assert refused == {
+        "out_of_bounds": 2,
+        "non_finite": 2,
+        "shape": 1,
+        "mismatch": 1,
+        "false_feasible": 1,
+    }
+    np.testing.assert_array_equal(
+        pop.X, [[0.1, 0.2], [0.0, 1.0], [0.5, 0.5], [0.2, 0.2], [0.4, 0.4]]
+    )
+    assert pop.F.shape == (5, 2) and pop.V.shape == (5, 1) and pop.CV.shape == (5,)
     assert pop.X.dtype == np.float64
 
 
+def test_immigrants_carry_the_receivers_own_values():
+    sent = batch([[0.1, 0.3], [0.6, 0.7]])
+    own = sent.F.copy()
+    sent.F[:, 1] *= 1 + 1e-14  # the sender's evaluation, off in the last bits
+    pop, refused = immigrant_population([sent], Square())
+    assert refused == {} and pop.F.tobytes() == own.tobytes()
+
+
 def test_immigrants_empty_and_scalar_bounds():
-    pop, dropped = immigrant_population([], 2, 2, 1, 0.0, 1.0)
-    assert len(pop) == 0 and dropped == 0 and pop.X.shape == (0, 2)
-    pop, dropped = immigrant_population([batch([[0.5, 2.0]])], 2, 2, 1, 0.0, 1.0)
-    assert len(pop) == 0 and dropped == 1
-    pop, dropped = immigrant_population([batch([[0.5, 2.0]])], 2, 2, 1, 0.0, [1.0, 2.0])
-    assert len(pop) == 1 and dropped == 0
+    pop, refused = immigrant_population([], Square())
+    assert len(pop) == 0 and refused == {} and pop.X.shape == (0, 2)
+    wide = Square(0.0, [1.0, 2.0])
+    pop, refused = immigrant_population([batch([[0.5, 2.0]], wide)], Square())
+    assert len(pop) == 0 and refused == {"out_of_bounds": 1}
+    pop, refused = immigrant_population([batch([[0.5, 2.0]], wide)], wide)
+    assert len(pop) == 1 and refused == {}
+
+
+def test_batches_only_from_in_neighbours_of_the_current_or_just_previous_topology():
+    f = NeighbourFilter(grace=2.0)
+    b = {src: {"src": src} for src in "abcz"}
+    assert f.admit([b["a"]], 0.0) == ([], 0)  # no topology yet: held
+    f.adopt(["a", "b"], 0.5)
+    assert f.admit([], 0.6) == ([b["a"]], 0)  # the topology came: taken
+    f.adopt(["c"], 3.0)  # b is no longer an in-neighbour, but for a grace
+    assert f.admit([b["z"]], 3.5) == ([], 0)  # z may be in a topology not here yet
+    assert f.admit([b["b"], b["c"]], 4.9) == ([b["b"], b["c"]], 0)
+    assert f.admit([b["b"]], 5.1) == ([], 0)  # the grace is over: b waits
+    assert f.admit([], 5.6) == ([], 1)  # z was held too long
+    assert f.admit([], 7.2) == ([], 1)  # b too
+    assert f.held == [] and not f.accepts("z", 7.2)
+    small = NeighbourFilter(limit=2)
+    assert small.admit([b["z"], b["z"], b["z"]], 0.0) == ([], 1)  # the oldest held goes
 
 
 def test_settings_defaults_and_validation():
