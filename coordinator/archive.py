@@ -10,8 +10,8 @@ rebuilds the same archive).
 Objective values from the bus are never believed. Given the run's problem, the archive
 re-evaluates every incoming row that would become a member (and only those: rows that are
 dominated, repeated or truncated away cost nothing), refuses the rows whose claimed values
-the evaluation does not confirm (:mod:`archipel.shared.moea.recheck`) and merges again
-without them; members hold the coordinator's own values.
+the evaluation does not confirm (:mod:`archipel.shared.moea.recheck`) and, if it refused
+any, merges again without them.
 """
 
 from __future__ import annotations
@@ -174,10 +174,9 @@ class Archive:
         the member set changed. The version increments on every change.
 
         With a problem, the incoming rows that became members at any of the merges are
-        re-evaluated together, in one call; if any is refused, or its own values differ in
-        the last bits from the claimed ones, the merges are done again from the start with
-        the refused rows left out and the own values in, until every row that becomes a
-        member has been checked (each row is evaluated at most once)."""
+        re-evaluated together, in one call; if any is refused, the merges are done again
+        from the start without the refused rows, until every row that becomes a member has
+        been checked (each row is evaluated at most once)."""
         self.last_refused = {}
         batches = [(self._screened(pop, source), source) for pop, source in items]
         checked = [np.zeros(len(p), dtype=bool) for p, _ in batches]
@@ -208,39 +207,27 @@ class Archive:
         checked: list[np.ndarray],
         entered: list[np.ndarray],
     ) -> bool:
-        """Re-evaluate the rows that entered and were not checked yet (in place: refused rows
-        leave their batch, the others get the problem's values); True if the merges must be
-        done again."""
+        """Re-evaluate the rows that entered and were not checked yet; refused rows leave
+        their batch (in place). True if any was refused: the merges must be done again."""
         todo = [rows[~checked[i][rows]] for i, rows in enumerate(entered)]
         if not any(t.shape[0] for t in todo):
             return False
         assert self.problem is not None
         parts = [batches[i][0].take(t) for i, t in enumerate(todo)]
-        result = recheck(self.problem, Population.concat(*parts))
-        self.rechecked += len(result.ok)
-        again, at, own_at = False, 0, 0
+        reason = recheck(self.problem, Population.concat(*parts)).reason
+        self.rechecked += reason.shape[0]
+        again, at = False, 0
         for i, t in enumerate(todo):
-            if t.shape[0] == 0:
-                continue
-            new, source = batches[i]
-            reason = result.reason[at : at + t.shape[0]]
-            ok = reason == 0
-            at += t.shape[0]
-            n_ok = int(ok.sum())
-            own = [a[own_at : own_at + n_ok] for a in (result.pop.F, result.pop.V, result.pop.CV)]
-            own_at += n_ok
-            F, V, CV = (a.copy() for a in (new.F, new.V, new.CV))
-            good = t[ok]
-            for arr, values in zip((F, V, CV), own, strict=True):
-                again |= bool((arr[good] != values).any())
-                arr[good] = values
+            mine, at = reason[at : at + t.shape[0]], at + t.shape[0]
             checked[i][t] = True
+            if not mine.any():
+                continue
+            again = True
+            new, source = batches[i]
+            self._refuse(source, counts(mine))
             keep = np.ones(len(new), dtype=bool)
-            keep[t[~ok]] = False
-            if not keep.all():
-                again = True
-                self._refuse(source, counts(reason))
-            batches[i] = (Population(new.X[keep], F[keep], V[keep], CV[keep]), source)
+            keep[t[mine != 0]] = False
+            batches[i] = (new.take(np.flatnonzero(keep)), source)
             checked[i] = checked[i][keep]
         return again
 

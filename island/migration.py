@@ -135,8 +135,7 @@ def immigrant_population(
     (r, n_con), (r,) is refused whole (``shape``); the rows of the others are re-evaluated
     together, in one call (:func:`archipel.shared.moea.recheck.recheck`: ``non_finite``,
     ``out_of_bounds``, ``false_feasible``, ``mismatch``). Accepted rows keep their batch
-    order and carry the receiver's own F, V and CV, so the pool is a function of the
-    decision vectors alone.
+    order and their values (confirmed to a tight tolerance).
     """
     n_var, n_obj, n_con = problem.n_var, problem.n_obj, len(problem.constraint_names)
     parts: list[Population] = []

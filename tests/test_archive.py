@@ -279,13 +279,12 @@ def test_only_rows_that_would_become_members_are_evaluated_all_in_one_call():
     assert archive.contributors == {"0": 6, "1": 1, "2": 1} and not archive.refused
 
 
-def test_values_off_in_the_last_bits_are_kept_with_the_archives_own():
-    archive, _ = checked()
+def test_values_off_in_the_last_bits_are_kept_as_sent_beyond_the_tolerance_refused():
+    archive, toy = checked()
     pop = honest_front()
-    own = pop.F.copy()
     pop.F[1:] *= 1 + 1e-13  # another batch, another summation order
-    assert archive.add(pop, "0") and not archive.refused
-    np.testing.assert_array_equal(archive.population.F, own)
+    assert archive.add(pop, "0") and not archive.refused and toy.calls == 1
+    np.testing.assert_array_equal(archive.population.F, pop.F)  # no second merge needed
     pop.F[2] *= 1 + 1e-6  # beyond the tolerance
     archive, _ = checked()
     assert archive.add(pop, "0")

@@ -160,12 +160,11 @@ def test_immigrants_concatenated_re_evaluated_and_refused_by_reason():
     assert pop.X.dtype == np.float64
 
 
-def test_immigrants_carry_the_receivers_own_values():
+def test_immigrants_off_in_the_last_bits_are_kept_as_sent():
     sent = batch([[0.1, 0.3], [0.6, 0.7]])
-    own = sent.F.copy()
     sent.F[:, 1] *= 1 + 1e-14  # the sender's evaluation, off in the last bits
     pop, refused = immigrant_population([sent], Square())
-    assert refused == {} and pop.F.tobytes() == own.tobytes()
+    assert refused == {} and pop.F.tobytes() == sent.F.tobytes()
 
 
 def test_immigrants_empty_and_scalar_bounds():

@@ -4,7 +4,9 @@ Objective and constraint values that arrive over the bus are claims. :func:`rech
 re-evaluates the decision vectors with the receiver's problem and keeps a row only when its
 X is finite and within the bounds [xl, xu] and the claimed F, V and CV agree with the
 receiver's own within a tight tolerance (evaluating the same X in a different batch may
-differ in the last bits). The kept rows carry the receiver's values, never the claimed ones.
+differ in the last bits). A kept row keeps the values it came with, confirmed to that
+tolerance: replacing them by the receiver's would make a merge depend on how rows happened
+to be batched into one evaluation, and a coordinator merging them would have to merge again.
 """
 
 from __future__ import annotations
@@ -29,8 +31,7 @@ _NON_FINITE, _OUT_OF_BOUNDS, _FALSE_FEASIBLE, _MISMATCH = range(1, 5)
 @dataclass(frozen=True)
 class Rechecked:
     """Per input row 0 (kept) or the code of the reason it was refused for (``reason``:
-    ``REASONS[code - 1]``), and the kept rows with the receiver's own values (``pop``, in
-    input order)."""
+    ``REASONS[code - 1]``), and the kept rows (``pop``, in input order)."""
 
     reason: np.ndarray
     pop: Population
@@ -70,7 +71,7 @@ def _close(claimed: np.ndarray, own: np.ndarray) -> np.ndarray:
 def recheck(problem: Problem, pop: Population) -> Rechecked:
     """Re-evaluate the rows of ``pop`` (float64 arrays of the problem's shapes) that pass
     :func:`screen`, in one call, and keep those whose claimed values the evaluation
-    confirms; the kept rows get the receiver's F, V and CV."""
+    confirms."""
     xl = np.broadcast_to(np.asarray(problem.xl, dtype=np.float64), (problem.n_var,))
     xu = np.broadcast_to(np.asarray(problem.xu, dtype=np.float64), (problem.n_var,))
     reason = screen(pop, xl, xu)
@@ -89,8 +90,4 @@ def recheck(problem: Problem, pop: Population) -> Rechecked:
         reason[todo] = np.select(
             [~own_finite, false_feasible, ~agree], [_NON_FINITE, _FALSE_FEASIBLE, _MISMATCH], 0
         )
-        keep = reason[todo] == 0
-        own = Population(X[keep], F[keep], V[keep], CV[keep])
-    else:
-        own = Population.empty(problem.n_var, problem.n_obj, pop.V.shape[1])
-    return Rechecked(reason, own)
+    return Rechecked(reason, pop.take(np.flatnonzero(reason == 0)))
