@@ -94,7 +94,12 @@ SCHEMA: dict[str, Record] = {
             "immigrant batches consumed this generation, [src, batch], in the order used",
         ),
         paused=(Bool(), "the island is paused"),
-        dropped=optional(MapOf(COUNT), "bus messages this island dropped so far, by reason"),
+        dropped=optional(
+            MapOf(COUNT),
+            "what this island dropped so far, by reason: bus messages; migrant batches from "
+            "islands that are not its in-neighbours (not_a_neighbour); immigrant rows its "
+            "re-evaluation refuted (immigrant_<reason>)",
+        ),
         pc_means=optional(
             Arr(F8, (2, "n_obj")),
             "with pc_scope = global: the weighted means (current, previous) the dynamic "
