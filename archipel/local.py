@@ -20,13 +20,16 @@ from archipel.coordinator.run_setup import RunSetup, coordinator_options, log_su
 from archipel.island.launcher import Launcher
 from archipel.shared.bus.session import free_tcp_port, local_endpoint, zenoh_error
 from archipel.shared.errors import ArchipelError, InputError
+from archipel.shared.fallback import write_or_fall_back
 from archipel.shared.interrupts import Interrupts
 
 
 @dataclass
 class RunOutcome:
     """What a finished local run left: its summary (as written to the run folder), why it
-    stopped, whether it was interrupted, the island processes' exit codes."""
+    stopped, whether it was interrupted, the island processes' exit codes, where the results
+    are (a fallback folder when writing to the run folder failed, ``write_error`` saying
+    why)."""
 
     summary: dict[str, Any]
     stop_reason: str | None
@@ -34,6 +37,7 @@ class RunOutcome:
     out: Path
     elapsed_s: float
     exit_codes: dict[str, int | None] = field(default_factory=dict)
+    write_error: str | None = None
 
 
 def run_local(
@@ -48,8 +52,9 @@ def run_local(
 ) -> RunOutcome:
     """Run ``setup`` on ``islands`` island processes of this machine and a coordinator in
     this process (listening on ``listen``, a free loopback port by default), and write the
-    run folder. Raises InputError for a bad listener, ArchipelError when islands exit
-    before joining; KeyboardInterrupt (a third Ctrl-C while writing) propagates."""
+    run folder (to a fallback folder when that fails). Raises InputError for a bad listener
+    or log path, ArchipelError when islands exit before joining; KeyboardInterrupt (a
+    third Ctrl-C while writing) propagates."""
     if listen is None:
         listen = local_endpoint(free_tcp_port())
     elif "/" not in listen:
@@ -76,6 +81,9 @@ def run_local(
 
     try:
         coord.open()
+    except OSError as e:  # the log cannot be created
+        coord.close()
+        raise InputError(f"--record {setup.record}: {e.strerror or e}") from None
     except Exception as e:  # the port is taken, or the endpoint is not a valid locator
         coord.close()
         raise InputError(f"--listen {listen}: {zenoh_error(e)}") from None
@@ -106,16 +114,20 @@ def run_local(
             summary["recorder"] = log_summary(coord)
             summary["interrupted"] = interrupted
             summary["exit_codes"] = dict(codes)
-            summary = write_run_folder(setup.out, coord, summary, title=setup.title)
+            coord.finalise()
+            written = write_or_fall_back(
+                setup.out, lambda d: write_run_folder(d, coord, summary, title=setup.title)
+            )
     finally:
         coord.close()
     return RunOutcome(
-        summary=summary,
+        summary=written.value,
         stop_reason=coord.stop_reason,
         interrupted=interrupted,
-        out=setup.out,
+        out=written.out,
         elapsed_s=coord.now_s(),
         exit_codes=dict(codes),
+        write_error=written.error,
     )
 
 

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import logging
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import click
 from click.core import ParameterSource
 
-from archipel.cli.errors import EXIT_INTERRUPTED, Command
+from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
 from archipel.cli.options import mode_option, option, verbose_option, zenoh_config_option
 from archipel.cli.run_options import run_options
 from archipel.coordinator.options import REJOIN_WAIT_S
+from archipel.coordinator.out_claim import claim_run_folder
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.coordinator.serve import (
@@ -95,6 +97,7 @@ def coordinator(
     resume_path: Path | None,
     rejoin_wait: float,
     connect_timeout: float,
+    force: bool,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -113,8 +116,14 @@ def coordinator(
     that define the run must agree with the log; stopping rules and --islands given replace
     the recorded ones.
 
-    Exit codes: 0 done, 2 bad input, 3 nothing answered on --connect (within
-    --connect-timeout, without --listen), 130 interrupted (the results so far are written).
+    It refuses to start while a coordinator of the same --run is live on the bus (also
+    with --resume), and while another run writes to --out; --out must be writable with room
+    for the results and the log, and not hold a finished run unless --force.
+
+    Exit codes: 0 done, 2 bad input (a live coordinator of the run, --out included), 3
+    nothing answered on --connect (within --connect-timeout, without --listen), 5 the
+    results could not be written to --out (they are in the fallback folder named), 6 the
+    log is incomplete, 130 interrupted (the results so far are written).
 
     \b
     Examples:
@@ -129,43 +138,57 @@ def coordinator(
     check_endpoints(list(listen), list(connect))
     endpoints: dict[str, Any] = {"listen": list(listen), "connect": list(connect)}
     resumed_from: list[str] = []
-    if resume_path is not None:
-        given = {
-            p.name
-            for p in ctx.command.params
-            if p.name and ctx.get_parameter_source(p.name) not in (None, ParameterSource.DEFAULT)
-        }
-        resumed = resume_coordinator(
-            resume_path, kw, given, islands=islands, rejoin_wait=rejoin_wait, mode=mode, **endpoints
-        )
-        if _report_resumed(resumed):
-            return
-        setup, coord, resumed_from = resumed.setup, resumed.coord, resumed.logs
-    else:
-        if kw["run_name"] is None:
-            raise InputError("--run NAME is required (the islands and ctl use it)")
-        setup = build_run(islands or 1, kw)
-        coord = new_coordinator(setup, mode=mode, islands=islands, **endpoints)
-    if not kw["quiet"]:
-        click.echo(
-            f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}", err=True
-        )
-    try:
-        served = serve_run(
-            setup,
-            coord,
-            connect_timeout=connect_timeout,
-            resumed_from=resumed_from,
-            progress=Progress(kw["quiet"]),
-            interrupts=Interrupts(),
-            **endpoints,
-        )
-    except KeyboardInterrupt:
-        sys.exit(EXIT_INTERRUPTED)
+    with ExitStack() as held:
+        if resume_path is not None:
+            given = {
+                p.name
+                for p in ctx.command.params
+                if p.name
+                and ctx.get_parameter_source(p.name) not in (None, ParameterSource.DEFAULT)
+            }
+            resumed = resume_coordinator(
+                resume_path,
+                kw,
+                given,
+                islands=islands,
+                rejoin_wait=rejoin_wait,
+                mode=mode,
+                **endpoints,
+            )
+            lock = claim_run_folder(resumed.setup, resumed.islands, force=True, resuming=True)
+            held.enter_context(lock)
+            if _report_resumed(resumed):
+                return
+            setup, coord, resumed_from = resumed.setup, resumed.coord, resumed.logs
+        else:
+            if kw["run_name"] is None:
+                raise InputError("--run NAME is required (the islands and ctl use it)")
+            setup = build_run(islands or 1, kw)
+            held.enter_context(claim_run_folder(setup, islands or 1, force=force))
+            coord = new_coordinator(setup, mode=mode, islands=islands, **endpoints)
+        if not kw["quiet"]:
+            click.echo(
+                f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}", err=True
+            )
+        try:
+            served = serve_run(
+                setup,
+                coord,
+                connect_timeout=connect_timeout,
+                resumed_from=resumed_from,
+                progress=Progress(kw["quiet"]),
+                interrupts=Interrupts(),
+                **endpoints,
+            )
+        except KeyboardInterrupt:
+            sys.exit(EXIT_INTERRUPTED)
     click.echo((served.out / "summary.txt").read_text())
     click.echo(f"stopped by {served.stop_reason}; results in {served.out}/")
+    lost = disk_losses(served.write_error, served.out, served.summary.get("recorder"))
     if served.interrupted:
         sys.exit(EXIT_INTERRUPTED)
+    if lost:
+        sys.exit(lost)
 
 
 def _report_resumed(resumed: Resumed) -> bool:
@@ -182,7 +205,10 @@ def _report_resumed(resumed: Resumed) -> bool:
         click.echo(f"{said}; its results are in {setup.out}/ (--out DIR writes them again)")
     else:
         click.echo(f"{said}; writing its results", err=True)
-        resumed.write_results()
-        click.echo((setup.out / "summary.txt").read_text())
-        click.echo(f"stopped by {coord.stop_reason}; results in {setup.out}/")
+        written = resumed.write_results()
+        click.echo((written.out / "summary.txt").read_text())
+        click.echo(f"stopped by {coord.stop_reason}; results in {written.out}/")
+        lost = disk_losses(written.error, written.out, None)
+        if lost:
+            sys.exit(lost)
     return True

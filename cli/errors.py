@@ -1,10 +1,13 @@
 """How every command reports the project's errors: one ``error: ...`` line on stderr and an
-exit code by kind (2 bad input, 3 nothing answered, 1 anything else), no traceback."""
+exit code by kind (2 bad input, 3 nothing answered, 1 anything else), no traceback; and what
+a full or failing disk cost a finished run (5 results in a fallback folder, 6 log
+incomplete)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import IO, Any
 
 import click
@@ -14,6 +17,8 @@ from archipel.shared.errors import ArchipelError, InputError, Unreachable
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_UNREACHABLE = 3
+EXIT_RESULTS_ELSEWHERE = 5  # the results could not be written to --out: a fallback folder has them
+EXIT_LOG_INCOMPLETE = 6  # the bus log stopped early (its file is readable up to there)
 EXIT_INTERRUPTED = 130
 
 
@@ -35,6 +40,23 @@ class CliError(click.ClickException):
 
     def show(self, file: IO[Any] | None = None) -> None:
         click.echo(f"error: {self.format_message()}", err=True, file=file)
+
+
+def disk_losses(write_error: str | None, out: Path, recorder: dict[str, Any] | None) -> int:
+    """Say, one line each, what the disk cost a finished run: a log that stopped early, results
+    written to the fallback folder ``out``; returns the exit code (0 when nothing)."""
+    code = 0
+    if recorder and recorder.get("error"):
+        click.echo(
+            f"error: the log {recorder['path']} is incomplete: recording stopped after "
+            f"{recorder['messages']} messages ({recorder['error']}); it is readable up to there",
+            err=True,
+        )
+        code = EXIT_LOG_INCOMPLETE
+    if write_error:
+        click.echo(f"error: {write_error}; the results are in {out}/ instead", err=True)
+        code = EXIT_RESULTS_ELSEWHERE
+    return code
 
 
 @contextmanager

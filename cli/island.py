@@ -74,7 +74,8 @@ def island(
     coordinator), fetches the run configuration and evolves until the run stops it or it
     reaches the generation limit. Ctrl-C stops them cleanly (final fronts are sent).
 
-    Exit codes: 0 done, 2 bad input or configuration, 3 no coordinator answered within
+    Exit codes: 0 done, 2 bad input or configuration (an --id that is running), 3 no
+    coordinator answered within
     --timeout, 4 --resume but the coordinator holds no checkpoint for the island, or the
     island is still running.
 
@@ -105,6 +106,12 @@ def island(
                     err=True,
                 )
                 sys.exit(EXIT_CANNOT_RESUME)
+            if not resume and island_id is not None and cl.island_running(island_id):
+                raise InputError(
+                    f"island {island_id} of run {run_name!r} is already running on "
+                    f"{', '.join(endpoints)} (its liveliness token is on the bus); give "
+                    "another --id, or none for a new one"
+                )
         log.debug("the coordinator answered in %.2f s", time.monotonic() - t0)
     except ValueError as e:
         raise InputError(str(e)) from None

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from archipel.cli.errors import EXIT_FAILED, Command
+from archipel.cli.errors import EXIT_LOG_INCOMPLETE, Command
 from archipel.cli.options import flag, mode_option, option, zenoh_config_option
 
 
@@ -95,8 +95,9 @@ def record(
     """Record run NAME's bus (archipel/NAME/**) into an MCAP file until SIGINT/SIGTERM or
     --duration, then finish the file and print the counts. Read it with `archipel replay`.
 
-    Exit codes: 0 done, 1 writing the file failed, 2 bad input, 3 nothing answered on
-    --connect within --timeout.
+    Exit codes: 0 done, 2 bad input, 3 nothing answered on --connect within --timeout, 6
+    the log is incomplete (writing the file failed, the disk filled up say; it is readable
+    up to there).
 
     \b
     Examples:
@@ -138,5 +139,9 @@ def record(
         f"keys {len(rows)}, dropped {final.dropped}, file {_human(size)}, {final.elapsed_s:.1f} s"
     )
     if final.error:
-        click.echo(f"error: writing {output} failed: {final.error}", err=True)
-        sys.exit(EXIT_FAILED)
+        click.echo(
+            f"error: the log {output} is incomplete: recording stopped after {final.messages} "
+            f"messages ({final.error}); it is readable up to there",
+            err=True,
+        )
+        sys.exit(EXIT_LOG_INCOMPLETE)

@@ -8,9 +8,10 @@ from typing import Any
 
 import click
 
-from archipel.cli.errors import EXIT_INTERRUPTED, Command
+from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
 from archipel.cli.options import flag, option, verbose_option, zenoh_config_option
 from archipel.cli.run_options import run_options
+from archipel.coordinator.out_claim import claim_run_folder
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
@@ -43,7 +44,9 @@ from archipel.shared.interrupts import Interrupts
 )
 @zenoh_config_option
 @verbose_option
-def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any) -> None:
+def run(
+    islands: int, respawn: bool, listen: str | None, force: bool, verbose: int, **kw: Any
+) -> None:
     """Optimise SCENARIO (a built-in name or a TOML file; or a built-in --problem) on N
     island processes of this machine.
 
@@ -58,8 +61,13 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
     best.json, history.csv/json, summary.json/txt, pictures), plus islands/<id>/history.*
     and front.*, archive.csv/json, events.json and hypervolume.png.
 
-    Exit codes: 0 done, 1 the islands could not run, 2 bad input, 130 interrupted (the
-    results gathered so far are written).
+    --out must be writable with room for the results and the log (estimated from the run's
+    size), not in use by another run, and not hold a finished run unless --force.
+
+    Exit codes: 0 done, 1 the islands could not run, 2 bad input (--out included), 5 the
+    results could not be written to --out (they are in the fallback folder named), 6 the
+    log is incomplete (the disk filled up, say), 130 interrupted (the results gathered so
+    far are written).
 
     \b
     Examples:
@@ -72,18 +80,19 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
         format="%(name)s: %(levelname)s %(message)s",
     )
     setup = build_run(islands, kw)
-    try:
-        outcome = run_local(
-            setup,
-            islands,
-            respawn=respawn,
-            listen=listen,
-            island_log_level=logging.WARNING - 10 * min(verbose, 1),
-            progress=Progress(kw["quiet"]),
-            interrupts=Interrupts(),
-        )
-    except KeyboardInterrupt:  # a third Ctrl-C while writing: the folder may be partial
-        sys.exit(EXIT_INTERRUPTED)
+    with claim_run_folder(setup, islands, force=force):
+        try:
+            outcome = run_local(
+                setup,
+                islands,
+                respawn=respawn,
+                listen=listen,
+                island_log_level=logging.WARNING - 10 * min(verbose, 1),
+                progress=Progress(kw["quiet"]),
+                interrupts=Interrupts(),
+            )
+        except KeyboardInterrupt:  # a third Ctrl-C while writing: the folder may be partial
+            sys.exit(EXIT_INTERRUPTED)
     summary = outcome.summary
     click.echo((outcome.out / "summary.txt").read_text())
     click.echo(
@@ -91,6 +100,9 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
         f"{summary['evaluations']} evaluations in {outcome.elapsed_s:.1f} s; "
         f"stopped by {outcome.stop_reason}; results in {outcome.out}/"
     )
+    lost = disk_losses(outcome.write_error, outcome.out, summary.get("recorder"))
     if outcome.interrupted:
         click.echo("interrupted: the results above are those gathered so far", err=True)
         sys.exit(EXIT_INTERRUPTED)
+    if lost:
+        sys.exit(lost)

@@ -190,6 +190,11 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
             help="Record the whole bus into this MCAP file.",
         ),
         flag("--no-record", help="Do not record the bus (no bus.mcap)."),
+        flag(
+            "--force",
+            help="Write into a --out (or --record) that holds a finished run's summary or "
+            "log, overwriting it.",
+        ),
         flag("--quiet", help="No progress display."),
     ]
     for o in reversed(opts):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from archipel.cli.errors import EXIT_INTERRUPTED, Command
+from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
 from archipel.cli.options import flag, option
 from archipel.cli.run_options import (
     generations_option,
@@ -16,8 +16,10 @@ from archipel.cli.run_options import (
     problem_options,
     seed_option,
 )
-from archipel.island.solve import solve_to_folder
+from archipel.island.solve import default_out, solve_to_folder
+from archipel.shared.disk_need import results_need
 from archipel.shared.moea.registry import ALGORITHMS
+from archipel.shared.out_folder import claim
 from archipel.shared.problems.spec import build_problem
 
 
@@ -40,6 +42,7 @@ from archipel.shared.problems.spec import build_problem
     show_default="results/solve-<problem>-<algorithm>-s<seed>",
     help="Result folder.",
 )
+@flag("--force", help="Write into an --out that holds a finished run, overwriting it.")
 @flag("--quiet", help="No progress line.")
 def solve(
     scenario: Path | None,
@@ -52,6 +55,7 @@ def solve(
     seed: int,
     pc_rule: str | None,
     out: Path | None,
+    force: bool,
     quiet: bool,
 ) -> None:
     """Optimise SCENARIO (a built-in name or a TOML file) or a built-in --problem on one
@@ -63,7 +67,12 @@ def solve(
     hypervolume), summary.json/txt and pictures. The same seed gives the same files, bit
     for bit.
 
-    Exit codes: 0 done, 2 bad input, 130 interrupted (results so far are written).
+    --out must be writable with room for the results, not in use by another run, and not
+    hold a finished run unless --force.
+
+    Exit codes: 0 done, 2 bad input (--out included), 5 the results could not be written
+    to --out (they are in the fallback folder named), 130 interrupted (results so far are
+    written).
 
     \b
     Examples:
@@ -72,23 +81,35 @@ def solve(
       archipel solve --problem dtlz2 --objectives 3 --population 92
     """
     spec = build_problem(scenario, problem_name, objectives, variables)
-    result, out = solve_to_folder(
-        spec,
-        algorithm,
-        population=population,
-        generations=generations,
-        seed=seed,
-        pc_rule=pc_rule,
-        out=out,
-        scenario_path=scenario,
-        quiet=quiet,
+    out = out or default_out(spec, algorithm, seed)
+    p = spec.problem
+    need = results_need(
+        members=population or spec.settings.population,
+        generations=generations if generations is not None else spec.settings.generations,
+        histories=1,
+        dims=(p.n_var, p.n_obj, len(p.constraint_names)),
     )
+    with claim(out, force=force, needs=[need]):
+        result, out, write_error = solve_to_folder(
+            spec,
+            algorithm,
+            population=population,
+            generations=generations,
+            seed=seed,
+            pc_rule=pc_rule,
+            out=out,
+            scenario_path=scenario,
+            quiet=quiet,
+        )
     click.echo((out / "summary.txt").read_text())
     click.echo(
         f"{result.state.gen} generations in {result.wall_time:.1f} s "
         f"({1000 * result.wall_time / max(result.state.gen, 1):.2f} ms/generation); "
         f"results in {out}/"
     )
+    lost = disk_losses(write_error, out, None)
     if result.interrupted:
         click.echo("interrupted: the results above are those of the last full generation", err=True)
         sys.exit(EXIT_INTERRUPTED)
+    if lost:
+        sys.exit(lost)

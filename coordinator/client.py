@@ -19,6 +19,7 @@ from archipel.shared.bus.session import (
     make_config,
     open_session,
     query,
+    token_alive,
     zenoh_error,
 )
 from archipel.shared.errors import ArchipelError, InputError, Unreachable
@@ -121,8 +122,7 @@ class RunClient:
         islands = self.status().get("islands", [])
         if any(i.get("id") == island and i.get("alive") for i in islands):
             return True
-        key = bus_keys.alive_island(self.run, island)
-        return any(r.ok is not None for r in self.session.liveliness().get(key, timeout=wait))
+        return token_alive(self.session, bus_keys.alive_island(self.run, island), wait)
 
     def command(
         self, command: str, args: dict[str, Any] | None = None, target: list[str] | None = None

@@ -183,11 +183,15 @@ class Coordinator:
         return self.clock() - self.state.t0
 
     # -- lifecycle -----------------------------------------------------------------------
-    def open(self) -> None:
-        """Open the session, subscribe, declare the queryables and the coordinator token."""
+    def open(self, before_start: Callable[[zenoh.Session], None] | None = None) -> None:
+        """Open the session, subscribe, declare the queryables and the coordinator token.
+        ``before_start`` runs on the open session before anything is recorded or declared
+        (the check that no other coordinator serves the run); what it raises propagates."""
         o = self.opt
         cfg = make_config(o.mode, listen=o.listen, connect=o.connect)
         self.session = s = open_session(cfg)
+        if before_start is not None:
+            before_start(s)
         run = self.run
         if o.record is not None:  # first, so the log holds everything from the start
             o.record.parent.mkdir(parents=True, exist_ok=True)

@@ -27,9 +27,9 @@ RUN_FILES = ("archive.csv", "archive.json", "events.json", "hypervolume.png", "i
 def write_run_folder(
     out: Path, coord: Coordinator, summary: dict[str, Any], title: str = ""
 ) -> dict[str, Any]:
-    """Write everything the run gathered (also after an interrupt); returns the summary."""
+    """Write everything the run gathered (also after an interrupt; call
+    ``coord.finalise()`` first), the merged front first; returns the summary."""
     out.mkdir(parents=True, exist_ok=True)
-    coord.finalise()
     problem = coord.problem
     islands = sorted(coord.islands.values(), key=lambda r: natural_key(r.id))
     islands = [r for r in islands if r.history or r.last_front is not None]

@@ -17,20 +17,26 @@ from archipel.coordinator.run_setup import (
     log_summary,
     run_summary,
 )
-from archipel.shared.bus.session import wait_connected, zenoh_error
-from archipel.shared.errors import InputError, Unreachable
+from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.session import token_alive, wait_connected, zenoh_error
+from archipel.shared.errors import ArchipelError, InputError, Unreachable
+from archipel.shared.fallback import Written, write_or_fall_back
 from archipel.shared.interrupts import Interrupts
+
+ALIVE_CHECK_S = 1.0  # seconds to look for another coordinator's token (and a peer first)
 
 
 @dataclass
 class Served:
     """What a served run left: its summary (as written to the run folder), why it stopped,
-    whether it was interrupted."""
+    whether it was interrupted, where the results are (a fallback folder when writing to
+    the run folder failed, ``write_error`` saying why)."""
 
     summary: dict[str, Any]
     stop_reason: str | None
     interrupted: bool
     out: Path
+    write_error: str | None = None
 
 
 @dataclass
@@ -49,11 +55,16 @@ class Resumed:
         """Whether the run folder already holds a summary."""
         return (self.setup.out / "summary.json").exists()
 
-    def write_results(self) -> None:
-        """Write the run folder of a run the log shows terminated."""
+    def write_results(self) -> Written[dict[str, Any]]:
+        """Write the run folder of a run the log shows terminated (to a fallback folder
+        when that fails)."""
         summary = run_summary("coordinator", self.setup, self.coord, self.islands)
         summary.update(resumed_from=self.logs, log=None)
-        write_run_folder(self.setup.out, self.coord, summary, title=self.setup.title)
+        self.coord.finalise()
+        return write_or_fall_back(
+            self.setup.out,
+            lambda d: write_run_folder(d, self.coord, summary, title=self.setup.title),
+        )
 
 
 def check_endpoints(listen: list[str], connect: list[str]) -> None:
@@ -127,10 +138,11 @@ def serve_run(
     progress: ProgressSink | None = None,
     interrupts: Interrupts | None = None,
 ) -> Served:
-    """Open ``coord``'s session, serve the run until it stops and write the run folder.
-    Unreachable when nothing answers on ``connect`` (without ``listen``, within
-    ``connect_timeout`` s; 0 waits forever), InputError when the session cannot open;
-    KeyboardInterrupt (a third Ctrl-C while writing) propagates."""
+    """Open ``coord``'s session, serve the run until it stops and write the run folder
+    (to a fallback folder when that fails). Unreachable when nothing answers on
+    ``connect`` (without ``listen``, within ``connect_timeout`` s; 0 waits forever),
+    InputError when the session cannot open or another coordinator of the run is live on
+    the bus; KeyboardInterrupt (a third Ctrl-C while writing) propagates."""
     progress = progress if progress is not None else NoProgress()
     ints = interrupts if interrupts is not None else Interrupts()
     interrupted = False
@@ -143,21 +155,40 @@ def serve_run(
         progress(c)
 
     where = ", ".join((*listen, *connect))
+
+    def alone(session: Any) -> None:
+        """Wait for the bus (a peer retries forever), then refuse a live coordinator."""
+        if connect and not listen and connect_timeout > 0:
+            if not wait_connected(session, connect_timeout):
+                raise Unreachable(
+                    f"nothing answered on {', '.join(connect)} within {connect_timeout:g} s "
+                    "(is the router up? --connect-timeout 0 waits as long as it takes)"
+                )
+        elif connect:
+            wait_connected(session, ALIVE_CHECK_S)
+        if token_alive(session, bus_keys.alive_coordinator(setup.run), ALIVE_CHECK_S):
+            then = (
+                "--resume continues a run whose coordinator is gone"
+                if resumed_from
+                else "stop it first, or give this run another --run"
+            )
+            raise InputError(
+                f"run {setup.run!r} already has a live coordinator on {where} (its "
+                f"alive/coordinator token is on the bus); {then}"
+            )
+
     try:
         with ints:
             try:
-                coord.open()
+                coord.open(alone)
+            except ArchipelError:
+                raise
+            except OSError as e:  # the log cannot be created
+                raise InputError(f"--record {setup.record}: {e.strerror or e}") from None
             except Exception as e:  # a listener that cannot bind, an unreachable router
                 why = zenoh_error(e)
                 bad = Unreachable if "Unable to connect" in why else InputError
                 raise bad(f"cannot open the zenoh session on {where}: {why}") from None
-            if connect and not listen and connect_timeout > 0:  # a peer retries forever
-                assert coord.session is not None
-                if not wait_connected(coord.session, connect_timeout):
-                    raise Unreachable(
-                        f"nothing answered on {', '.join(connect)} within {connect_timeout:g} s "
-                        "(is the router up? --connect-timeout 0 waits as long as it takes)"
-                    )
             if resumed_from:
                 names = ", ".join(Path(p).name for p in resumed_from)
                 coord.event("note", None, f"resumed from {names}", logs=resumed_from)
@@ -174,9 +205,16 @@ def serve_run(
             summary["interrupted"] = interrupted
             if resumed_from:
                 summary["resumed_from"] = resumed_from
-            summary = write_run_folder(setup.out, coord, summary, title=setup.title)
+            coord.finalise()
+            written = write_or_fall_back(
+                setup.out, lambda d: write_run_folder(d, coord, summary, title=setup.title)
+            )
     finally:
         coord.close()
     return Served(
-        summary=summary, stop_reason=coord.stop_reason, interrupted=interrupted, out=setup.out
+        summary=written.value,
+        stop_reason=coord.stop_reason,
+        interrupted=interrupted,
+        out=written.out,
+        write_error=written.error,
     )

@@ -13,6 +13,7 @@ from archipel.island.evolve import GenerationStats, evolve, generation_stats
 from archipel.island.identity import island_rng
 from archipel.island.progress import Progress
 from archipel.shared.errors import InputError
+from archipel.shared.fallback import write_or_fall_back
 from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.spec import ProblemSpec
@@ -55,6 +56,11 @@ def solve(
     return result
 
 
+def default_out(spec: ProblemSpec, algorithm: str, seed: int) -> Path:
+    """The result folder of a solve without --out."""
+    return Path("results") / f"solve-{spec.label}-{algorithm}-s{seed}"
+
+
 def solve_to_folder(
     spec: ProblemSpec,
     algorithm: str,
@@ -66,10 +72,12 @@ def solve_to_folder(
     out: Path | None,
     scenario_path: Path | None,
     quiet: bool = True,
-) -> tuple[SolveResult, Path]:
+) -> tuple[SolveResult, Path, str | None]:
     """`archipel solve`: evolve ``spec`` with ``algorithm`` (None values: the scenario's
-    settings) with a status line on stderr unless ``quiet``, and write the result folder;
-    returns the result and the folder. InputError on settings the algorithm refuses."""
+    settings) with a status line on stderr unless ``quiet``, and write the result folder
+    (``out``, default :func:`default_out`; a fallback folder when writing there fails);
+    returns the result, the folder written and why ``out`` failed (None when it did not).
+    InputError on settings the algorithm refuses."""
     from archipel.shared.report import write_result_folder  # matplotlib: only when writing
 
     settings = spec.settings
@@ -82,7 +90,7 @@ def solve_to_folder(
         algo = make_algorithm(algorithm, spec.problem, settings, n)
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    out = out or Path("results") / f"solve-{spec.label}-{algorithm}-s{seed}"
+    out = out or default_out(spec, algorithm, seed)
     progress = Progress(gens, spec.problem.objective_names, quiet)
     result = solve(algo, gens, seed, progress)
     progress.close()
@@ -107,13 +115,16 @@ def solve_to_folder(
             "reference": ref.tolist(),
         },
     }
-    write_result_folder(
+    written = write_or_fall_back(
         out,
-        spec.problem,
-        result.state.pop,
-        result.history,
-        summary,
-        spec.scenario,
-        title=f"{algorithm} on {spec.label}, seed {seed}",
+        lambda d: write_result_folder(
+            d,
+            spec.problem,
+            result.state.pop,
+            result.history,
+            summary,
+            spec.scenario,
+            title=f"{algorithm} on {spec.label}, seed {seed}",
+        ),
     )
-    return result, out
+    return result, written.out, written.error

@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import FancyArrowPatch  # noqa: E402
 
+from archipel.shared.atomic import replacing  # noqa: E402
 from archipel.shared.scenario.model import Scenario  # noqa: E402
 
 PNG_META = {"Software": None}  # no version string: same bytes across matplotlib builds
@@ -27,8 +28,11 @@ STYLES = ("-", "--", ":", "-.")
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
-    fig.savefig(path, dpi=110, metadata=PNG_META)
-    plt.close(fig)
+    try:
+        with replacing(path) as tmp:
+            fig.savefig(tmp, dpi=110, metadata=PNG_META)
+    finally:
+        plt.close(fig)
 
 
 def _terrain_grid(

@@ -2,7 +2,8 @@
 
 Every file is a pure function of the run's inputs and seed (no clocks, no host names), so the
 same seed gives the same files bit for bit. Floats are written with ``repr`` (shortest
-round-trip form).
+round-trip form). Each file is written atomically (:mod:`shared.atomic`): a full disk leaves
+the file absent or whole, never cut short.
 """
 
 from __future__ import annotations
@@ -15,12 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from archipel.shared.atomic import replacing, write_text
 from archipel.shared.moea.population import Population
 from archipel.shared.problems.base import Problem
 
 
 def _json_dump(obj: Any, path: Path) -> None:
-    path.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
 def front_records(problem: Problem, pop: Population) -> list[dict[str, Any]]:
@@ -43,7 +45,7 @@ def write_front(out: Path, problem: Problem, pop: Population) -> None:
     names = list(problem.objective_names)
     header = names + ["cv", "feasible"] + [f"x{j}" for j in range(problem.n_var)]
     reported = pop.F * problem.signs
-    with (out / "front.csv").open("w", newline="") as fh:
+    with replacing(out / "front.csv") as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         for i in range(len(pop)):
@@ -97,7 +99,7 @@ def write_history(out: Path, rows: Sequence[dict[str, Any]], name: str = "histor
     if not rows:
         return
     header = list(rows[0])
-    with (out / f"{name}.csv").open("w", newline="") as fh:
+    with replacing(out / f"{name}.csv") as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         for r in rows:
@@ -128,4 +130,4 @@ def table(best: Sequence[dict[str, Any]], names: Sequence[str]) -> str:
 def write_summary(out: Path, summary: dict[str, Any], text: str) -> None:
     """summary.json (machine) and summary.txt (person)."""
     _json_dump(summary, out / "summary.json")
-    (out / "summary.txt").write_text(text.rstrip() + "\n")
+    write_text(out / "summary.txt", text.rstrip() + "\n")

@@ -722,3 +722,9 @@ def wait_connected(session: zenoh.Session, timeout: float) -> bool:
         if time.monotonic() >= deadline:
             return False
         time.sleep(0.02)
+
+
+def token_alive(session: zenoh.Session, key: str, wait: float) -> bool:
+    """Whether some session on the bus holds the liveliness token ``key`` now (a liveliness
+    query answered within ``wait`` seconds)."""
+    return any(r.ok is not None for r in session.liveliness().get(key, timeout=wait))

@@ -314,6 +314,7 @@ class Recorder:
         self._bytes = 0
         self._liveliness = 0
         self._durable = 0
+        self._good = 0  # file size at the last flush that succeeded: whole records up to it
         self._error: str | None = None
         self._stop = threading.Event()
         self._closed = False
@@ -351,6 +352,7 @@ class Recorder:
             if scenario_text is not None:
                 self._write_attachment(scenario_name or "scenario.toml", scenario_text)
             self._file.flush()
+            self._good = self._file.tell()
         except BaseException:
             self._file.close()
             raise
@@ -521,10 +523,13 @@ class Recorder:
                 taken = self._write_batch(queue, _BATCH) if queue else 0
                 if taken:
                     self._file.flush()  # completed chunks reach the kernel at once
+                    self._good = self._file.tell()
                     unflushed = True
                 now = time.monotonic()
                 if unflushed and now - last_flush >= self.flush_interval:
                     self._writer.flush()  # finish the open chunk: what a kill can lose
+                    self._file.flush()
+                    self._good = self._file.tell()
                     self._durable = self._messages
                     last_flush, unflushed = now, False
                 if stopping and not taken and not queue:
@@ -533,7 +538,13 @@ class Recorder:
                     self._stop.wait(_IDLE_SLEEP)
         except Exception as e:  # disk full, closed file...: stop accepting, report at close
             self._error = f"{type(e).__name__}: {e}"
-            log.error("recorder %s: writing %s failed: %s", self.run, self.path, self._error)
+            log.error(
+                "recorder %s: writing %s failed: %s; recording stopped (the file is readable "
+                "up to its last whole chunk)",
+                self.run,
+                self.path,
+                self._error,
+            )
             self._accepting = False
             with self._lock:
                 self._dropped += len(queue)
@@ -640,6 +651,9 @@ class Recorder:
                     log.error("recorder %s: finishing %s failed: %s", self.run, self.path, e)
             with contextlib.suppress(Exception):
                 self._file.close()
+            if self._error is not None:  # cut what a failed write left after the last record
+                with contextlib.suppress(OSError):
+                    os.truncate(self.path, self._good)
             self._closed = True
             _live.discard(self)
             return self.stats()

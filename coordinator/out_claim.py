@@ -1,0 +1,69 @@
+"""The folders an island run writes, claimed before it starts: the run folder (created,
+writable, not a finished run's without --force, with room for the results and, when it
+holds it, the log) locked for the run, and a bus log elsewhere checked the same way."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from archipel.coordinator.run_setup import RunSetup
+from archipel.shared.disk_need import log_need, results_need
+from archipel.shared.errors import InputError
+from archipel.shared.out_folder import FolderLock, check_room, claim, make_folder
+
+__all__ = ["claim_run_folder"]
+
+
+def _check_log_path(path: Path, needs: list, force: bool) -> None:
+    """A bus log outside the run folder: its folder can be made and written, the file is
+    not there yet (unless ``force``), there is room for it."""
+    make_folder(path.parent, "--record")
+    if path.is_dir():
+        raise InputError(f"--record {path}: is a folder")
+    if path.exists() and not force:
+        raise InputError(f"--record {path}: exists; --force overwrites it")
+    if not os.access(path.parent, os.W_OK):
+        raise InputError(f"--record {path}: its folder is not writable")
+    check_room(path.parent, needs, "--record")
+
+
+def claim_run_folder(
+    setup: RunSetup, islands: int, *, force: bool, resuming: bool = False
+) -> FolderLock:
+    """Claim ``setup.out`` for a run on ``islands`` islands (see :func:`claim`); a resumed
+    run continues a folder that holds its log, and its remaining length is not known.
+    InputError (one line naming the folder) when the run cannot write there."""
+    p, cfg = setup.spec.problem, setup.config
+    dims = (p.n_var, p.n_obj, len(p.constraint_names))
+    needs = [
+        results_need(
+            members=setup.archive_size + islands * cfg.population,
+            generations=cfg.generations,
+            histories=islands + 2,
+            dims=dims,
+        )
+    ]
+    log = []
+    if setup.record is not None and not resuming:
+        log.append(
+            log_need(
+                islands=islands,
+                population=cfg.population,
+                generations=cfg.generations,
+                dims=dims,
+                front_every=cfg.front_every,
+                checkpoint_every=cfg.checkpoint_every,
+                migration=dict(cfg.migration),
+            )
+        )
+    rec = setup.record
+    inside = rec is not None and rec.parent.resolve() == setup.out.resolve()
+    lock = claim(setup.out, force=force or resuming, needs=needs + (log if inside else []))
+    try:
+        if rec is not None and not inside:
+            _check_log_path(rec, log, force or resuming)
+    except BaseException:
+        lock.release()
+        raise
+    return lock

@@ -1,0 +1,75 @@
+"""What a run is expected to write, estimated from its size before it starts: the bus log
+(island fronts, checkpoints, migrants, statistics) and the result files. Checked against
+the free space of the output folder (:func:`shared.out_folder.claim`).
+
+The log figure is the payload the islands publish: rows of ``(n_var + n_obj + n_con + 1)``
+float64 per front, checkpoint and migrant, about 600 bytes of statistics per generation.
+zstd gains little on random doubles; the archive snapshots the coordinator publishes (at
+most one a second) are left out, since their count depends on the wall time. On the
+paper scenario it is within 15% of the measured log (2 islands: 14.3 MB estimated for 13.9
+MB written over 200 generations, 69.8 MB for 61 MB over 1100).
+"""
+
+from __future__ import annotations
+
+from archipel.shared.out_folder import Need, human_bytes
+
+__all__ = ["log_need", "results_need"]
+
+STATS_BYTES = 600  # one generation's statistics message
+TEXT_BYTES_PER_VALUE = 45  # front.csv (about 18 characters a value) plus front.json (27)
+HISTORY_BYTES_PER_ROW = 550  # history.csv plus history.json
+PICTURE_BYTES = 1_000_000  # the pictures of a result folder together
+
+
+def _row_bytes(n_var: int, n_obj: int, n_con: int) -> int:
+    return 8 * (n_var + n_obj + n_con + 1)
+
+
+def log_need(
+    *,
+    islands: int,
+    population: int,
+    generations: int,
+    dims: tuple[int, int, int],
+    front_every: int,
+    checkpoint_every: int,
+    migration: dict,
+) -> Need:
+    """The expected size of the run's bus log (``dims``: n_var, n_obj, n_con)."""
+    if generations <= 0:
+        return Need(0, "the log: of unknown size, the run has no generation limit")
+    row = _row_bytes(*dims)
+    interval, size = int(migration.get("interval", 10)), int(migration.get("size", 5))
+    kind = migration.get("topology", "ring")
+    degree = {"ring": 1, "full": max(islands - 1, 0), "random": int(migration.get("k", 2))}
+    degree_k = min(degree.get(kind, 0), max(islands - 1, 0))
+    fronts = generations // front_every + 2
+    checkpoints = (generations // checkpoint_every if checkpoint_every else 0) + 2
+    per_island = (
+        (fronts + checkpoints) * population * row
+        + (generations // interval) * size * degree_k * row
+        + (generations + 1) * STATS_BYTES
+    )
+    total = islands * per_island
+    return Need(
+        total,
+        f"the log: {islands} islands x {generations} generations, "
+        f"{human_bytes(per_island / (generations + 1))} per island-generation "
+        f"(fronts every {front_every}, checkpoints every {checkpoint_every or 'request'}); "
+        "--no-record writes none",
+    )
+
+
+def results_need(
+    *, members: int, generations: int, histories: int, dims: tuple[int, int, int]
+) -> Need:
+    """The expected size of the result files: ``members`` front rows in all (merged and
+    per island), ``histories`` per-generation histories, the pictures."""
+    cols = sum(dims) + 1
+    total = (
+        members * cols * TEXT_BYTES_PER_VALUE
+        + histories * (max(generations, 0) + 1) * HISTORY_BYTES_PER_ROW
+        + PICTURE_BYTES
+    )
+    return Need(total, f"the result files: {members} front rows, {histories} histories")
