@@ -138,6 +138,7 @@ def coordinator(
     check_endpoints(list(listen), list(connect))
     endpoints: dict[str, Any] = {"listen": list(listen), "connect": list(connect)}
     resumed_from: list[str] = []
+    said: list[str] = []  # what to say once the bus shows no other coordinator of the run
     with ExitStack() as held:
         if resume_path is not None:
             given = {
@@ -157,8 +158,9 @@ def coordinator(
             )
             lock = claim_run_folder(resumed.setup, resumed.islands, force=True, resuming=True)
             held.enter_context(lock)
-            if _report_resumed(resumed):
+            if _report_terminated(resumed):
                 return
+            said = [*(f"note: {n}" for n in resumed.notes), resumed.description]
             setup, coord, resumed_from = resumed.setup, resumed.coord, resumed.logs
         else:
             if kw["run_name"] is None:
@@ -167,15 +169,14 @@ def coordinator(
             held.enter_context(claim_run_folder(setup, islands or 1, force=force))
             coord = new_coordinator(setup, mode=mode, islands=islands, **endpoints)
         if not kw["quiet"]:
-            click.echo(
-                f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}", err=True
-            )
+            said.append(f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}")
         try:
             served = serve_run(
                 setup,
                 coord,
                 connect_timeout=connect_timeout,
                 resumed_from=resumed_from,
+                on_open=lambda: click.echo("\n".join(said), err=True) if said else None,
                 progress=Progress(kw["quiet"]),
                 interrupts=Interrupts(),
                 **endpoints,
@@ -191,15 +192,15 @@ def coordinator(
         sys.exit(lost)
 
 
-def _report_resumed(resumed: Resumed) -> bool:
-    """Say what the log held; for a run it shows terminated, write its result folder (unless
-    there is one) and say so. True when there is nothing left to serve."""
-    for note in resumed.notes:
-        click.echo(f"note: {note}", err=True)
-    click.echo(resumed.description, err=True)
+def _report_terminated(resumed: Resumed) -> bool:
+    """For a run the log shows terminated, say what the log held, write its result folder
+    (unless there is one) and say so. True when there is nothing left to serve."""
     setup, coord = resumed.setup, resumed.coord
     if not coord.done:
         return False
+    for note in resumed.notes:
+        click.echo(f"note: {note}", err=True)
+    click.echo(resumed.description, err=True)
     said = f"the run had already terminated ({coord.stop_reason})"
     if resumed.results_exist():
         click.echo(f"{said}; its results are in {setup.out}/ (--out DIR writes them again)")

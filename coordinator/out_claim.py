@@ -36,9 +36,11 @@ def claim_run_folder(
     InputError (one line naming the folder) when the run cannot write there."""
     p, cfg = setup.spec.problem, setup.config
     dims = (p.n_var, p.n_obj, len(p.constraint_names))
+    fronts = cfg.generations // cfg.front_every + 2 if cfg.generations > 0 else 1 << 40
+    archive = min(setup.archive_size, islands * cfg.population * fronts)  # what can reach it
     needs = [
         results_need(
-            members=setup.archive_size + islands * cfg.population,
+            members=archive + islands * cfg.population,
             generations=cfg.generations,
             histories=islands + 2,
             dims=dims,

@@ -4,6 +4,7 @@ run to its end and write the run folder. No printing, no exit: the caller report
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -137,12 +138,14 @@ def serve_run(
     resumed_from: list[str] | None = None,
     progress: ProgressSink | None = None,
     interrupts: Interrupts | None = None,
+    on_open: Callable[[], None] | None = None,
 ) -> Served:
     """Open ``coord``'s session, serve the run until it stops and write the run folder
     (to a fallback folder when that fails). Unreachable when nothing answers on
     ``connect`` (without ``listen``, within ``connect_timeout`` s; 0 waits forever),
     InputError when the session cannot open or another coordinator of the run is live on
-    the bus; KeyboardInterrupt (a third Ctrl-C while writing) propagates."""
+    the bus; ``on_open`` runs once the coordinator is open and alone. KeyboardInterrupt (a
+    third Ctrl-C while writing) propagates."""
     progress = progress if progress is not None else NoProgress()
     ints = interrupts if interrupts is not None else Interrupts()
     interrupted = False
@@ -189,6 +192,8 @@ def serve_run(
                 why = zenoh_error(e)
                 bad = Unreachable if "Unable to connect" in why else InputError
                 raise bad(f"cannot open the zenoh session on {where}: {why}") from None
+            if on_open is not None:
+                on_open()
             if resumed_from:
                 names = ", ".join(Path(p).name for p in resumed_from)
                 coord.event("note", None, f"resumed from {names}", logs=resumed_from)
