@@ -10,12 +10,12 @@ from pathlib import Path
 from archipel.coordinator.run_setup import RunSetup
 from archipel.shared.disk_need import log_need, results_need
 from archipel.shared.errors import InputError
-from archipel.shared.out_folder import FolderLock, check_room, claim, make_folder
+from archipel.shared.out_folder import FolderLock, Need, check_room, claim, make_folder
 
 __all__ = ["claim_run_folder"]
 
 
-def _check_log_path(path: Path, needs: list, force: bool) -> None:
+def _check_log_path(path: Path, needs: list[Need], force: bool) -> None:
     """A bus log outside the run folder: its folder can be made and written, the file is
     not there yet (unless ``force``), there is room for it."""
     make_folder(path.parent, "--record")
@@ -46,7 +46,7 @@ def claim_run_folder(
             dims=dims,
         )
     ]
-    log = []
+    log: list[Need] = []
     if setup.record is not None and not resuming:
         log.append(
             log_need(

@@ -7,10 +7,12 @@ float64 per front, checkpoint and migrant, about 600 bytes of statistics per gen
 zstd gains little on random doubles; the archive snapshots the coordinator publishes (at
 most one a second) are left out, since their count depends on the wall time. On the
 paper scenario it is within 15% of the measured log (2 islands: 14.3 MB estimated for 13.9
-MB written over 200 generations, 69.8 MB for 61 MB over 1100).
+MB written over 200 generations, 69.9 MB for the 61 MB of docs/performance.md over 1100).
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 from archipel.shared.out_folder import Need, human_bytes
 
@@ -34,21 +36,20 @@ def log_need(
     dims: tuple[int, int, int],
     front_every: int,
     checkpoint_every: int,
-    migration: dict,
+    migration: dict[str, Any],
 ) -> Need:
     """The expected size of the run's bus log (``dims``: n_var, n_obj, n_con)."""
     if generations <= 0:
         return Need(0, "the log: of unknown size, the run has no generation limit")
     row = _row_bytes(*dims)
     interval, size = int(migration.get("interval", 10)), int(migration.get("size", 5))
-    kind = migration.get("topology", "ring")
-    degree = {"ring": 1, "full": max(islands - 1, 0), "random": int(migration.get("k", 2))}
-    degree_k = min(degree.get(kind, 0), max(islands - 1, 0))
+    out_degree = {"ring": 1, "full": islands - 1, "random": int(migration.get("k", 2))}
+    degree = min(out_degree.get(migration.get("topology", "ring"), 0), islands - 1)
     fronts = generations // front_every + 2
     checkpoints = (generations // checkpoint_every if checkpoint_every else 0) + 2
     per_island = (
         (fronts + checkpoints) * population * row
-        + (generations // interval) * size * degree_k * row
+        + (generations // interval) * size * degree * row
         + (generations + 1) * STATS_BYTES
     )
     total = islands * per_island

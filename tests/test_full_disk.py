@@ -6,7 +6,9 @@ space stops at its last whole chunk and the exit code says the log is incomplete
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
 import time
 from pathlib import Path
 
@@ -24,6 +26,7 @@ from archipel.shared.moea.population import Population
 from archipel.shared.problems.dtlz import DTLZ2
 
 EXIT_RESULTS_ELSEWHERE = 5  # docs/commands.md
+EXIT_LOG_INCOMPLETE = 6
 
 
 def _leftovers(folder: Path) -> list[Path]:
@@ -140,3 +143,33 @@ def test_result_files_are_written_whole_or_not_at_all_on_a_full_disk(tmp_path: P
             results.write_front(disk, problem, pop)  # about 200 KB: does not fit
         assert (disk / "front.csv").read_text() == small  # the earlier file, whole
         assert not _leftovers(disk)
+
+
+@pytest.mark.timeout(420)
+def test_a_recorder_that_runs_out_of_space_stops_cleanly_and_exits_with_log_incomplete(
+    procs: Procs, tmp_path: Path
+) -> None:
+    e, run = local_endpoint(free_tcp_port()), "rec"
+    args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "1", "--no-record"]
+    c = procs.start([*args, "--generations", "200", "--out", str(tmp_path / "out"), "--quiet"])
+    with tmpfs(tmp_path / "disk", "1m") as disk:
+        log = disk / "rec.mcap"
+        rec = procs.start(["record", "--connect", e, "--run", run, "-o", str(log), "--quiet",
+                           "--timeout", "120"])  # fmt: skip
+        deadline = time.monotonic() + 120
+        while not log.exists() or log.stat().st_size == 0:  # the header is written
+            assert rec.poll() is None and time.monotonic() < deadline, procs.output(rec)
+            time.sleep(0.05)
+        fill(disk)
+        isl = procs.start(["island", "--connect", e, "--run", run], "island")
+        assert finish(procs, isl, timeout=300) == 0, procs.output(isl)
+        assert finish(procs, c, timeout=120) == 0, procs.output(c)
+        os.killpg(rec.pid, signal.SIGINT)
+        assert finish(procs, rec, timeout=60) == EXIT_LOG_INCOMPLETE, procs.output(rec)
+        said = procs.err(rec)
+        assert "Traceback" not in said
+        assert f"error: the log {log} is incomplete: recording stopped after" in said, said
+        assert "No space left on device" in said and "readable up to there" in said
+        got = read_log(log)  # cut back to its last whole chunk: read without a complaint
+        assert got.salvaged and not got.complete
+        assert "truncated" not in (got.note or "") and "corrupt" not in (got.note or "")
