@@ -32,16 +32,23 @@ def claim_run_folder(
     setup: RunSetup, islands: int, *, force: bool, resuming: bool = False
 ) -> FolderLock:
     """Claim ``setup.out`` for a run on ``islands`` islands (see :func:`claim`); a resumed
-    run continues a folder that holds its log, and its remaining length is not known.
+    run continues a folder that holds its log, and its remaining length is not known; nor
+    is that of a run with a wall-time limit, whose log is not estimated.
     InputError (one line naming the folder) when the run cannot write there."""
     p, cfg = setup.spec.problem, setup.config
     dims = (p.n_var, p.n_obj, len(p.constraint_names))
-    fronts = cfg.generations // cfg.front_every + 2 if cfg.generations > 0 else 1 << 40
+    gens = cfg.generations  # the most an island runs: its limit, or the evaluations' share
+    if setup.rules.evaluations is not None:
+        share = -(-setup.rules.evaluations // (islands * cfg.population))
+        gens = min(gens, share) if gens > 0 else share
+    if setup.rules.wall_time is not None:  # it may end the run long before: no estimate
+        gens = 0
+    fronts = gens // cfg.front_every + 2 if gens > 0 else 1 << 40
     archive = min(setup.archive_size, islands * cfg.population * fronts)  # what can reach it
     needs = [
         results_need(
             members=archive + islands * cfg.population,
-            generations=cfg.generations,
+            generations=gens,
             histories=islands + 2,
             dims=dims,
         )
@@ -52,7 +59,7 @@ def claim_run_folder(
             log_need(
                 islands=islands,
                 population=cfg.population,
-                generations=cfg.generations,
+                generations=gens,
                 dims=dims,
                 front_every=cfg.front_every,
                 checkpoint_every=cfg.checkpoint_every,

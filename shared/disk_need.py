@@ -40,7 +40,7 @@ def log_need(
 ) -> Need:
     """The expected size of the run's bus log (``dims``: n_var, n_obj, n_con)."""
     if generations <= 0:
-        return Need(0, "the log: of unknown size, the run has no generation limit")
+        return Need(0, "the log: of unknown size (no generation limit, or a wall-time one)")
     row = _row_bytes(*dims)
     interval, size = int(migration.get("interval", 10)), int(migration.get("size", 5))
     out_degree = {"ring": 1, "full": islands - 1, "random": int(migration.get("k", 2))}
