@@ -39,6 +39,7 @@ from archipel.coordinator.state import Arrivals, Output, RunState
 from archipel.coordinator.topology import Topology
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.bounds import receiver_limits
 from archipel.shared.bus.schema import Limits
 from archipel.shared.bus.session import (
     MSGPACK,
@@ -89,6 +90,10 @@ class Coordinator:
         self.state = RunState(options, clock(), respawn=on_failed)
         p = self.state.problem
         self.limits = Limits(n_var=p.n_var, n_obj=p.n_obj, n_con=self.state.n_con)
+        # what the inboxes and the log accept from the islands: a run-sized message at most
+        self.inbox_limits = receiver_limits(
+            p.n_var, p.n_obj, self.state.n_con, self.state.config.population
+        )
         self._lock = threading.RLock()  # guards the state against the queryables (reentrant:
         # the respawn callback, run within a step, may read the state through the node)
         self._status: dict[str, Any] = {}
@@ -199,10 +204,19 @@ class Coordinator:
                 scenario_text=o.scenario_text,
                 scenario_name=o.scenario_name,
                 overwrite=True,
+                limits=receiver_limits(
+                    self.limits.n_var,
+                    self.limits.n_obj,
+                    self.limits.n_con,
+                    self.config.population,
+                    self.archive.capacity,
+                ),
             )
         self.writer = BusWriter(s, "coordinator", limits=self.limits)
         for name, (key, kind) in _INBOXES.items():
-            box = Inbox(f"coordinator {name}", expect=kind, limits=self.limits, maxsize=50_000)
+            box = Inbox(
+                f"coordinator {name}", expect=kind, limits=self.inbox_limits, maxsize=50_000
+            )
             self.inboxes[name] = box.subscribe(s, key(run))
         self.alive_watch = AliveWatch(s, run)
         self._refresh_status(self.clock())  # never answer a status query with nothing

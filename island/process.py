@@ -36,6 +36,7 @@ from archipel.island.identity import EMIGRATION, island_index, island_rng
 from archipel.island.step import PcMeans, emigrants, first_front, state_stats, step
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.bounds import receiver_limits
 from archipel.shared.bus.schema import DecodeError, Limits
 from archipel.shared.bus.session import (
     BusWriter,
@@ -437,16 +438,17 @@ class Island:
         n_con = len(self.problem.constraint_names)
         limits = Limits(n_var=self.problem.n_var, n_obj=self.problem.n_obj, n_con=n_con)
         self.limits = limits
+        inbound = receiver_limits(self.problem.n_var, self.problem.n_obj, n_con, rc.population)
         for box in self.inboxes:
             box.name = box.name.replace("island ?", f"island {self.id}")
         run, session = self.run_name, self.session
         assert session is not None
-        self.migrants = self._inbox("migrants", expect="migrants", limits=limits).subscribe(
+        self.migrants = self._inbox("migrants", expect="migrants", limits=inbound).subscribe(
             session, bus_keys.migrants_to(run, self.id)
         )
         self.stats_in = None
         if rc.pc_scope == "global":
-            self.stats_in = self._inbox("stats", expect="stats", limits=limits).subscribe(
+            self.stats_in = self._inbox("stats", expect="stats", limits=inbound).subscribe(
                 session, bus_keys.all_stats(run)
             )
         self.writer = BusWriter(session, self.id, limits=limits)

@@ -137,6 +137,24 @@ def test_inbox_decodes_and_counts_drops(caplog):
     assert inbox.drain() == [] and inbox.received == 5
 
 
+def test_inbox_refuses_oversized_payloads_before_copying_and_bounds_its_bytes():
+    """A payload over limits.max_payload is never copied; the queue holds max_bytes."""
+    good = encode("migrants", "a", 0, migrants_body())
+    inbox = Inbox("test", limits=Limits(max_payload=len(good)), max_bytes=2 * len(good))
+    key = keys.migrants(RUN, "a", "b")
+    big = FakeSample(key, good + b"\0")
+    inbox.callback(big)
+    assert big.payload.copies == 0 and len(inbox) == 0
+    samples = [FakeSample(key, good) for _ in range(3)]
+    for sample in samples:
+        inbox.callback(sample)
+    assert [s.payload.copies for s in samples] == [1, 1, 0]  # the third finds no room
+    assert inbox.dropped == {"too_large": 1, "queue_full": 1}
+    assert len(inbox.drain()) == 2
+    inbox.callback(samples[2])  # drained bytes make room again
+    assert len(inbox) == 1
+
+
 def test_inbox_drain_respects_max_items():
     inbox = Inbox()
     key = keys.stats(RUN, "1")

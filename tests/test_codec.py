@@ -390,6 +390,10 @@ CASES: list[tuple[str, bytes, dict]] = [
     ("too_many_items", _with("body.members", ["1"] * 11, "topology"), {"limits": TEN}),
     ("too_many_items", _with("body.status", {str(i): i for i in range(11)}, "status"),
      {"limits": TEN}),
+    ("too_many_rows", encode("migrants", "1", 0, SAMPLES["migrants"]),
+     {"limits": Limits(max_rows=3)}),
+    ("too_many_rows", encode("checkpoint", "0", 0, SAMPLES["checkpoint"]),
+     {"limits": Limits(max_rows=11)}),
     ("too_deep", _with("body.config", _nested(20), "config"), {}),
     ("too_deep", _with("body.config", _nested(5), "config"), {"limits": Limits(max_depth=4)}),
     ("too_deep", b"\x81\xa1a" * 1100 + b"\x01", {}),  # beyond msgpack's own stack
@@ -409,6 +413,38 @@ def test_decode_error_reasons(reason, payload, kw):
         decode(payload, **kw)
     assert info.value.reason == reason, str(info.value)
     assert str(info.value).startswith(reason)
+
+
+_ENVELOPE_REASONS = {"too_large", "not_msgpack", "not_map", "version", "envelope"}
+_ENVELOPE_REASONS |= {"unknown_kind", "unexpected_kind"}
+
+
+@pytest.mark.parametrize(("reason", "payload", "kw"), CASES)
+def test_the_envelope_check_refuses_what_decode_refuses_in_the_envelope(reason, payload, kw):
+    """check_envelope (the recorder's cheap check) finds every envelope error decode finds
+    and leaves the body alone, except that it must be one complete msgpack object."""
+    kw = {k: v for k, v in kw.items() if k in ("expect", "limits")}
+    if reason in _ENVELOPE_REASONS and reason != "not_msgpack":
+        with pytest.raises(DecodeError) as info:
+            codec.check_envelope(payload, **kw)
+        assert info.value.reason == reason, str(info.value)
+    elif reason not in _ENVELOPE_REASONS and reason not in ("too_deep", "unknown_ext"):
+        assert codec.check_envelope(payload, **kw) in SCHEMA
+
+
+def test_the_envelope_check_refuses_garbage_and_trailing_bytes():
+    good = encode("stats", "1", 0, SAMPLES["stats"])
+    assert codec.check_envelope(good, expect="stats") == "stats"
+    for bad in (b"\xc1 garbage", good[:-1], good + b"\x00", np.random.default_rng(0).bytes(999)):
+        with pytest.raises(DecodeError):
+            codec.check_envelope(bad)
+
+
+def test_a_block_at_the_row_limit_is_accepted():
+    """max_rows bounds the rows of fronts, batches and populations, not the other arrays."""
+    assert decode(encode("migrants", "1", 0, SAMPLES["migrants"]), limits=Limits(max_rows=4))
+    assert decode(encode("checkpoint", "0", 0, SAMPLES["checkpoint"]), limits=Limits(max_rows=12))
+    assert decode(encode("stats", "1", 0, SAMPLES["stats"]), limits=Limits(max_rows=1))
 
 
 def test_every_reason_is_exercised():

@@ -34,6 +34,7 @@ from support.recorded_log import CONFIG, N_OBJ, RUN, SCENARIO, T_SRC, build_log,
 from archipel.coordinator.summary import summarise
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import encode
+from archipel.shared.bus.schema import Limits
 from archipel.shared.log.reader import LogError, export_json, read_log
 from archipel.shared.log.recorder import Recorder, liveliness_topic, stop_on_signals
 from archipel.shared.moea.indicators import normalised_hypervolume
@@ -185,6 +186,33 @@ def test_recorder_counts_queue_overflow_and_late_messages(tmp_path):
     assert rec.close().messages == 1  # idempotent
     with pytest.raises(FileExistsError):
         Recorder(FakeSession(), RUN, tmp_path / "full.mcap")
+
+
+def test_recorder_writes_invalid_payloads_at_its_rate_and_counts_the_rest(tmp_path):
+    """Over-limit payloads are never copied; invalid ones are written up to invalid_rate
+    bytes a second, and what is left out is counted with its bytes, also in the log."""
+    s = FakeSession()
+    path = tmp_path / "invalid.mcap"
+    rec = Recorder(
+        s, RUN, path, liveliness=False, limits=Limits(max_payload=5000), invalid_rate=1000
+    )
+    cb = s.callbacks[keys.all(RUN)]
+    big = FakeSample(keys.stats(RUN, "0"), b"\xc1" * 6000)
+    cb(big)
+    for _ in range(5):
+        cb(FakeSample(keys.stats(RUN, "0"), b"\xc1" * 490))  # a third needs 0.47 s more
+    good = encode("stats", "0", 0, stats_body("0", 0, 0.1))
+    cb(FakeSample(keys.stats(RUN, "0"), good))
+    st = rec.close()
+    assert big.payload.copies == 0
+    assert (st.messages, st.invalid) == (3, 2)  # the valid one and 980 bytes of invalid
+    assert (st.invalid_dropped, st.invalid_dropped_bytes) == (4, 6000 + 3 * 490)
+    meta = read_log(path, strict=True).metadata["archipel.recorder"]
+    assert (meta["invalid"], meta["invalid_dropped"], meta["invalid_dropped_bytes"]) == (
+        "2",
+        "4",
+        "7470",
+    )
 
 
 def test_stop_on_signals_sets_the_event_and_restores_handlers():

@@ -38,6 +38,7 @@ __all__ = [
     "MAX_NDIM",
     "EncodeError",
     "Message",
+    "check_envelope",
     "decode",
     "encode",
 ]
@@ -247,6 +248,81 @@ def _unpack(payload: bytes | bytearray | memoryview, limits: Limits) -> Any:
         raise DecodeError("not_msgpack", f"{type(e).__name__}: {str(e)[:200]}") from None
 
 
+def _envelope(payload: bytes | bytearray | memoryview) -> dict[str, Any]:
+    """The envelope fields of one msgpack map, the body skipped unbuilt; DecodeError
+    unless the payload is exactly one map."""
+    try:
+        u = msgpack.Unpacker(
+            raw=False,
+            strict_map_key=True,
+            max_buffer_size=max(len(payload), 1),  # bounds every length in the payload
+        )
+        u.feed(payload)
+        n = u.read_map_header()
+        fields: dict[str, Any] = {}
+        for _ in range(n):
+            key = u.unpack()
+            if key == "body":
+                u.skip()
+                fields[key] = None
+            else:
+                fields[key] = u.unpack()
+        if u.tell() != len(payload):
+            raise ValueError("bytes after the map")
+    except msgpack.UnpackValueError as e:
+        if "Unexpected type header" in str(e) or "is not a map" in str(e):
+            raise DecodeError("not_map", "top level is not a map") from None
+        raise DecodeError("not_msgpack", f"{type(e).__name__}: {str(e)[:200]}") from None
+    except Exception as e:  # OutOfData, ExtraData, bad UTF-8, unhashable keys...
+        raise DecodeError("not_msgpack", f"{type(e).__name__}: {str(e)[:200]}") from None
+    return fields
+
+
+def check_envelope(
+    payload: bytes | bytearray | memoryview,
+    expect: str | Iterable[str] | None = None,
+    limits: Limits | None = None,
+) -> str:
+    """The kind of a payload whose envelope is valid (size, version, fields, kind, sender,
+    seq, t) and whose body is one complete msgpack object, without building or validating
+    the body: a check cheap enough for every message (the recorder's). DecodeError else."""
+    lim = DEFAULT_LIMITS if limits is None else limits
+    size = payload.nbytes if isinstance(payload, memoryview) else len(payload)
+    if size > lim.max_payload:
+        raise DecodeError("too_large", f"{size} bytes > {lim.max_payload}")
+    obj = _envelope(payload)
+    _check_envelope(obj, expect)
+    return obj["kind"]
+
+
+def _check_envelope(obj: dict[str, Any], expect: str | Iterable[str] | None) -> None:
+    """The envelope checks of :func:`decode` on an unpacked map."""
+    v = obj.get("v")
+    if type(v) is not int or v != SCHEMA_VERSION:
+        raise DecodeError("version", f"v is {v!r}, this build speaks {SCHEMA_VERSION}")
+    unknown = [k for k in obj if k not in _ENVELOPE]
+    if unknown:
+        raise DecodeError("envelope", f"unknown envelope field(s) {unknown[:3]!r}"[:200])
+    missing = [k for k in _ENVELOPE if k not in obj]
+    if missing:
+        raise DecodeError("envelope", f"missing {missing}")
+    kind, sender, seq, t = (obj[k] for k in ("kind", "sender", "seq", "t"))
+    if type(kind) is not str:
+        raise DecodeError("envelope", f"kind is {type(kind).__name__}")
+    if kind not in SCHEMA:
+        raise DecodeError("unknown_kind", repr(kind[:40]))
+    if expect is not None:
+        wanted = {expect} if isinstance(expect, str) else set(expect)
+        if kind not in wanted:
+            raise DecodeError("unexpected_kind", f"{kind!r}, expected {sorted(wanted)}")
+    if not _keys.is_name(sender):
+        raise DecodeError("envelope", f"sender {str(sender)[:40]!r} is not a valid id")
+    if type(seq) is not int or not 0 <= seq < 2**63:
+        raise DecodeError("envelope", f"seq {seq!r} is not an int in [0, 2**63)"[:200])
+    if type(t) is not int or not 0 <= t < 2**63:
+        raise DecodeError("envelope", f"t {t!r} is not unix ns"[:200])
+
+
 def decode(
     payload: bytes | bytearray | memoryview,
     expect: str | Iterable[str] | None = None,
@@ -264,29 +340,7 @@ def decode(
     obj = _unpack(payload, lim)
     if type(obj) is not dict:
         raise DecodeError("not_map", f"top level is {type(obj).__name__}")
-    v = obj.get("v")
-    if type(v) is not int or v != SCHEMA_VERSION:
-        raise DecodeError("version", f"v is {v!r}, this build speaks {SCHEMA_VERSION}")
-    unknown = [k for k in obj if k not in _ENVELOPE]
-    if unknown:
-        raise DecodeError("envelope", f"unknown envelope field(s) {unknown[:3]!r}"[:200])
-    missing = [k for k in _ENVELOPE if k not in obj]
-    if missing:
-        raise DecodeError("envelope", f"missing {missing}")
+    _check_envelope(obj, expect)
     kind, sender, seq, t, body = (obj[k] for k in ("kind", "sender", "seq", "t", "body"))
-    if type(kind) is not str:
-        raise DecodeError("envelope", f"kind is {type(kind).__name__}")
-    if kind not in SCHEMA:
-        raise DecodeError("unknown_kind", repr(kind[:40]))
-    if expect is not None:
-        wanted = {expect} if isinstance(expect, str) else set(expect)
-        if kind not in wanted:
-            raise DecodeError("unexpected_kind", f"{kind!r}, expected {sorted(wanted)}")
-    if not _keys.is_name(sender):
-        raise DecodeError("envelope", f"sender {str(sender)[:40]!r} is not a valid id")
-    if type(seq) is not int or not 0 <= seq < 2**63:
-        raise DecodeError("envelope", f"seq {seq!r} is not an int in [0, 2**63)"[:200])
-    if type(t) is not int or not 0 <= t < 2**63:
-        raise DecodeError("envelope", f"t {t!r} is not unix ns"[:200])
     checked = SCHEMA[kind].validate(body, lim, "body")
-    return Message(v, kind, sender, seq, t, checked)
+    return Message(SCHEMA_VERSION, kind, sender, seq, t, checked)

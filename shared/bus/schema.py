@@ -61,6 +61,7 @@ REASONS: dict[str, str] = {
     "not_finite": "NaN or infinity in an array or number the schema says is finite",
     "string_too_long": "a string longer than its limit",
     "too_many_items": "a list or map with more entries than Limits.max_items",
+    "too_many_rows": "an array with more rows (k, N) than Limits.max_rows",
     "too_deep": "nesting deeper than Limits.max_depth",
     "bigint": "a malformed big-integer extension",
     "unknown_ext": "a msgpack extension type other than the array and big-integer ones",
@@ -81,12 +82,14 @@ class DecodeError(ValueError):
 @dataclass(frozen=True)
 class Limits:
     """What a receiver accepts. ``n_var``, ``n_obj`` and ``n_con`` are this run's problem
-    dimensions (None: only check that fields agree with each other); the rest bound the work
-    and memory one message can cost."""
+    dimensions (None: only check that fields agree with each other); ``max_rows`` bounds the
+    solutions of a front, batch or population (None: no bound); the rest bound the work and
+    memory one message can cost."""
 
     n_var: int | None = None
     n_obj: int | None = None
     n_con: int | None = None
+    max_rows: int | None = None
     max_payload: int = 64 * 2**20
     max_str: int = 4096
     max_items: int = 100_000
@@ -94,7 +97,7 @@ class Limits:
     max_bigint_digits: int = 100
 
     def __post_init__(self) -> None:
-        for f in ("n_var", "n_obj", "n_con"):
+        for f in ("n_var", "n_obj", "n_con", "max_rows"):
             v = getattr(self, f)
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
                 raise ValueError(f"Limits.{f} must be a non-negative int or None, got {v!r}")
@@ -102,6 +105,7 @@ class Limits:
 
 DEFAULT_LIMITS = Limits()
 _DIMENSIONS = ("n_var", "n_obj", "n_con")  # the Limits attributes an array shape may name
+_ROWS = ("k", "N")  # the row symbols Limits.max_rows bounds
 
 
 class _Ctx:
@@ -275,6 +279,11 @@ class Arr(Type):
                         "dimension", f"{path_text(path)}: axis {axis} is {got}, not {want}"
                     )
                 continue
+            rows = ctx.limits.max_rows
+            if rows is not None and got > rows and want in _ROWS:
+                raise DecodeError(
+                    "too_many_rows", f"{path_text(path)}: {got} rows > {rows} ({want})"
+                )
             bound = ctx.dims.get(want)
             if bound is None and want in _DIMENSIONS and getattr(ctx.limits, want) is not None:
                 bound = ctx.dims[want] = (getattr(ctx.limits, want), f"Limits.{want}")

@@ -37,11 +37,12 @@ import zenoh
 
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
-from archipel.shared.bus.schema import DecodeError, Limits
+from archipel.shared.bus.schema import DEFAULT_LIMITS, DecodeError, Limits
 
 __all__ = [
     "BLOCK_WAIT_KEY",
     "CLUSTER",
+    "INBOX_MAX_BYTES",
     "LOCAL_DEFAULTS",
     "MSGPACK",
     "AliveChange",
@@ -96,6 +97,7 @@ CLUSTER: Mapping[str, Any] = MappingProxyType(
     }
 )
 _LOOPBACK_HOSTS = ("127.", "localhost", "[::1]")
+INBOX_MAX_BYTES = 128 * 2**20  # payload bytes an inbox holds before it drops (queue_full)
 
 # Control gets ahead of bulk data (a stop must not queue behind checkpoints).
 _PRIORITY = {"control": zenoh.Priority.DATA_HIGH, "topology": zenoh.Priority.DATA_HIGH}
@@ -434,6 +436,10 @@ class BusWriter:
             try:
                 request = None
                 payload = q.payload
+                most = (self.limits or DEFAULT_LIMITS).max_payload
+                if payload is not None and len(payload) > most:  # refused before it is copied
+                    q.reply_err(f"bad request: too_large: {len(payload)} bytes > {most}".encode())
+                    return
                 if payload is not None and len(raw := payload.to_bytes()):
                     try:
                         request = codec.decode(raw, expect=expect, limits=self.limits)
@@ -492,6 +498,9 @@ def query(
         if r.ok is None:
             err = r.err.payload.to_bytes().decode("utf-8", "replace") if r.err else "?"
             raise ValueError(f"query {key} failed: {err}")
+        size, most = len(r.ok.payload), (limits or DEFAULT_LIMITS).max_payload
+        if size > most:  # refused before it is copied
+            raise DecodeError("too_large", f"reply on {key}: {size} bytes > {most}")
         out.append(codec.decode(r.ok.payload.to_bytes(), expect=expect, limits=limits))
     return out
 
@@ -533,7 +542,8 @@ class Inbox:
     the key (``migrants/<src>/<dst>`` must carry that src and dst). Every rejected message is
     counted in :attr:`dropped` by reason -- a :data:`shared.bus.schema.REASONS` code, or
     ``delete``, ``queue_full``, ``callback_error``, ``key_mismatch`` -- and logged,
-    rate-limited.
+    rate-limited. A payload over ``limits.max_payload`` is dropped (``too_large``) before it
+    is copied; the queue holds at most ``maxsize`` messages and ``max_bytes`` payload bytes.
     """
 
     def __init__(
@@ -543,6 +553,7 @@ class Inbox:
         expect: str | Iterable[str] | None = None,
         limits: Limits | None = None,
         maxsize: int = 10_000,
+        max_bytes: int = INBOX_MAX_BYTES,
         check_keys: bool = True,
         log_interval: float = 10.0,
     ) -> None:
@@ -550,10 +561,14 @@ class Inbox:
         self.expect = expect
         self.limits = limits
         self.maxsize = maxsize
+        self.max_bytes = max_bytes
+        self.max_payload = (limits or DEFAULT_LIMITS).max_payload
         self.check_keys = check_keys
         self.dropped: Counter[str] = Counter()
         self.received = 0
         self._q: deque[_Raw] = deque()
+        self._in_bytes = 0  # payload bytes queued so far (callbacks) and taken (drain)
+        self._out_bytes = 0
         self._lock = threading.Lock()
         self._log = _DropLog(name, log_interval)
         self._subs: list[Any] = []
@@ -584,10 +599,18 @@ class Inbox:
             if sample.kind != zenoh.SampleKind.PUT:
                 self.drop("delete", str(sample.key_expr))
                 return
+            size = len(sample.payload)  # zenoh's length: nothing is copied yet
+            if size > self.max_payload:
+                self.drop("too_large", f"{sample.key_expr}: {size} bytes > {self.max_payload}")
+                return
             if len(self._q) >= self.maxsize:
                 self.drop("queue_full", f"{self.maxsize} messages waiting")
                 return
+            if self._in_bytes - self._out_bytes + size > self.max_bytes:
+                self.drop("queue_full", f"{self.max_bytes} payload bytes waiting")
+                return
             self._q.append(_Raw(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+            self._in_bytes += size
         except Exception as e:  # a callback must never raise into zenoh
             with contextlib.suppress(Exception):
                 self.drop("callback_error", f"{type(e).__name__}: {e}")
@@ -613,6 +636,7 @@ class Inbox:
         out: list[codec.Message] = []
         while self._q and (max_items is None or len(out) < max_items):
             raw = self._q.popleft()
+            self._out_bytes += len(raw.payload)
             self.received += 1
             try:
                 msg = codec.decode(raw.payload, expect=self.expect, limits=self.limits)

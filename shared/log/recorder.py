@@ -5,8 +5,12 @@ A :class:`Recorder` subscribes to ``archipel/<run>/**`` (and to the liveliness t
 
 * one MCAP channel per concrete key, registered on the key's first message, message encoding
   ``msgpack`` (registered in the MCAP spec), schema id 0 (msgpack is self-describing);
-* each message's payload bytes unchanged -- the recorder does not validate, so a malformed
-  message is kept as evidence and counted by the reader -- with ``log_time`` = receive time,
+* each message's payload bytes unchanged -- a malformed message is kept as evidence and
+  counted by the reader, but at most ``invalid_rate`` bytes a second of payloads that are
+  not an archipel envelope of a kind their key carries (:func:`codec.check_envelope`, which
+  does not decode bodies), one second's worth at once; a payload over
+  ``limits.max_payload`` is never copied; both are counted, with their bytes, in the stats
+  and the ``archipel.recorder`` metadata -- with ``log_time`` = receive time,
   ``publish_time`` = the sample's zenoh timestamp (the sender's HLC, as unix ns) when present,
   else the receive time, and ``sequence`` = a per-channel counter from 0;
 * liveliness changes as small msgpack maps ``{"key", "alive"}`` on a channel of their own,
@@ -54,11 +58,14 @@ from mcap.records import MessageIndex
 from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, Writer
 
+from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.schema import DEFAULT_LIMITS, DecodeError, Limits
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
     "DEFAULT_FLUSH_INTERVAL",
+    "DEFAULT_INVALID_RATE",
     "DEFAULT_MAX_QUEUE",
     "DEFAULT_MAX_QUEUE_BYTES",
     "LIVELINESS_CHANNEL_TAG",
@@ -82,6 +89,7 @@ DEFAULT_CHUNK_SIZE = 128 * 1024  # bytes of uncompressed records per chunk
 DEFAULT_FLUSH_INTERVAL = 1.0  # seconds: the most a killed recorder can lose
 DEFAULT_MAX_QUEUE = 1_000_000  # messages waiting for the writer before drops start
 DEFAULT_MAX_QUEUE_BYTES = 1 << 30  # payload bytes waiting for the writer before drops start
+DEFAULT_INVALID_RATE = 1 << 20  # bytes a second of invalid payloads written, at most
 _IDLE_SLEEP = 0.005  # writer thread poll period when the queue is empty
 # close() first waits for the bus to be quiet this long (at most SETTLE_MAX_S): zenoh runs
 # the callbacks of a session's own publications on its own threads, so what the coordinator
@@ -190,7 +198,9 @@ class RecorderStats:
     ``late`` those zenoh delivered after :meth:`Recorder.close` began (callbacks already under
     way when the subscribers went: after the end of the recording, not lost from it);
     ``durable`` is how many messages were in finished, flushed chunks at the last
-    flush (what survives a kill); ``error`` is the writer's failure, if any."""
+    flush (what survives a kill); ``error`` is the writer's failure, if any. ``invalid``
+    counts the invalid payloads written; ``invalid_dropped`` (and ``invalid_dropped_bytes``)
+    those left out: over the size limit, or beyond the invalid rate."""
 
     path: str
     messages: int
@@ -206,6 +216,9 @@ class RecorderStats:
     closed: bool
     error: str | None = None
     late: int = 0
+    invalid: int = 0
+    invalid_dropped: int = 0
+    invalid_dropped_bytes: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data (JSON-able)."""
@@ -271,6 +284,8 @@ class Recorder:
         max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES,
         liveliness: bool = True,
         compression: str = "zstd",
+        limits: Limits | None = None,
+        invalid_rate: float = DEFAULT_INVALID_RATE,
     ) -> None:
         self.run = bus_keys.check_name(run, "run name")
         self.path = Path(path)
@@ -280,6 +295,8 @@ class Recorder:
             raise ValueError(f"flush_interval must be positive, got {flush_interval}")
         if max_queue < 1 or max_queue_bytes < 1:
             raise ValueError("max_queue and max_queue_bytes must be positive")
+        if not invalid_rate >= 0:
+            raise ValueError(f"invalid_rate must be >= 0, got {invalid_rate}")
         comp = {
             "zstd": CompressionType.ZSTD,
             "lz4": CompressionType.LZ4,
@@ -290,6 +307,9 @@ class Recorder:
         self.flush_interval = float(flush_interval)
         self.max_queue = int(max_queue)
         self.max_queue_bytes = int(max_queue_bytes)
+        self.limits = limits or DEFAULT_LIMITS
+        self.max_payload = self.limits.max_payload
+        self.invalid_rate = float(invalid_rate)
         self._alive_topic = liveliness_topic(self.run)
 
         # queue: the callbacks append, the writer thread pops (deque ops are atomic); bytes
@@ -305,6 +325,12 @@ class Recorder:
         self._closing = False  # set by close(): later callbacks are late, not dropped
         self._late = 0
         self._seen_keys: set[str] = set()  # touched by callbacks only (encoding on first use)
+        self._invalid = 0  # writer thread
+        self._invalid_dropped = 0  # under the lock (callbacks and writer)
+        self._invalid_dropped_bytes = 0
+        self._kinds: dict[str, tuple[str, ...]] = {}  # writer thread: topic -> kinds on it
+        self._allowance = self.invalid_rate  # bytes of invalid payloads that may be written
+        self._allowance_t = time.monotonic()
 
         # writer-thread state
         self._channels: dict[str, int] = {}
@@ -400,6 +426,39 @@ class Recorder:
         self._in_bytes += size
         self._last_rx = time.monotonic()
 
+    def _leave_out(self, size: int) -> None:
+        """Count an invalid payload of ``size`` bytes that is not written."""
+        with self._lock:
+            self._invalid_dropped += 1
+            self._invalid_dropped_bytes += size
+
+    def _valid(self, topic: str, payload: bytes) -> bool:
+        """Whether ``payload`` is an archipel message of a kind ``topic`` carries: a valid
+        envelope, its body not decoded (writer thread; the receivers validate bodies)."""
+        kinds = self._kinds.get(topic)
+        if kinds is None:
+            m = bus_keys.parse(topic)
+            kinds = self._kinds[topic] = bus_keys.spec(m.kind).kinds if m is not None else ()
+        if not kinds:
+            return False
+        try:
+            codec.check_envelope(payload, expect=kinds, limits=self.limits)
+        except DecodeError:
+            return False
+        return True
+
+    def _admit_invalid(self, size: int) -> bool:
+        """Whether an invalid payload of ``size`` bytes fits the invalid rate now; the
+        allowance refills at ``invalid_rate`` bytes a second up to one second's worth."""
+        now = time.monotonic()
+        rate = self.invalid_rate
+        self._allowance = min(rate, self._allowance + (now - self._allowance_t) * rate)
+        self._allowance_t = now
+        if size > self._allowance:
+            return False
+        self._allowance -= size
+        return True
+
     def _callback_failed(self) -> None:
         with contextlib.suppress(Exception), self._lock:
             self._dropped += 1
@@ -412,6 +471,10 @@ class Recorder:
             key = str(sample.key_expr)
             if sample.kind != _PUT:
                 self._deletes += 1  # the protocol has no DELETEs; counted, not recorded
+                return
+            size = len(sample.payload)  # zenoh's length: nothing is copied yet
+            if size > self.max_payload:
+                self._leave_out(size)
                 return
             payload = sample.payload.to_bytes()
             enc = None
@@ -464,7 +527,7 @@ class Recorder:
         channels, sequence, chan_stats = self._channels, self._sequence, self._chan_stats
         alive_topic = self._alive_topic
         popleft = queue.popleft
-        taken = n = nbytes = 0
+        taken = n = nbytes = left_out = 0
         while taken < limit:
             try:
                 item = popleft()
@@ -476,6 +539,12 @@ class Recorder:
                 continue
             topic, payload, recv, ts, enc = item
             size = len(payload)
+            if topic != alive_topic and not self._valid(topic, payload):
+                if not self._admit_invalid(size):
+                    self._leave_out(size)
+                    left_out += size
+                    continue
+                self._invalid += 1
             nbytes += size
             cid = channels.get(topic)
             if cid is None:
@@ -500,7 +569,7 @@ class Recorder:
             n += 1
             if topic == alive_topic:
                 self._liveliness += 1
-        self._out_bytes += nbytes
+        self._out_bytes += nbytes + left_out
         self._messages += n
         self._bytes += nbytes
         return taken
@@ -576,6 +645,8 @@ class Recorder:
         chans = {k: (v[0], v[1]) for k, v in dict(self._chan_stats).items()}
         with self._lock:
             dropped, by_key = self._dropped, dict(self._dropped_by_key)
+            invalid_dropped = self._invalid_dropped
+            invalid_dropped_bytes = self._invalid_dropped_bytes
         queued = len(self._queue)
         return RecorderStats(
             path=str(self.path),
@@ -592,6 +663,9 @@ class Recorder:
             closed=self._closed,
             error=self._error,
             late=self._late,
+            invalid=self._invalid,
+            invalid_dropped=invalid_dropped,
+            invalid_dropped_bytes=invalid_dropped_bytes,
         )
 
     def close(self) -> RecorderStats:
@@ -628,6 +702,9 @@ class Recorder:
                             "dropped": str(st.dropped),
                             "deletes": str(st.deletes),
                             "liveliness": str(st.liveliness),
+                            "invalid": str(st.invalid),
+                            "invalid_dropped": str(st.invalid_dropped),
+                            "invalid_dropped_bytes": str(st.invalid_dropped_bytes),
                             "stopped_ns": str(time.time_ns()),
                         },
                     )

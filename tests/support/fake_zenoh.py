@@ -9,12 +9,18 @@ import zenoh
 
 
 class _Payload:
-    """A sample's payload: its bytes, or the error ``to_bytes`` raises."""
+    """A sample's payload: its bytes, or the error ``to_bytes`` raises; ``copies`` counts
+    the ``to_bytes`` calls (zenoh's ``len`` copies nothing)."""
 
     def __init__(self, data: bytes | Exception) -> None:
         self.data = data
+        self.copies = 0
+
+    def __len__(self) -> int:
+        return 0 if isinstance(self.data, Exception) else len(self.data)
 
     def to_bytes(self) -> bytes:
+        self.copies += 1
         if isinstance(self.data, Exception):
             raise self.data
         return self.data
