@@ -131,6 +131,9 @@ def log_summary(coord: Coordinator) -> dict[str, Any] | None:
         "bytes": st.bytes,
         "channels": len(st.channels),
         "dropped": st.dropped,
+        "invalid": st.invalid,
+        "invalid_dropped": st.invalid_dropped,
+        "invalid_dropped_bytes": st.invalid_dropped_bytes,
         "late": st.late,
         "error": st.error,
     }
