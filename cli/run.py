@@ -15,6 +15,7 @@ from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
 from archipel.shared.interrupts import Interrupts
+from archipel.shared.problems.capacity import check_memory
 
 
 @click.command(cls=Command, short_help="Run N island processes and a coordinator on this machine.")
@@ -34,6 +35,11 @@ from archipel.shared.interrupts import Interrupts
     help="Island processes to start on this machine.",
 )
 @flag("--respawn", help="Restart a dead island from its last checkpoint (<= 3 times).")
+@flag(
+    "--ignore-memory",
+    help="Start the islands even when their expected memory exceeds two thirds of what "
+    "this machine has available.",
+)
 @option(
     "--listen",
     metavar="ENDPOINT",
@@ -43,7 +49,14 @@ from archipel.shared.interrupts import Interrupts
 )
 @zenoh_config_option
 @verbose_option
-def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any) -> None:
+def run(
+    islands: int,
+    respawn: bool,
+    ignore_memory: bool,
+    listen: str | None,
+    verbose: int,
+    **kw: Any,
+) -> None:
     """Optimise SCENARIO (a built-in name or a TOML file; or a built-in --problem) on N
     island processes of this machine.
 
@@ -72,6 +85,13 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
         format="%(name)s: %(levelname)s %(message)s",
     )
     setup = build_run(islands, kw)
+    check_memory(
+        setup.spec,
+        setup.config.population,
+        from_option=kw["population"] is not None,
+        islands=islands,
+        ignore=ignore_memory,
+    )
     try:
         outcome = run_local(
             setup,

@@ -18,6 +18,7 @@ from archipel.coordinator.node import Coordinator
 from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.termination import TerminationRules
 from archipel.shared.errors import InputError
+from archipel.shared.problems.capacity import check_bus, check_memory
 from archipel.shared.problems.registry import builtin_problem_config, scenario_problem_config
 from archipel.shared.problems.spec import ProblemSpec, build_problem
 from archipel.shared.runconfig import RunConfig
@@ -55,6 +56,8 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     if kw["pc_scope"] is not None:
         settings = dataclasses.replace(settings, pc_scope=kw["pc_scope"])
     n = kw["population"] if kw["population"] is not None else settings.population
+    check_memory(spec, n, from_option=kw["population"] is not None)
+    check_bus(spec, n, from_option=kw["population"] is not None)
     gens = kw["generations"] if kw["generations"] is not None else settings.generations
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
     if spec.scenario is not None:

@@ -15,6 +15,7 @@ from archipel.island.progress import Progress
 from archipel.shared.errors import InputError
 from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.registry import make_algorithm
+from archipel.shared.problems.capacity import check_memory
 from archipel.shared.problems.spec import ProblemSpec
 
 
@@ -78,6 +79,7 @@ def solve_to_folder(
     n = population if population is not None else settings.population
     gens = generations if generations is not None else settings.generations
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
+    check_memory(spec, n, from_option=population is not None)
     try:
         algo = make_algorithm(algorithm, spec.problem, settings, n)
     except ValueError as exc:

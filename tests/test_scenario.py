@@ -289,7 +289,7 @@ BAD = [
         "indicators.reference[0]: must be > ideal[0] (distance is minimised), got 100 <= 3356.54",
     ),
     (("algorithm", "population"), 101, "algorithm.population: must be even, got 101"),
-    (("algorithm", "population"), 2, "algorithm.population: must be >= 4, got 2"),
+    (("algorithm", "population"), 2, "algorithm.population: must be in [4, 100000], got 2"),
     (("algorithm", "partitions"), 0, "algorithm.partitions: must be in [1, 100], got 0"),
     (
         ("algorithm", "mutation_probability"),

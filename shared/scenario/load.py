@@ -56,7 +56,7 @@ Layout (grid coordinates (x, y, z); metric point (hs*x, hs*y, z); lengths/speeds
     reference = [9000, 45, 3000, 0]      # ideal < reference except coordination (>)
 
     [algorithm]                          # optional (paper defaults)
-    population = 100                     # even integer >= 4
+    population = 100                     # even integer in [4, 100000]
     generations = 1100                   # integer >= 1
     partitions = 6                       # integer 1..100 (Das-Dennis p)
     eta_c = 30                           # >= 0
@@ -93,6 +93,8 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from archipel.shared.memory import available_memory, over_memory
+from archipel.shared.scenario.footprint import uav_fields, uav_footprint
 from archipel.shared.scenario.model import (
     AlgorithmSettings,
     Constraints,
@@ -115,6 +117,7 @@ __all__ = [
 ]
 
 OBJECTIVES = ("distance", "time", "threat", "coordination")
+MAX_POPULATION = 100_000  # as --population
 _MISSING: Any = object()
 
 
@@ -561,7 +564,7 @@ def _algorithm(ck: _Checker, top: _Table) -> AlgorithmSettings:
     d = AlgorithmSettings()
     allowed = tuple(d.__dataclass_fields__)
     t = ck.table(top.raw("algorithm"), "algorithm", allowed)
-    population = t.integer("population", d.population, ge=4)
+    population = t.integer("population", d.population, ge=4, le=MAX_POPULATION)
     if population % 2:
         ck.fail("algorithm.population", f"must be even, got {population}")
     pc_bounds = t.interval("pc_bounds", d.pc_bounds, strict=False)
@@ -624,6 +627,14 @@ def _check_solvable(ck: _Checker, sc: Scenario) -> None:
             )
 
 
+def _check_memory(ck: _Checker, sc: Scenario) -> None:
+    """Reject a scenario one island of this machine cannot hold (before any allocation)."""
+    n = sc.algorithm.population
+    over = over_memory(uav_footprint(sc, n), available_memory(), uav_fields(sc, n))
+    if over is not None:
+        ck.fail(*over)
+
+
 # ---------------------------------------------------------------------------------------------
 # Public API
 
@@ -670,6 +681,7 @@ def scenario_from_dict(
         source=source,
     )
     _check_solvable(ck, scenario)
+    _check_memory(ck, scenario)
     return scenario
 
 
