@@ -15,7 +15,7 @@ from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
 from archipel.shared.interrupts import Interrupts
-from archipel.shared.problems.capacity import check_memory
+from archipel.shared.problems.capacity import check_cores, check_memory
 
 
 @click.command(cls=Command, short_help="Run N island processes and a coordinator on this machine.")
@@ -36,9 +36,9 @@ from archipel.shared.problems.capacity import check_memory
 )
 @flag("--respawn", help="Restart a dead island from its last checkpoint (<= 3 times).")
 @flag(
-    "--ignore-memory",
+    "--ignore-limits",
     help="Start the islands even when their expected memory exceeds two thirds of what "
-    "this machine has available.",
+    "this machine has available, or they are more than 8 a core.",
 )
 @option(
     "--listen",
@@ -52,7 +52,7 @@ from archipel.shared.problems.capacity import check_memory
 def run(
     islands: int,
     respawn: bool,
-    ignore_memory: bool,
+    ignore_limits: bool,
     listen: str | None,
     verbose: int,
     **kw: Any,
@@ -84,13 +84,14 @@ def run(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],
         format="%(name)s: %(levelname)s %(message)s",
     )
+    check_cores(islands, ignore=ignore_limits)
     setup = build_run(islands, kw)
     check_memory(
         setup.spec,
         setup.config.population,
         from_option=kw["population"] is not None,
         islands=islands,
-        ignore=ignore_memory,
+        ignore=ignore_limits,
     )
     try:
         outcome = run_local(

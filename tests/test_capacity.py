@@ -13,6 +13,7 @@ from click.testing import CliRunner
 from support.processes import archipel
 
 from archipel.cli.main import main
+from archipel.shared.problems.capacity import check_cores
 from archipel.shared.scenario import ScenarioError, load_scenario, scenario_from_dict
 from archipel.shared.scenario.catalog import resolve_scenario
 from archipel.shared.scenario.footprint import uav_footprint
@@ -102,13 +103,29 @@ def test_too_many_islands_for_the_memory_at_hand_are_refused_unless_told(monkeyp
     """110 MiB of process and the problem's arrays per island, against what is available
     (pinned here to 2 GiB so the verdict does not depend on the machine's load)."""
     monkeypatch.setattr("archipel.shared.problems.capacity.available_memory", lambda: 2**31)
+    monkeypatch.setattr("archipel.shared.problems.capacity.os.cpu_count", lambda: 64)
     out = tmp_path / "o"
     r = _invoke("run", "paper", "--islands", "20", "--generations", "0", "--out", str(out))
     assert r.exit_code == 2, r.output
     line = _one_error_line(r.output)
     assert line.startswith("error: --islands: needs ")
     assert "for 20 islands of " in line and "2.0 GiB this machine has available" in line
-    assert "--ignore-memory" in line and not out.exists()
+    assert "--ignore-limits" in line and not out.exists()
+
+
+def test_more_islands_than_the_cores_start_in_time_are_refused_unless_told(monkeypatch, tmp_path):
+    monkeypatch.setattr("archipel.shared.problems.capacity.os.cpu_count", lambda: 2)
+    out = tmp_path / "o"
+    r = _invoke("run", "paper", "--islands", "17", "--generations", "0", "--out", str(out))
+    assert r.exit_code == 2, r.output
+    line = _one_error_line(r.output)
+    assert line == (
+        "error: --islands: 17 island processes on 2 cores: at most 16 start in time (8 a core; "
+        "beyond, they time out waiting for the coordinator) (--ignore-limits starts them anyway)"
+    )
+    assert not out.exists()
+    check_cores(17, ignore=True, cores=2)
+    check_cores(16, cores=2)
 
 
 def test_a_population_whose_checkpoint_exceeds_the_bus_limit_is_refused(tmp_path):

@@ -4,6 +4,8 @@ checked before anything is allocated: :class:`~shared.errors.InputError` names t
 
 from __future__ import annotations
 
+import os
+
 from archipel.shared.bus.bounds import PAYLOAD_SLACK, block_bytes
 from archipel.shared.bus.schema import DEFAULT_LIMITS
 from archipel.shared.errors import InputError
@@ -17,9 +19,14 @@ from archipel.shared.memory import (
 from archipel.shared.problems.spec import ProblemSpec
 from archipel.shared.scenario.footprint import uav_fields, uav_footprint
 
-__all__ = ["check_bus", "check_memory", "island_bytes"]
+__all__ = ["check_bus", "check_cores", "check_memory", "island_bytes"]
 
-MEMORY_HINT = " (--ignore-memory starts them anyway)"
+IGNORE_HINT = " (--ignore-limits starts them anyway)"
+# Island processes one core starts in time: with 40 islands on this project's 2-core machine
+# (DTLZ2, 4 GiB resident in all, 680 threads) 34 found no coordinator answering their config
+# query within the 10 s start-up wait, and two exited with zenoh's exit-time panic (static_init
+# AccessError, a finalised runtime); 16 islands on 2 cores start.
+ISLANDS_PER_CORE = 8
 
 
 def _population_field(spec: ProblemSpec, from_option: bool) -> str:
@@ -69,9 +76,22 @@ def check_memory(
         return
     each = ISLAND_BASE_BYTES + sum(sizes.values())
     held = {"--islands": f"{islands} islands of {human_bytes(each)} each"}
-    over = over_memory({"--islands": islands * each}, available, held, MEMORY_HINT)
+    over = over_memory({"--islands": islands * each}, available, held, IGNORE_HINT)
     if over is not None:
         raise InputError(f"{over[0]}: {over[1]}")
+
+
+def check_cores(islands: int, *, ignore: bool = False, cores: int | None = None) -> None:
+    """InputError when more island processes are to start on this machine than its cores
+    start before their start-up wait ends (:data:`ISLANDS_PER_CORE` each)."""
+    cores = cores if cores is not None else (os.cpu_count() or 1)
+    if ignore or islands <= ISLANDS_PER_CORE * cores:
+        return
+    raise InputError(
+        f"--islands: {islands} island processes on {cores} cores: at most "
+        f"{ISLANDS_PER_CORE * cores} start in time ({ISLANDS_PER_CORE} a core; beyond, they "
+        f"time out waiting for the coordinator){IGNORE_HINT}"
+    )
 
 
 def check_bus(spec: ProblemSpec, population: int, *, from_option: bool) -> None:
