@@ -137,6 +137,7 @@ def log_summary(coord: Coordinator) -> dict[str, Any] | None:
         "invalid": st.invalid,
         "invalid_dropped": st.invalid_dropped,
         "invalid_dropped_bytes": st.invalid_dropped_bytes,
+        "invalid_dropped_by_key": st.invalid_dropped_by_key,
         "late": st.late,
         "error": st.error,
     }

@@ -827,7 +827,8 @@ class _Sample:
 
     def __init__(self, key: str, payload: bytes) -> None:
         self.key_expr, self.kind = key, zenoh.SampleKind.PUT
-        self.payload = type("P", (), {"to_bytes": lambda _self: payload})()
+        methods = {"to_bytes": lambda _self: payload, "__len__": lambda _self: len(payload)}
+        self.payload = type("P", (), methods)()
 
 
 RUN = "fuzz"
@@ -1180,15 +1181,18 @@ def test_a_flooded_run_completes_with_every_drop_counted(procs, tmp_path):  # no
     assert set(by_coordinator) <= set(REASONS)
     assert sum(st_["dropped"]["coordinator"].values()) <= sum(by_coordinator.values())
     # the run's own recorder subscribes in the coordinator's session: what it holds of the
-    # flood reached the coordinator process, and each of those must be counted exactly once
+    # flood, and the invalid payloads it counted and left out (by key), reached the
+    # coordinator process, and each of those must be counted exactly once
     assert summary["recorder"]["dropped"] == 0
+    left_out = Counter(summary["recorder"]["invalid_dropped_by_key"])
     sent = Counter(corpus)
     got = Counter((r.topic, r.data) for r in read_log(out / "bus.mcap").records(decode=False))
-    arrived = {k: min(n, got[k]) for k, n in sent.items()}
-    assert sum(arrived.values()) >= LOSS * len(corpus)
+    arrived = Counter({k: min(n, got[k]) for k, n in sent.items()})
+    assert sum(arrived.values()) + left_out.total() >= LOSS * len(corpus)
+    assert set(left_out) <= set(per_key)
     assert sum(by_coordinator.values()) == sum(
         n for (key, _), n in arrived.items() if kinds[key] in COORDINATOR_KEYS
-    )
+    ) + sum(n for key, n in left_out.items() if kinds[key] in COORDINATOR_KEYS)
     for i, want in to_island.items():
         isl = summary["islands"][i]
         assert isl["generations"] == gens and isl["state"] == "finished", isl

@@ -199,8 +199,8 @@ class RecorderStats:
     way when the subscribers went: after the end of the recording, not lost from it);
     ``durable`` is how many messages were in finished, flushed chunks at the last
     flush (what survives a kill); ``error`` is the writer's failure, if any. ``invalid``
-    counts the invalid payloads written; ``invalid_dropped`` (and ``invalid_dropped_bytes``)
-    those left out: over the size limit, or beyond the invalid rate."""
+    counts the invalid payloads written; ``invalid_dropped`` (and ``invalid_dropped_bytes``,
+    ``invalid_dropped_by_key``) those left out: over the size limit, or beyond the rate."""
 
     path: str
     messages: int
@@ -219,6 +219,7 @@ class RecorderStats:
     invalid: int = 0
     invalid_dropped: int = 0
     invalid_dropped_bytes: int = 0
+    invalid_dropped_by_key: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data (JSON-able)."""
@@ -328,6 +329,7 @@ class Recorder:
         self._invalid = 0  # writer thread
         self._invalid_dropped = 0  # under the lock (callbacks and writer)
         self._invalid_dropped_bytes = 0
+        self._invalid_dropped_by_key: Counter[str] = Counter()
         self._kinds: dict[str, tuple[str, ...]] = {}  # writer thread: topic -> kinds on it
         self._allowance = self.invalid_rate  # bytes of invalid payloads that may be written
         self._allowance_t = time.monotonic()
@@ -426,11 +428,12 @@ class Recorder:
         self._in_bytes += size
         self._last_rx = time.monotonic()
 
-    def _leave_out(self, size: int) -> None:
-        """Count an invalid payload of ``size`` bytes that is not written."""
+    def _leave_out(self, key: str, size: int) -> None:
+        """Count an invalid payload of ``size`` bytes on ``key`` that is not written."""
         with self._lock:
             self._invalid_dropped += 1
             self._invalid_dropped_bytes += size
+            self._invalid_dropped_by_key[key] += 1
 
     def _valid(self, topic: str, payload: bytes) -> bool:
         """Whether ``payload`` is an archipel message of a kind ``topic`` carries: a valid
@@ -474,7 +477,7 @@ class Recorder:
                 return
             size = len(sample.payload)  # zenoh's length: nothing is copied yet
             if size > self.max_payload:
-                self._leave_out(size)
+                self._leave_out(key, size)
                 return
             payload = sample.payload.to_bytes()
             enc = None
@@ -541,7 +544,7 @@ class Recorder:
             size = len(payload)
             if topic != alive_topic and not self._valid(topic, payload):
                 if not self._admit_invalid(size):
-                    self._leave_out(size)
+                    self._leave_out(topic, size)
                     left_out += size
                     continue
                 self._invalid += 1
@@ -647,6 +650,7 @@ class Recorder:
             dropped, by_key = self._dropped, dict(self._dropped_by_key)
             invalid_dropped = self._invalid_dropped
             invalid_dropped_bytes = self._invalid_dropped_bytes
+            invalid_by_key = dict(self._invalid_dropped_by_key)
         queued = len(self._queue)
         return RecorderStats(
             path=str(self.path),
@@ -666,6 +670,7 @@ class Recorder:
             invalid=self._invalid,
             invalid_dropped=invalid_dropped,
             invalid_dropped_bytes=invalid_dropped_bytes,
+            invalid_dropped_by_key=invalid_by_key,
         )
 
     def close(self) -> RecorderStats:
