@@ -93,7 +93,7 @@ def test_an_outsiders_huge_payloads_and_long_front_are_refused_without_copying(
     assert st["dropped"]["coordinator"]["too_many_rows"] == 1
     # the islands (pc_scope = global: they hear every stats) refused the flood too; zenoh
     # may not forward all of it to them under load (the outsider's route to an island can
-    # run through a peer), so each must have refused some and accepted none
+    # run through a peer), so each must have refused some of it
     w.until(
         lambda s: all(s["dropped"]["islands"].get(i, {}).get("too_large", 0) >= 1 for i in "01"),
         "both islands to refuse the flood",
