@@ -16,6 +16,7 @@ from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
 from archipel.shared.interrupts import Interrupts
+from archipel.shared.problems.capacity import check_cores, check_memory
 
 
 @click.command(cls=Command, short_help="Run N island processes and a coordinator on this machine.")
@@ -35,6 +36,11 @@ from archipel.shared.interrupts import Interrupts
     help="Island processes to start on this machine.",
 )
 @flag("--respawn", help="Restart a dead island from its last checkpoint (<= 3 times).")
+@flag(
+    "--ignore-limits",
+    help="Start the islands even when their expected memory exceeds two thirds of what "
+    "this machine has available, or they are more than 8 a core.",
+)
 @option(
     "--listen",
     metavar="ENDPOINT",
@@ -45,7 +51,13 @@ from archipel.shared.interrupts import Interrupts
 @zenoh_config_option
 @verbose_option
 def run(
-    islands: int, respawn: bool, listen: str | None, force: bool, verbose: int, **kw: Any
+    islands: int,
+    respawn: bool,
+    ignore_limits: bool,
+    listen: str | None,
+    force: bool,
+    verbose: int,
+    **kw: Any,
 ) -> None:
     """Optimise SCENARIO (a built-in name or a TOML file; or a built-in --problem) on N
     island processes of this machine.
@@ -79,7 +91,15 @@ def run(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],
         format="%(name)s: %(levelname)s %(message)s",
     )
+    check_cores(islands, ignore=ignore_limits)
     setup = build_run(islands, kw)
+    check_memory(
+        setup.spec,
+        setup.config.population,
+        from_option=kw["population"] is not None,
+        islands=islands,
+        ignore=ignore_limits,
+    )
     with claim_run_folder(setup, islands, force=force):
         try:
             outcome = run_local(
