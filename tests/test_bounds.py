@@ -82,31 +82,35 @@ def test_an_outsiders_huge_payloads_and_long_front_are_refused_without_copying(
         "outsider",
     )
 
-    def refused(s: dict) -> bool:
-        coordinator = s["dropped"]["coordinator"]
-        return coordinator.get("too_large", 0) >= FLOOD and coordinator.get("too_many_rows", 0)
-
-    st = w.until(refused, "the coordinator to refuse the flood and the front", timeout=300)
-    islands = st["dropped"]["islands"]
+    # the front goes last on the outsider's link: once it is refused, the flood is through
+    # (zenoh may lose some of it on a loaded machine: the counts are compared, not assumed)
+    st = w.until(
+        lambda s: s["dropped"]["coordinator"].get("too_many_rows", 0) >= 1,
+        "the coordinator to refuse the front",
+        timeout=300,
+    )
     peak = _peak_rss_mb(p.pid)
     assert "sent" in procs.out(outsider)
-    assert st["dropped"]["coordinator"]["too_many_rows"] == 1
-    # the islands (pc_scope = global: they hear every stats) refused the flood too; zenoh
-    # may not forward all of it to them under load (the outsider's route to an island can
-    # run through a peer), so each must have refused some of it
+    refused = st["dropped"]["coordinator"].get("too_large", 0)
+    assert refused >= 1 and st["dropped"]["coordinator"]["too_many_rows"] == 1
+    # the islands (pc_scope = global: they hear every stats) refused the flood too
     w.until(
         lambda s: all(s["dropped"]["islands"].get(i, {}).get("too_large", 0) >= 1 for i in "01"),
         "both islands to refuse the flood",
         timeout=120,
     )
     # a copied payload alone would add 60 MiB per message held; zenoh reassembles one at a time
-    assert peak - before < 3 * PAYLOAD_MB, (before, peak, islands)
+    assert peak - before < 3 * PAYLOAD_MB, (before, peak, refused)
     assert archipel("ctl", "--connect", e, "--run", run, "stop").returncode == 0
     assert finish(procs, p, timeout=120) == 0, procs.output(p)[-3000:]
-    log = json.loads((out / "summary.json").read_text())["recorder"]
-    assert log["invalid_dropped"] >= FLOOD
-    assert log["invalid_dropped_bytes"] >= FLOOD * PAYLOAD_MB * 2**20
+    summary = json.loads((out / "summary.json").read_text())
+    log = summary["recorder"]
+    # the recorder shares the coordinator's session: it saw the same payloads, copied none
+    too_large = summary["dropped_by_coordinator"]["too_large"]
+    assert too_large >= refused
+    assert log["invalid_dropped_by_key"] == {f"archipel/{run}/island/0/stats": too_large}
+    assert log["invalid_dropped_bytes"] == too_large * PAYLOAD_MB * 2**20
     lg = read_log(out / "bus.mcap", strict=True)
-    assert lg.metadata["archipel.recorder"]["invalid_dropped"] == str(log["invalid_dropped"])
+    assert lg.metadata["archipel.recorder"]["invalid_dropped"] == str(too_large)
     assert (out / "bus.mcap").stat().st_size < 50 * 2**20
-    print(f"coordinator peak RSS {before:.0f} -> {peak:.0f} MiB; log {log}")
+    print(f"coordinator peak RSS {before:.0f} -> {peak:.0f} MiB; {too_large} refused; {log}")
