@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 import time
 from typing import Any
@@ -89,6 +90,9 @@ def status_table(st: dict[str, Any], run: str) -> str:
     return "\n".join(lines)
 
 
+_DECIMAL = re.compile(r"-?[0-9]{1,30}")  # ASCII digits: "²".isdigit() is True, int("²") fails
+
+
 def _parse_assignments(items: tuple[str, ...]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for it in items:
@@ -98,7 +102,7 @@ def _parse_assignments(items: tuple[str, ...]) -> dict[str, Any]:
         k, v = k.strip(), v.strip()
         if not k:
             raise InputError(f"set: empty key in {it!r}")
-        out[k] = int(v) if v.lstrip("-").isdigit() else v
+        out[k] = int(v) if _DECIMAL.fullmatch(v) else v  # the coordinator checks the rest
     return out
 
 

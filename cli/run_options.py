@@ -10,6 +10,7 @@ from typing import Any
 import click
 
 from archipel.cli.options import flag, option, scenario_argument
+from archipel.coordinator.commands import SET_RANGES
 from archipel.coordinator.topology import KINDS
 from archipel.shared.moea.registry import ALGORITHMS
 
@@ -98,13 +99,13 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         ),
         option(
             "--migration-interval",
-            type=click.IntRange(1, 1_000_000),
+            type=click.IntRange(*SET_RANGES["migration_interval"]),
             default=10,
             help="Generations between emigrations.",
         ),
         option(
             "--migration-size",
-            type=click.IntRange(0, 100_000),
+            type=click.IntRange(*SET_RANGES["migration_size"]),
             default=5,
             help="Migrants per batch (0: no migration).",
         ),
@@ -123,19 +124,19 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         ),
         option(
             "--k",
-            type=click.IntRange(1, 4096),
+            type=click.IntRange(*SET_RANGES["k"]),
             default=2,
             help="Out-degree of the random topology.",
         ),
         option(
             "--front-every",
-            type=click.IntRange(1, 1_000_000),
+            type=click.IntRange(*SET_RANGES["front_every"]),
             default=10,
             help="Generations between the fronts an island sends the coordinator.",
         ),
         option(
             "--checkpoint-every",
-            type=click.IntRange(0, 1_000_000),
+            type=click.IntRange(*SET_RANGES["checkpoint_every"]),
             default=50,
             help="Generations between island checkpoints (0: on request only).",
         ),

@@ -1,50 +1,75 @@
-"""The ``set KEY=VALUE`` command: its settable keys, their validation and their effect on
-the coordinator's copy of the migration settings."""
+"""The ``set KEY=VALUE`` command: its settable keys, the values receivers accept and their
+effect on the coordinator's copy of the migration settings."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from typing import Any
 
 from archipel.coordinator.topology import KINDS
 
-__all__ = ["SET_KEYS", "apply_set", "parse_set"]
+__all__ = ["SET_KEYS", "SET_RANGES", "apply_set", "parse_set"]
 
-# `set KEY=VALUE`: canonical name, (minimum or allowed values); aliases map to the canonical
-SET_KEYS: dict[str, tuple[str, Any]] = {
-    "migration_interval": ("migration_interval", 1),
-    "interval": ("migration_interval", 1),
-    "migration.interval": ("migration_interval", 1),
-    "migration_size": ("migration_size", 0),
-    "size": ("migration_size", 0),
-    "migration.size": ("migration_size", 0),
-    "topology": ("topology", KINDS),
-    "migration.topology": ("topology", KINDS),
-    "k": ("k", 1),
-    "migration.k": ("k", 1),
-    "checkpoint_every": ("checkpoint_every", 0),
-    "front_every": ("front_every", 1),
+# The integer settings and their accepted ranges: those of the run options (`archipel run
+# --migration-interval` ...), so a run is never set to what it could not have started with
+# (a topology message carries at most 64-bit integers, and islands take these as they are).
+SET_RANGES: dict[str, tuple[int, int]] = {
+    "migration_interval": (1, 1_000_000),
+    "migration_size": (0, 100_000),
+    "k": (1, 4096),
+    "checkpoint_every": (0, 1_000_000),
+    "front_every": (1, 1_000_000),
+}
+# `set KEY=VALUE`: key or alias -> canonical name
+SET_KEYS: dict[str, str] = {
+    "migration_interval": "migration_interval",
+    "interval": "migration_interval",
+    "migration.interval": "migration_interval",
+    "migration_size": "migration_size",
+    "size": "migration_size",
+    "migration.size": "migration_size",
+    "topology": "topology",
+    "migration.topology": "topology",
+    "k": "k",
+    "migration.k": "k",
+    "checkpoint_every": "checkpoint_every",
+    "front_every": "front_every",
 }
 
 
+_DECIMAL = re.compile(r"-?[0-9]{1,30}")  # ASCII digits only: "²".isdigit() is True
+
+
+def _integer(v: Any) -> int | None:
+    """``v`` as an int when it is one or its decimal text, else None."""
+    if isinstance(v, str) and _DECIMAL.fullmatch(v.strip()):
+        return int(v)
+    return v if type(v) is int else None
+
+
 def parse_set(args: Mapping[str, Any]) -> dict[str, Any]:
-    """Validate ``set`` arguments into canonical names; ValueError names the bad one."""
+    """Validate ``set`` arguments into canonical names; ValueError names the bad key and
+    what it accepts."""
     if not args:
         raise ValueError("set needs at least one KEY=VALUE")
     out: dict[str, Any] = {}
     for k, v in args.items():
         if k not in SET_KEYS:
-            known = sorted({c for c, _ in SET_KEYS.values()})
+            known = sorted(set(SET_KEYS.values()))
             raise ValueError(f"set: unknown key {k!r}; settable: {', '.join(known)}")
-        name, rule = SET_KEYS[k]
-        if isinstance(rule, tuple):
-            if v not in rule:
-                raise ValueError(f"set {k}: must be one of {', '.join(rule)}, got {v!r}")
+        name = SET_KEYS[k]
+        if name == "topology":
+            if v not in KINDS:
+                raise ValueError(f"set {k}: must be one of {', '.join(KINDS)}, got {v!r:.40}")
         else:
-            if isinstance(v, str) and v.strip().lstrip("-").isdigit():
-                v = int(v)
-            if isinstance(v, bool) or not isinstance(v, int) or v < rule:
-                raise ValueError(f"set {k}: must be an integer >= {rule}, got {v!r}")
+            low, high = SET_RANGES[name]
+            n = _integer(v)
+            if n is None or not low <= n <= high:
+                raise ValueError(
+                    f"set {k}: must be an integer in [{low}, {high}], got {str(v)[:40]!r}"
+                )
+            v = n
         out[name] = v
     return out
 

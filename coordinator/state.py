@@ -240,6 +240,7 @@ class RunState:
         try:
             if cmd == "set":
                 args = parse_set(args)
+            self._check_target(cmd, target)
         except ValueError as e:
             return {"ok": False, "message": str(e), "seq": None}
         if self.stop_reason is not None and cmd != "stop":
@@ -253,6 +254,17 @@ class RunState:
         self._commands.append((seq, cmd, args, target))
         shown = " ".join(f"{k}={v}" for k, v in args.items()) if cmd == "set" else ""
         return {"ok": True, "message": f"{cmd} {shown}".strip(), "seq": seq}
+
+    def _check_target(self, cmd: str, target: list[str] | None) -> None:
+        """ValueError naming the ids of ``target`` that are no island of this run."""
+        known = set(self.islands) | {j[0] for j in self._join_log}
+        unknown = [i for i in target or () if i not in known]
+        if unknown:
+            ids = ", ".join(sorted(known, key=natural_key)) or "none yet"
+            raise ValueError(
+                f"{cmd} --island: no island {', '.join(map(repr, unknown[:5]))} in this run "
+                f"(islands: {ids[:200]})"
+            )
 
     # -- the step ------------------------------------------------------------------------
     def record(self, island: str) -> IslandRecord:

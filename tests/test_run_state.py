@@ -388,3 +388,15 @@ def test_termination_rules_stop_the_run():
     out = step(s, 1.0, Arrivals(stats=[stats("0", 3)]))
     assert s.stop_reason is not None and s.stop_reason.startswith("generations")
     assert [k for k in kinds(out) if k != "coordinator_front"] == ["control", "events"]
+
+
+def test_commands_to_islands_the_run_does_not_have_are_refused_and_make_no_record():
+    s = make_state()
+    step(s, 0.0, Arrivals(tokens=[("0", True)]))
+    reply = s.command("pause", {}, ["0", "nope"])
+    assert not reply["ok"] and "'nope'" in reply["message"] and "islands: 0" in reply["message"]
+    assert set(s.islands) == {"0"}
+    assert s.command("pause", {}, ["0"])["ok"]
+    reply = s.command("set", {"migration_interval": 10**29}, None)
+    assert not reply["ok"] and "[1, 1000000]" in reply["message"]
+    assert s.command("set", {"migration_interval": "12"}, None)["ok"]

@@ -1,0 +1,70 @@
+"""`archipel ctl` against a real coordinator: values and island ids the run cannot take are
+refused in one line, and --timeout bounds the whole command, also when an island or the
+coordinator is frozen.
+
+Every command runs as ``python -m archipel ...`` in its own process group (the ``procs``
+fixture kills and reaps them at teardown, also when a test fails).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+from support.processes import CLI, ROOT, WAIT, Watch, finish
+from support.runs import DTLZ, gens, run_args
+
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
+
+pytestmark = pytest.mark.slow
+
+
+def ctl(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess:
+    """``archipel ctl --connect ENDPOINT --run RUN ARGS``, run to its end."""
+    return subprocess.run(
+        [*CLI, "ctl", "--connect", endpoint, "--run", run, *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=WAIT,
+    )
+
+
+def refused(r: subprocess.CompletedProcess, *words: str) -> None:
+    """Exit code 2 and one ``error:`` line naming every word; no traceback."""
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error:"), r.stderr
+    assert "Traceback" not in r.stderr and all(w in lines[0] for w in words), lines[0]
+
+
+@pytest.mark.timeout(120)
+def test_set_values_and_island_ids_the_run_cannot_take_are_refused(procs, tmp_path):
+    e, run = local_endpoint(free_tcp_port()), "sv"
+    args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "1"]
+    args += ["--generations", "1000000", "--population", "20"]
+    c = procs.start([*args, "--no-record", "--quiet", "--out", str(tmp_path / "out")], "coord")
+    island = procs.start(["island", "--connect", e, "--run", run, "--id", "0"], "island")
+    w = Watch(procs, e, run)
+    w.until(lambda s: gens(s).get("0", 0) >= 1, "island 0 running")
+    refused(ctl(e, run, "set", "migration_interval=²"), "migration_interval", "[1, 1000000]")
+    refused(ctl(e, run, "set", f"migration_interval={10**29}"), "migration_interval", "1000000")
+    refused(ctl(e, run, "set", "front_every=0"), "front_every", "[1, 1000000]")
+    refused(ctl(e, run, "set", "k=99999"), "k", "[1, 4096]")
+    refused(ctl(e, run, "pause", "--island", "nope"), "pause", "'nope'", "islands: 0")
+    refused(ctl(e, run, "checkpoint", "--island", "0", "--island", "7"), "'7'")
+    st = w.until(lambda s: True, "a fresh status")
+    assert [i["id"] for i in st["islands"]] == ["0"]  # no record made for a refused id
+    assert not st["islands"][0]["paused"]
+    # the topology is still published: a valid set after the refused ones takes effect
+    r = ctl(e, run, "set", "migration_interval=7", "topology=full")
+    assert r.returncode == 0, r.stderr
+    w.until(lambda s: s["migration"]["interval"] == 7, "the new migration interval")
+    r = ctl(e, run, "pause", "--island", "0")
+    assert r.returncode == 0, r.stderr
+    w.until(lambda s: s["islands"][0]["paused"], "island 0 paused")
+    assert ctl(e, run, "stop").returncode == 0
+    assert finish(procs, c) == 0, procs.output(c)
+    assert finish(procs, island) == 0, procs.output(island)
