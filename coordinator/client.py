@@ -54,7 +54,8 @@ class RunClient:
     def __enter__(self) -> RunClient:
         where = ", ".join(self.connect)
         try:
-            self.session = open_session(make_config(self.mode, connect=self.connect))
+            cfg = make_config(self.mode, connect=self.connect, extra=_short_lived(self.timeout))
+            self.session = open_session(cfg)
         except ValueError as e:  # a bad zenoh config file, an endpoint without a protocol
             raise BadEndpoint(str(e)) from None
         except zenoh.ZError as e:
@@ -135,6 +136,17 @@ class RunClient:
         request = codec.encode("command", sender, self._seq, body)
         self._seq += 1
         return self._ask(bus_keys.coordinator_command(self.run), "command_reply", request)[0].body
+
+
+def _short_lived(timeout: float) -> dict[str, Any]:
+    """Session settings that keep a client within its timeout: it connects only to the
+    endpoints it was given (gossip would connect it to every island too, and closing a
+    session waits for a handshake with a frozen one: 10 s), and gives up a handshake (with a
+    frozen coordinator, say) within ``timeout``, at most 2 s."""
+    return {
+        "scouting/gossip/autoconnect": {"router": [], "peer": []},
+        "transport/unicast/open_timeout": int(1000 * min(timeout, 2.0)),
+    }
 
 
 def _safe(name: str) -> str:

@@ -15,7 +15,7 @@ import time
 
 import pytest
 from support.processes import CLI, ROOT, WAIT, Watch, finish
-from support.runs import DTLZ, gens, run_args
+from support.runs import DTLZ, gens
 
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
@@ -68,3 +68,39 @@ def test_set_values_and_island_ids_the_run_cannot_take_are_refused(procs, tmp_pa
     assert ctl(e, run, "stop").returncode == 0
     assert finish(procs, c) == 0, procs.output(c)
     assert finish(procs, island) == 0, procs.output(island)
+
+
+def timed_ctl(endpoint: str, run: str, *args: str) -> tuple[subprocess.CompletedProcess, float]:
+    """A ctl command and the seconds it took, start to exit."""
+    t = time.monotonic()
+    r = ctl(endpoint, run, *args)
+    return r, time.monotonic() - t
+
+
+@pytest.mark.timeout(180)
+def test_ctl_timeout_bounds_the_command_with_a_frozen_island_or_coordinator(procs, tmp_path):
+    e, run = local_endpoint(free_tcp_port()), "to"
+    args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "2"]
+    args += ["--generations", "1000000", "--population", "20", "--no-record", "--quiet"]
+    c = procs.start([*args, "--out", str(tmp_path / "out")], "coord")
+    isl = [procs.start(["island", "--connect", e, "--run", run, "--id", i], i) for i in "01"]
+    w = Watch(procs, e, run)
+    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 1, "both islands running")
+    r, base = timed_ctl(e, run, "--timeout", "1", "status")
+    assert r.returncode == 0, r.stderr
+    # a frozen island: the coordinator answers, and ctl is not held up by the island
+    os.killpg(isl[1].pid, signal.SIGSTOP)
+    r, frozen_island = timed_ctl(e, run, "--timeout", "1", "status")
+    assert r.returncode == 0 and "island" in r.stdout, r.stderr
+    assert frozen_island < base + 3.0, (base, frozen_island)
+    os.killpg(isl[1].pid, signal.SIGCONT)
+    # a frozen coordinator: nothing answers within --timeout, exit 3 soon after
+    os.killpg(c.pid, signal.SIGSTOP)
+    r, frozen_coordinator = timed_ctl(e, run, "--timeout", "1", "status")
+    os.killpg(c.pid, signal.SIGCONT)
+    assert r.returncode == 3 and "within 1 s" in r.stderr, r.stderr
+    assert frozen_coordinator < base + 3.0, (base, frozen_coordinator)
+    print(
+        f"ctl --timeout 1 status: {base:.2f} s, island frozen {frozen_island:.2f} s, "
+        f"coordinator frozen {frozen_coordinator:.2f} s"
+    )
