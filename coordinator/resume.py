@@ -140,10 +140,16 @@ class LogChain:
 
 
 def _read(path: Path) -> Log:
+    """The log at ``path``; ValueError when it cannot be read, or when nothing of it can
+    (its first chunk is damaged, or it holds none): there is no run state to resume."""
     try:
-        return read_log(path)
+        lg = read_log(path)
     except LogError as e:
         raise ValueError(str(e)) from None
+    if lg.message_count == 0:
+        why = lg.problem if lg.salvaged else "it holds no message"
+        raise ValueError(f"{path.name}: nothing to resume from: {why}")
+    return lg
 
 
 def read_chain(path: Path) -> LogChain:

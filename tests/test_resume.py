@@ -215,6 +215,35 @@ def test_a_truncated_log_resumes_with_a_note_and_ends_when_no_island_returns(
     assert same_set(again.archive.population, load_front(out / "front.json"), signs)
 
 
+def first_chunk(data: bytes) -> tuple[int, int]:
+    """Where the first MCAP chunk record of ``data`` starts and ends (opcode 0x06)."""
+    at = 8  # the magic
+    while at < len(data):
+        opcode, length = data[at], int.from_bytes(data[at + 1 : at + 9], "little")
+        if opcode == 0x06:
+            return at, at + 9 + length
+        at += 9 + length
+    raise AssertionError("no chunk")
+
+
+@pytest.mark.timeout(120)
+def test_a_log_whose_first_chunk_is_unreadable_is_refused(procs, finished, tmp_path):  # noqa: F811
+    data = bytearray((finished / "bus.mcap").read_bytes())
+    start, end = first_chunk(bytes(data))
+    for i in range(start + (end - start) // 2, min(end, start + (end - start) // 2 + 64)):
+        data[i] ^= 0xFF  # inside the compressed records: the metadata before it is intact
+    bad = tmp_path / "run" / "bus.mcap"
+    bad.parent.mkdir()
+    bad.write_bytes(bytes(data))
+    e = local_endpoint(free_tcp_port())
+    p = procs.start(["coordinator", "--resume", str(bad), "--listen", e, "--quiet"], "resumed")
+    assert finish(procs, p, timeout=60) == 2, procs.output(p)
+    lines = procs.err(p).strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --resume: bus.mcap"), lines
+    assert "nothing to resume from" in lines[0] and f"byte {start}" in lines[0], lines[0]
+    assert not (bad.parent / "bus.1.mcap").exists()  # no new log was started
+
+
 # -- (c) the real thing: kill the coordinator mid-run, resume it, the run completes -------------
 @pytest.mark.timeout(240)
 def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  # noqa: F811
