@@ -6,11 +6,19 @@ composes a coordinator and island processes on this machine; the command line is
 ``archipel.cli`` (also ``python -m archipel``).
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("archipel")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0+unknown"
-
 __all__ = ["__version__"]
+
+
+def __getattr__(name: str) -> str:
+    """``__version__``, looked up when first asked for: importlib.metadata costs some 70 ms,
+    which every command would pay before it can handle a Ctrl-C."""
+    if name != "__version__":
+        raise AttributeError(f"module 'archipel' has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("archipel")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        v = "0+unknown"
+    globals()["__version__"] = v
+    return v

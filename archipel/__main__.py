@@ -1,6 +1,6 @@
 """``python -m archipel``: the command line."""
 
-from archipel.cli.main import main
+from archipel.cli.entry import main
 
 if __name__ == "__main__":
-    main(prog_name="archipel")
+    main()

@@ -3,18 +3,20 @@ exit code by kind (2 bad input, 3 nothing answered, 1 anything else), no traceba
 
 from __future__ import annotations
 
+import signal
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import IO, Any
 
 import click
 
+from archipel.cli.interrupt import EXIT_INTERRUPTED, interrupted
 from archipel.shared.errors import ArchipelError, InputError, Unreachable
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_UNREACHABLE = 3
-EXIT_INTERRUPTED = 130
 
 
 def exit_code(e: ArchipelError) -> int:
@@ -38,17 +40,36 @@ class CliError(click.ClickException):
 
 
 @contextmanager
+def _raising_interrupts() -> Iterator[None]:
+    """Within: Ctrl-C raises KeyboardInterrupt, for the command to handle; outside, the
+    entry point's quiet exit (:func:`archipel.cli.interrupt.interrupted`) stays in place, so
+    click never sees one (it would print "Aborted!" and exit with 1)."""
+    swap = (
+        signal.getsignal(signal.SIGINT) is interrupted
+        and threading.current_thread() is threading.main_thread()
+    )
+    if swap:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        if swap:
+            signal.signal(signal.SIGINT, interrupted)
+
+
+@contextmanager
 def reported() -> Iterator[None]:
     """Turn an ArchipelError raised inside into the CliError click reports, and a Ctrl-C
     that reaches the command before it handles signals itself (while it starts) into exit
-    130, as after any other interruption (click's own default is "Aborted!" and 1)."""
-    try:
-        yield
-    except ArchipelError as e:
-        raise CliError(str(e), exit_code(e)) from None
-    except KeyboardInterrupt:
-        click.echo("interrupted", err=True)
-        raise click.exceptions.Exit(EXIT_INTERRUPTED) from None
+    130, as after any other interruption."""
+    with _raising_interrupts():
+        try:
+            yield
+        except ArchipelError as e:
+            raise CliError(str(e), exit_code(e)) from None
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            raise click.exceptions.Exit(EXIT_INTERRUPTED) from None
 
 
 class Command(click.Command):

@@ -2,6 +2,10 @@
 a subcommand needs, every option documented, one line per error, --version."""
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import click
@@ -87,3 +91,48 @@ def test_ctl_subcommands_need_connect_and_run_only_when_they_run():
     assert res.exit_code == 2 and res.stderr.startswith("error: missing option --run")
     res = _invoke("ctl", "--connect", "nowhere", "--run", "r", "stop")
     assert res.exit_code == 2 and "not of the form tcp/HOST:PORT" in res.stderr
+
+
+def _loading(pid: int) -> bool:
+    """True once the process maps a compiled module (the interpreter's own start maps none;
+    archipel's entry point handles SIGINT before it imports the first)."""
+    try:
+        maps = Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+    return "lib-dynload" in maps or "site-packages" in maps
+
+
+@pytest.mark.timeout(300)
+def test_a_ctrl_c_while_a_command_loads_exits_130_in_one_line(tmp_path):
+    commands = [
+        ["ctl", "--connect", "tcp/127.0.0.1:9", "--run", "x", "status"],
+        [
+            "solve",
+            "--problem",
+            "dtlz2",
+            "--generations",
+            "100000",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ],
+    ]
+    for args in commands:
+        for delay in (0.0, 0.05, 0.15, 0.3, 0.5):  # after the first compiled module is loaded
+            p = subprocess.Popen(
+                [sys.executable, "-m", "archipel", *args],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            deadline = time.monotonic() + 60
+            while not _loading(p.pid) and p.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.001)
+            time.sleep(delay)
+            p.send_signal(signal.SIGINT)
+            out, err = p.communicate(timeout=60)
+            where = f"archipel {args[0]}, SIGINT {delay} s into loading"
+            assert p.returncode == 130, f"{where}: exit {p.returncode}\n{err[-2000:]}"
+            assert "Aborted!" not in err and "Traceback" not in err, f"{where}:\n{err[-2000:]}"
