@@ -304,10 +304,18 @@ def emit(**d: Any) -> None:
 
 @contextlib.contextmanager
 def probe_session(a: argparse.Namespace) -> Iterator[Any]:
-    """The probe's zenoh session: archipel's config factory, with or without CLUSTER."""
+    """The probe's zenoh session: archipel's config factory, with CLUSTER or with zenoh's
+    defaults (its 10 s lease, not archipel's 2 s)."""
     from archipel.shared.bus.session import make_config, opened
 
-    cfg = make_config(a.mode, listen=a.listen, connect=a.connect, cluster=a.profile == "cluster")
+    cluster = a.profile == "cluster"
+    cfg = make_config(
+        a.mode,
+        listen=a.listen,
+        connect=a.connect,
+        cluster=cluster,
+        lease_ms=None if cluster else 10_000,
+    )
     with opened(cfg) as s:
         yield s
 
