@@ -12,6 +12,7 @@ from archipel.cli.errors import Command
 from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
 from archipel.coordinator.client import RunClient
 from archipel.island.launcher import Launcher
+from archipel.island.process import ORPHAN_TIMEOUT_S
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
@@ -59,6 +60,15 @@ log = logging.getLogger("archipel.island")
     default=10.0,
     help="Seconds to wait for the coordinator to answer.",
 )
+@option(
+    "--orphan-timeout",
+    type=click.FloatRange(1, 7 * 86400),
+    default=ORPHAN_TIMEOUT_S,
+    metavar="SECONDS",
+    help="When the coordinator's liveliness token is gone (it was killed, its host lost), "
+    "evolve on this long in case it is resumed (`archipel coordinator --resume`), then "
+    "publish a checkpoint and exit with code 5.",
+)
 @verbose_option
 def island(
     connect: tuple[str, ...],
@@ -68,6 +78,7 @@ def island(
     resume: bool,
     mode: str,
     timeout: float,
+    orphan_timeout: float,
     verbose: int,
 ) -> None:
     """Run --count island processes for run --run NAME: each joins (gets an id from the
@@ -76,7 +87,7 @@ def island(
 
     Exit codes: 0 done, 2 bad input or configuration, 3 no coordinator answered within
     --timeout, 4 --resume but the coordinator holds no checkpoint for the island, or the
-    island is still running.
+    island is still running, 5 the coordinator was gone for --orphan-timeout.
 
     \b
     Examples:
@@ -109,10 +120,13 @@ def island(
     except ValueError as e:
         raise InputError(str(e)) from None
     if count == 1:
-        _one(endpoints, run_name, island_id, mode, timeout, resume)
+        _one(endpoints, run_name, island_id, mode, timeout, resume, orphan_timeout)
         return
     codes: dict[str, int | None] = {}
-    with Interrupts() as ints, Launcher(endpoints, run_name, mode=mode, join_timeout=timeout) as la:
+    launcher = Launcher(
+        endpoints, run_name, mode=mode, join_timeout=timeout, orphan_timeout=orphan_timeout
+    )
+    with Interrupts() as ints, launcher as la:
         la.start_many([None] * count)
         try:
             while la.running() and not ints.event.wait(0.2):
@@ -126,7 +140,13 @@ def island(
 
 
 def _one(
-    connect: list[str], run: str, island_id: str | None, mode: str, timeout: float, resume: bool
+    connect: list[str],
+    run: str,
+    island_id: str | None,
+    mode: str,
+    timeout: float,
+    resume: bool,
+    orphan_timeout: float,
 ) -> None:
     """One island in this process; SIGINT/SIGTERM stop it cleanly."""
     from archipel.island.process import IslandError, run_island
@@ -141,6 +161,7 @@ def _one(
                 join_timeout=timeout,
                 stop_event=ints.event,
                 resume=resume,
+                orphan_timeout=orphan_timeout,
             )
         except IslandError as e:
             click.echo(f"error: {e}", err=True)

@@ -16,7 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
 
-from archipel.island.process import island_main
+from archipel.island.process import ORPHAN_TIMEOUT_S, island_main
 from archipel.shared.bus.session import mp_context
 
 __all__ = ["Launcher"]
@@ -45,12 +45,14 @@ class Launcher:
         mode: str = "peer",
         join_timeout: float = 10.0,
         log_level: int = logging.WARNING,
+        orphan_timeout: float = ORPHAN_TIMEOUT_S,
     ) -> None:
         self.endpoint = endpoint
         self.run = run
         self.mode = mode
         self.join_timeout = join_timeout
         self.log_level = log_level
+        self.orphan_timeout = orphan_timeout
         self.slots: dict[str, _Slot] = {}
         self._ctx = mp_context()
 
@@ -58,7 +60,7 @@ class Launcher:
         p = self._ctx.Process(
             target=island_main,
             args=(self.endpoint, self.run, island, self.mode, os.getpid(), self.join_timeout),
-            kwargs={"log_level": self.log_level},
+            kwargs={"log_level": self.log_level, "orphan_timeout": self.orphan_timeout},
             name=f"archipel-island-{island if island is not None else 'new'}",
             daemon=False,
         )

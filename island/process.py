@@ -54,6 +54,8 @@ __all__ = [
     "EXIT_BAD_CONFIG",
     "EXIT_NO_CHECKPOINT",
     "EXIT_NO_COORDINATOR",
+    "EXIT_ORPHANED",
+    "ORPHAN_TIMEOUT_S",
     "IslandError",
     "IslandResult",
     "island_main",
@@ -65,6 +67,8 @@ log = logging.getLogger("archipel.island")
 EXIT_BAD_CONFIG = 2
 EXIT_NO_COORDINATOR = 3
 EXIT_NO_CHECKPOINT = 4  # resume asked for, but the coordinator holds no checkpoint for the id
+EXIT_ORPHANED = 5  # the coordinator was gone for the orphan timeout: checkpoint, then exit
+ORPHAN_TIMEOUT_S = 300.0  # how long an island evolves on without its coordinator
 HEARTBEAT_S = 1.0  # stats heartbeat while paused
 PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
@@ -86,8 +90,8 @@ COORDINATOR_KEYS = {"topology", "migration_topology", "migration.topology", "k",
 
 
 class IslandError(RuntimeError):
-    """The island cannot start: no coordinator answered, or the configuration is bad.
-    ``exit_code`` is what the process should exit with."""
+    """The island cannot start (no coordinator answered, the configuration is bad) or gave
+    up (its coordinator stayed away). ``exit_code`` is what the process should exit with."""
 
     def __init__(self, message: str, exit_code: int) -> None:
         super().__init__(message)
@@ -119,6 +123,7 @@ class Island:
         parent_pid: int | None = None,
         stop_event: threading.Event | None = None,
         resume: bool = False,
+        orphan_timeout: float = ORPHAN_TIMEOUT_S,
     ) -> None:
         self.endpoints = [endpoint] if isinstance(endpoint, str) else list(endpoint)
         self.run_name = bus_keys.check_name(run, "run name")
@@ -129,6 +134,8 @@ class Island:
         self.parent_pid = parent_pid
         self.stop_event = stop_event or threading.Event()
         self.resume = resume  # must start from the coordinator's checkpoint for this id
+        self.orphan_timeout = orphan_timeout
+        self.coordinator_gone_at: float | None = None  # when its token went out of sight
         self.session: zenoh.Session | None = None
         self.writer: BusWriter | None = None
         self.token: Any = None
@@ -478,6 +485,15 @@ class Island:
                 self.stop_reason = "signal"
             if self.launcher_gone():
                 self.stop_reason = self.stop_reason or "parent process gone"
+            if self.orphaned():
+                self.publish_checkpoint(state, "orphaned")
+                time.sleep(0.2)  # let the BLOCK publication drain before the session closes
+                raise IslandError(
+                    f"the coordinator of run {self.run_name!r} has been gone for "
+                    f"{self.orphan_timeout:g} s (--orphan-timeout): island {self.id} published "
+                    f"a checkpoint of generation {state.gen} and stopped",
+                    EXIT_ORPHANED,
+                )
             if self.want_checkpoint:
                 self.want_checkpoint = False
                 self.publish_checkpoint(state, "request")
@@ -495,6 +511,26 @@ class Island:
                 self.stop_event.wait(SYNC_WAIT_S)
                 continue
             state = self.generation(state)
+
+    def orphaned(self) -> bool:
+        """True once the coordinator's liveliness token has been out of sight for
+        ``orphan_timeout`` seconds (a coordinator resumed meanwhile ends the wait)."""
+        c = self.coordinator
+        if c is None or c.present:
+            if self.coordinator_gone_at is not None:
+                log.warning("island %s: the coordinator is back", self.id)
+            self.coordinator_gone_at = None
+            return False
+        now = time.monotonic()
+        if self.coordinator_gone_at is None:
+            self.coordinator_gone_at = now
+            log.warning(
+                "island %s: the coordinator is gone; evolving on for up to %g s in case it "
+                "is resumed, then stopping with a checkpoint",
+                self.id,
+                self.orphan_timeout,
+            )
+        return now - self.coordinator_gone_at >= self.orphan_timeout
 
     def epoch_ready(self, state: State) -> bool:
         """Sync mode: after an emigration generation, has every in-neighbour's batch of
@@ -664,10 +700,12 @@ def run_island(
     parent_pid: int | None = None,
     stop_event: threading.Event | None = None,
     resume: bool = False,
+    orphan_timeout: float = ORPHAN_TIMEOUT_S,
 ) -> IslandResult:
     """Run one island until its generation limit, a stop command, ``stop_event`` or the
     death of ``parent_pid``; raises :class:`IslandError` when it cannot start (with
-    ``resume``, also when the coordinator holds no checkpoint for ``island_id``)."""
+    ``resume``, also when the coordinator holds no checkpoint for ``island_id``) and when
+    its coordinator stayed away for ``orphan_timeout`` seconds."""
     island = Island(
         endpoint,
         run,
@@ -678,6 +716,7 @@ def run_island(
         parent_pid=parent_pid,
         stop_event=stop_event,
         resume=resume,
+        orphan_timeout=orphan_timeout,
     )
     return island.run()
 
@@ -690,11 +729,12 @@ def island_main(
     parent_pid: int | None = None,
     join_timeout: float = 10.0,
     log_level: int = logging.WARNING,
+    orphan_timeout: float = ORPHAN_TIMEOUT_S,
 ) -> None:
     """The target of a spawned island process: SIGTERM stops it cleanly (final front and
     checkpoint), SIGINT is left to the parent (which stops the run through the coordinator),
-    and it stops by itself if the parent dies. Exits with 0, 2 (bad configuration) or 3 (no
-    coordinator)."""
+    and it stops by itself if the parent dies. Exits with 0, 2 (bad configuration), 3 (no
+    coordinator) or 5 (the coordinator gone for ``orphan_timeout`` seconds)."""
     logging.basicConfig(
         level=log_level, stream=sys.stderr, format="island %(process)d: %(levelname)s %(message)s"
     )
@@ -710,6 +750,7 @@ def island_main(
             join_timeout=join_timeout,
             parent_pid=parent_pid,
             stop_event=stop,
+            orphan_timeout=orphan_timeout,
         )
         log.info("island %s: %s at generation %d", res.island, res.reason, res.gen)
     except IslandError as e:

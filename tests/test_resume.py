@@ -300,6 +300,39 @@ def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  #
     assert dominated_or_equal(merged_before, final_front(out))
 
 
+# -- (e) islands whose coordinator is gone for good ---------------------------------------------
+@pytest.mark.timeout(180)
+def test_an_island_whose_coordinator_stays_away_checkpoints_and_exits(procs, tmp_path):  # noqa: F811
+    e, run, log = local_endpoint(free_tcp_port()), "orph", tmp_path / "outsider.mcap"
+    args = ["coordinator", "--problem", "dtlz2", "--listen", e, "--run", run, "--islands", "1"]
+    args += ["--generations", "1000000", "--population", "20", "--no-record", "--quiet"]
+    c = procs.start([*args, "--out", str(tmp_path / "out")], "coord")
+    island = ["island", "--connect", e, "--run", run, "--id", "0", "--orphan-timeout", "4"]
+    i0 = procs.start(island, "island0")
+    w = Watch(procs, e, run)
+    w.until(lambda s: gens(s).get("0", 0) >= 20, "island 0 running")
+    # an outsider that hears the island once the coordinator is gone
+    rec = procs.start(["record", "--connect", e, "--run", run, "-o", str(log), "--no-config"])
+    deadline = time.monotonic() + 60
+    while not (log.exists() and read_log(log).counts.get(f"archipel/{run}/island/0/stats")):
+        assert time.monotonic() < deadline, procs.output(rec)
+        time.sleep(0.2)
+    os.killpg(c.pid, signal.SIGKILL)
+    killed = time.monotonic()
+    code = finish(procs, i0, timeout=90)
+    took = time.monotonic() - killed
+    err = procs.err(i0)
+    assert code == 5, err
+    assert took >= 4.0, took  # it evolved on for the orphan timeout first
+    (line,) = [x for x in err.splitlines() if x.startswith("error:")]
+    assert "gone for 4 s (--orphan-timeout)" in line, line
+    gen = int(line.split("checkpoint of generation ")[1].split()[0])
+    rec.send_signal(signal.SIGINT)
+    assert finish(procs, rec) == 0, procs.output(rec)
+    ckpts = [r.message.body for r in read_log(log).records() if r.kind == "checkpoint"]
+    assert [(b["island"], b["reason"], b["gen"]) for b in ckpts][-1:] == [("0", "orphaned", gen)]
+
+
 # -- (d) island --resume without a checkpoint -------------------------------------------------
 @pytest.mark.timeout(90)
 def test_island_resume_without_a_checkpoint_fails_naming_the_island(procs, tmp_path):  # noqa: F811
