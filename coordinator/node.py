@@ -58,11 +58,14 @@ log = logging.getLogger("archipel.coordinator")
 
 TICK_S = 0.02
 DRAIN_MAX = 2000  # messages decoded per inbox and tick: a flood delays, never starves, the rest
-_INBOXES = {  # inbox name -> (key of every island's messages, message kind)
-    "stats": (bus_keys.all_stats, "stats"),
-    "fronts": (bus_keys.all_fronts, "front"),
-    "checkpoints": (bus_keys.all_checkpoints, "checkpoint"),
-    "migrants": (bus_keys.all_migrants, "migrants"),
+_INBOXES = {  # inbox name -> (key of every island's messages, message kind, fields kept)
+    "stats": (bus_keys.all_stats, "stats", None),
+    "fronts": (bus_keys.all_fronts, "front", None),
+    "checkpoints": (bus_keys.all_checkpoints, "checkpoint", None),
+    # a batch is a notice here (the status, the next batch id): its rows are not used, so
+    # not built nor checked (the receiving island checks them); a full check cost 20 times
+    # as much and dropped tens of thousands of notices under 16 fully connected islands
+    "migrants": (bus_keys.all_migrants, "migrants", ("src", "dst", "batch", "gen")),
 }
 _KEYS: dict[str, Callable[[str], str]] = {  # output kind -> its key
     "events": bus_keys.events,
@@ -201,8 +204,14 @@ class Coordinator:
                 overwrite=True,
             )
         self.writer = BusWriter(s, "coordinator", limits=self.limits)
-        for name, (key, kind) in _INBOXES.items():
-            box = Inbox(f"coordinator {name}", expect=kind, limits=self.limits, maxsize=50_000)
+        for name, (key, kind, fields) in _INBOXES.items():
+            box = Inbox(
+                f"coordinator {name}",
+                expect=kind,
+                limits=self.limits,
+                maxsize=50_000,
+                fields=fields,
+            )
             self.inboxes[name] = box.subscribe(s, key(run))
         self.alive_watch = AliveWatch(s, run)
         self._refresh_status(self.clock())  # never answer a status query with nothing

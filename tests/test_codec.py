@@ -674,3 +674,23 @@ def test_markdown_cli():
         timeout=60,
     ).stdout
     assert out == protocol_doc.protocol_markdown()
+
+
+def test_decoding_only_some_fields_checks_those_and_leaves_the_arrays_unbuilt():
+    lim = Limits(n_var=3, n_obj=2, n_con=0)
+    body = {"src": "1", "dst": "2", "batch": 4, "gen": 9, "X": np.zeros((2, 3))}
+    body |= {"F": np.zeros((2, 2)), "V": np.zeros((2, 0)), "CV": np.zeros(2)}
+    p = codec.encode("migrants", "1", 0, body, limits=lim)
+    notice = ("src", "dst", "batch", "gen")
+    m = codec.decode(p, expect="migrants", limits=lim, fields=notice)
+    assert m.body == {"src": "1", "dst": "2", "batch": 4, "gen": 9}
+    bad = codec.encode("migrants", "1", 0, {**body, "X": np.zeros((2, 5))}, validate=False)
+    assert codec.decode(bad, expect="migrants", limits=lim, fields=notice).body["batch"] == 4
+    with pytest.raises(DecodeError) as e:  # a named field is still checked
+        codec.decode(
+            codec.encode("migrants", "1", 0, {**body, "batch": -1}, validate=False),
+            expect="migrants",
+            limits=lim,
+            fields=notice,
+        )
+    assert e.value.reason == "field" and "body.batch" in str(e.value)

@@ -168,14 +168,15 @@ def _decode_bigint(data: bytes, max_digits: int) -> int:
 
 
 @lru_cache(maxsize=32)
-def _hook(limits: Limits) -> Callable[[int, bytes], Any]:
-    """The msgpack ext_hook for these limits (cached: one per Limits value)."""
-    return partial(_ext_hook, limits=limits)
+def _hook(limits: Limits, arrays: bool = True) -> Callable[[int, bytes], Any]:
+    """The msgpack ext_hook for these limits (cached: one per Limits value); without
+    ``arrays`` an array extension becomes None, unread."""
+    return partial(_ext_hook, limits=limits, arrays=arrays)
 
 
-def _ext_hook(code: int, data: bytes, limits: Limits) -> Any:
+def _ext_hook(code: int, data: bytes, limits: Limits, arrays: bool = True) -> Any:
     if code == EXT_ARRAY:
-        return _decode_array(data)
+        return _decode_array(data) if arrays else None
     if code == EXT_BIGINT:
         return _decode_bigint(data, limits.max_bigint_digits)
     raise DecodeError("unknown_ext", f"extension type {code}")
@@ -219,14 +220,14 @@ def encode(
     return data
 
 
-def _unpack(payload: bytes | bytearray | memoryview, limits: Limits) -> Any:
+def _unpack(payload: bytes | bytearray | memoryview, limits: Limits, arrays: bool = True) -> Any:
     try:
         return msgpack.unpackb(
             payload,
             raw=False,
             strict_map_key=True,
             use_list=True,
-            ext_hook=_hook(limits),
+            ext_hook=_hook(limits, arrays),
             # refuse a long list or map before msgpack builds its items (1 MB of empty
             # lists would otherwise cost ~65 MB before any check runs)
             max_array_len=4 * limits.max_items,  # above max_items: _check names the field
@@ -251,9 +252,14 @@ def decode(
     payload: bytes | bytearray | memoryview,
     expect: str | Iterable[str] | None = None,
     limits: Limits | None = None,
+    *,
+    fields: tuple[str, ...] | None = None,
 ) -> Message:
     """Validate and decode one payload; ``expect`` restricts the accepted kinds and
-    ``limits`` the dimensions and sizes (None: :data:`DEFAULT_LIMITS`). Raises only
+    ``limits`` the dimensions and sizes (None: :data:`DEFAULT_LIMITS`). ``fields`` names
+    the only body fields to validate and return, arrays left unbuilt: for a receiver that
+    reads a few scalars of messages it does not use (the coordinator's migrant notices:
+    validating a whole batch costs some 20 times its unpacking). Raises only
     :class:`DecodeError`."""
     lim = DEFAULT_LIMITS if limits is None else limits
     if not isinstance(payload, bytes | bytearray | memoryview):
@@ -261,7 +267,7 @@ def decode(
     size = payload.nbytes if isinstance(payload, memoryview) else len(payload)
     if size > lim.max_payload:
         raise DecodeError("too_large", f"{size} bytes > {lim.max_payload}")
-    obj = _unpack(payload, lim)
+    obj = _unpack(payload, lim, arrays=fields is None)
     if type(obj) is not dict:
         raise DecodeError("not_map", f"top level is {type(obj).__name__}")
     v = obj.get("v")
@@ -288,5 +294,23 @@ def decode(
         raise DecodeError("envelope", f"seq {seq!r} is not an int in [0, 2**63)"[:200])
     if type(t) is not int or not 0 <= t < 2**63:
         raise DecodeError("envelope", f"t {t!r} is not unix ns"[:200])
-    checked = SCHEMA[kind].validate(body, lim, "body")
+    if fields is None:
+        checked = SCHEMA[kind].validate(body, lim, "body")
+    else:
+        checked = _some_fields(kind, body, fields, lim)
     return Message(v, kind, sender, seq, t, checked)
+
+
+def _some_fields(kind: str, body: Any, names: tuple[str, ...], lim: Limits) -> dict[str, Any]:
+    """The body fields ``names`` of a ``kind`` message, each validated by its schema type."""
+    if type(body) is not dict:
+        raise DecodeError("field", f"body: expected map, got {type(body).__name__}")
+    schema = SCHEMA[kind].fields
+    out = {}
+    for name in names:
+        f = schema[name]
+        if name in body:
+            out[name] = f.type.validate(body[name], lim, ("body", name))
+        elif f.required:
+            raise DecodeError("field", f"body: missing field {name!r}")
+    return out

@@ -535,7 +535,8 @@ class Inbox:
 
     Pass :attr:`callback` to ``session.declare_subscriber``. The callback only copies the
     payload into a bounded queue and never raises; :meth:`drain` (on the caller's thread)
-    decodes, validates against ``expect``/``limits`` and checks that the ids in the body match
+    decodes, validates against ``expect``/``limits`` (only the body ``fields`` named, if
+    given) and checks that the ids in the body match
     the key (``migrants/<src>/<dst>`` must carry that src and dst). Every rejected message is
     counted in :attr:`dropped` by reason -- a :data:`shared.bus.schema.REASONS` code, or
     ``delete``, ``queue_full``, ``callback_error``, ``key_mismatch`` -- and logged,
@@ -551,10 +552,12 @@ class Inbox:
         maxsize: int = 10_000,
         check_keys: bool = True,
         log_interval: float = 10.0,
+        fields: tuple[str, ...] | None = None,
     ) -> None:
         self.name = name
         self.expect = expect
         self.limits = limits
+        self.fields = fields  # validate and keep only these body fields (codec.decode)
         self.maxsize = maxsize
         self.check_keys = check_keys
         self.dropped: Counter[str] = Counter()
@@ -621,7 +624,9 @@ class Inbox:
             raw = self._q.popleft()
             self.received += 1
             try:
-                msg = codec.decode(raw.payload, expect=self.expect, limits=self.limits)
+                msg = codec.decode(
+                    raw.payload, expect=self.expect, limits=self.limits, fields=self.fields
+                )
             except DecodeError as e:
                 self.drop(e.reason, f"{raw.key}: {e.detail}")
                 continue
