@@ -58,6 +58,8 @@ log = logging.getLogger("archipel.coordinator")
 
 TICK_S = 0.02
 DRAIN_MAX = 2000  # messages decoded per inbox and tick: a flood delays, never starves, the rest
+NOTICES_MAX = 10_000  # migrant notices per tick: cheap (four fields), and 16 fully connected
+# islands send 240 per island generation, more than a tick of 2000 took (50,000 queued)
 _INBOXES = {  # inbox name -> (key of every island's messages, message kind, fields kept)
     "stats": (bus_keys.all_stats, "stats", None),
     "fronts": (bus_keys.all_fronts, "front", None),
@@ -341,7 +343,7 @@ class Coordinator:
             [m.body for m in box["checkpoints"].drain(DRAIN_MAX)],
             [m.body for m in box["stats"].drain(DRAIN_MAX)],
             [m.body for m in box["fronts"].drain(DRAIN_MAX)],
-            [m.body for m in box["migrants"].drain(DRAIN_MAX)],
+            [m.body for m in box["migrants"].drain(NOTICES_MAX)],
         )
         with self._lock:
             out = self.state.step(now, arrivals, self._isolated)
