@@ -142,10 +142,11 @@ def _short_lived(timeout: float) -> dict[str, Any]:
     """Session settings that keep a client within its timeout: it connects only to the
     endpoints it was given (gossip would connect it to every island too, and closing a
     session waits for a handshake with a frozen one: 10 s), and gives up a handshake (with a
-    frozen coordinator, say) within ``timeout``, at most 2 s."""
+    frozen coordinator, say) within ``timeout`` (not less: a starved coordinator may take
+    seconds to answer one)."""
     return {
         "scouting/gossip/autoconnect": {"router": [], "peer": []},
-        "transport/unicast/open_timeout": int(1000 * min(timeout, 2.0)),
+        "transport/unicast/open_timeout": int(1000 * timeout),
     }
 
 

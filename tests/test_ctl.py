@@ -46,7 +46,9 @@ def test_set_values_and_island_ids_the_run_cannot_take_are_refused(procs, tmp_pa
     args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "1"]
     args += ["--generations", "1000000", "--population", "20"]
     c = procs.start([*args, "--no-record", "--quiet", "--out", str(tmp_path / "out")], "coord")
-    island = procs.start(["island", "--connect", e, "--run", run, "--id", "0"], "island")
+    island = procs.start(
+        ["island", "--connect", e, "--run", run, "--id", "0", "--timeout", "60"], "island"
+    )
     w = Watch(procs, e, run)
     w.until(lambda s: gens(s).get("0", 0) >= 1, "island 0 running")
     refused(ctl(e, run, "set", "migration_interval=²"), "migration_interval", "[1, 1000000]")
@@ -83,7 +85,10 @@ def test_ctl_timeout_bounds_the_command_with_a_frozen_island_or_coordinator(proc
     args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "2"]
     args += ["--generations", "1000000", "--population", "20", "--no-record", "--quiet"]
     c = procs.start([*args, "--out", str(tmp_path / "out")], "coord")
-    isl = [procs.start(["island", "--connect", e, "--run", run, "--id", i], i) for i in "01"]
+    isl = [
+        procs.start(["island", "--connect", e, "--run", run, "--id", i, "--timeout", "60"], i)
+        for i in "01"
+    ]
     w = Watch(procs, e, run)
     w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 1, "both islands running")
     r, base = timed_ctl(e, run, "--timeout", "1", "status")
