@@ -304,18 +304,10 @@ def emit(**d: Any) -> None:
 
 @contextlib.contextmanager
 def probe_session(a: argparse.Namespace) -> Iterator[Any]:
-    """The probe's zenoh session: archipel's config factory, with CLUSTER or with zenoh's
-    defaults (its 10 s lease, not archipel's 2 s)."""
+    """The probe's zenoh session: archipel's config factory, with or without CLUSTER."""
     from archipel.shared.bus.session import make_config, opened
 
-    cluster = a.profile == "cluster"
-    cfg = make_config(
-        a.mode,
-        listen=a.listen,
-        connect=a.connect,
-        cluster=cluster,
-        lease_ms=None if cluster else 10_000,
-    )
+    cfg = make_config(a.mode, listen=a.listen, connect=a.connect, cluster=a.profile == "cluster")
     with opened(cfg) as s:
         yield s
 

@@ -17,7 +17,6 @@ import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
 import pytest
 from support.processes import CLI, ROOT, WAIT, Watch, finish
@@ -371,39 +370,3 @@ def test_island_and_ctl_fail_clearly_when_no_coordinator_answers(procs, tmp_path
         timeout=WAIT,
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
-
-
-def island_pids(run_pid: int) -> list[int]:
-    """The island processes `archipel run` (process ``run_pid``) spawned."""
-    pids = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            cmd = (d / "cmdline").read_bytes()
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == run_pid and b"spawn_main" in cmd:
-            pids.append(int(d.name))
-    return sorted(pids)
-
-
-@pytest.mark.timeout(150)
-def test_a_frozen_island_of_a_local_run_is_reported_within_the_2_s_lease(procs, tmp_path):
-    e, out = local_endpoint(free_tcp_port()), tmp_path / "out"
-    args = run_args(e, "t9", out, *DTLZ, "--islands", "2", "--population", "20", "--no-record")
-    p = procs.start([*args, "--generations", "1000000"], "run")
-    w = Watch(procs, e, "t9")
-    w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 20, "both islands running")
-    pids = island_pids(p.pid)
-    assert len(pids) == 2, pids
-    os.kill(pids[0], signal.SIGSTOP)
-    frozen = time.monotonic()
-    w.until(lambda s: len(gens(s)) == 1, "the frozen island reported not alive")
-    noticed = time.monotonic() - frozen
-    os.kill(pids[0], signal.SIGKILL)
-    print(f"a frozen island reported after {noticed:.2f} s")
-    assert noticed < 6.0, noticed  # zenoh's default 10 s lease: 10.8 s
-    assert ctl(e, "t9", "stop").returncode == 0
-    finish(procs, p)

@@ -58,7 +58,7 @@ def _at(cfg: Any, path: str) -> Any:
 def test_cluster_settings_go_to_routers_clients_and_sessions_off_loopback(tmp_path):
     lease, retry = "transport/link/tx/lease", "connect/retry"
     cases = {
-        ("peer", "tcp/127.0.0.1:7447"): False,  # archipel run: the 2 s lease only
+        ("peer", "tcp/127.0.0.1:7447"): False,  # archipel run: zenoh's defaults
         ("peer", "tcp/[::1]:7447"): False,
         ("peer", "tcp/10.77.0.1:7447"): True,
         ("peer", "tcp/0.0.0.0:7447"): True,
@@ -68,7 +68,7 @@ def test_cluster_settings_go_to_routers_clients_and_sessions_off_loopback(tmp_pa
     for (mode, endpoint), want in cases.items():
         assert is_cluster(mode, [endpoint]) is want, (mode, endpoint)
         cfg = make_config(mode, connect=[endpoint])
-        assert _at(cfg, lease) == 2000, (mode, endpoint)  # a frozen island too: 2 s
+        assert _at(cfg, lease) == (2000 if want else 10000), (mode, endpoint)
         assert (_at(cfg, retry) is not None) is want
         # a blocked publication gives up within half a lease on clusters (zenoh: 5 s)
         assert _at(cfg, BLOCK_WAIT_KEY) == (1_000_000 if want else 5_000_000), (mode, endpoint)
@@ -77,7 +77,7 @@ def test_cluster_settings_go_to_routers_clients_and_sessions_off_loopback(tmp_pa
         cfg = make_config("client", connect=["tcp/h:1"], lease_ms=ms)
         assert _at(cfg, BLOCK_WAIT_KEY) == wait, ms
     assert _at(make_config("peer", lease_ms=4000), BLOCK_WAIT_KEY) == 2_000_000
-    assert _at(make_config("client", connect=["tcp/h:1"], cluster=False), lease) == 2000
+    assert _at(make_config("client", connect=["tcp/h:1"], cluster=False), lease) == 10000
     f = tmp_path / "z.json5"
     f.write_text("{transport: {link: {tx: {lease: 5000}}}}")
     cfg = make_config("client", connect=["tcp/h:1"], config_file=str(f))

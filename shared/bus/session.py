@@ -42,7 +42,6 @@ from archipel.shared.bus.schema import DecodeError, Limits
 __all__ = [
     "BLOCK_WAIT_KEY",
     "CLUSTER",
-    "LEASE",
     "LOCAL_DEFAULTS",
     "MSGPACK",
     "AliveChange",
@@ -74,24 +73,20 @@ LOCAL_DEFAULTS: Mapping[str, Any] = MappingProxyType(
 
 BLOCK_WAIT_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
 
-# Every session: a silent peer is declared gone after 2 s (zenoh's default lease is 10 s; a
-# peer's *own* lease decides how fast others notice it), keep-alives every 500 ms. A frozen
-# island of `archipel run` is noticed as quickly as a lost host of a cluster.
-LEASE: Mapping[str, Any] = MappingProxyType(
-    {"transport/link/tx/lease": 2000, "transport/link/tx/keep_alive": 4}
-)
-# Sessions that cross machines (a router, a client of one, any endpoint off loopback) also
-# retry a lost router or connect endpoint after 0.2 s, then at most every 1 s (zenoh: 1 s,
-# then up to 4 s). Clients and peers reconnect by themselves (see deploy/README.md); this
-# only makes them quick.
+# Sessions that cross machines (a router, a client of one, any endpoint off loopback): a
+# silent host is declared gone after 2 s (zenoh's default lease is 10 s; a peer's *own*
+# lease decides how fast others notice it), keep-alives every 500 ms, and a lost router or
+# connect endpoint is retried after 0.2 s, then at most every 1 s (zenoh: 1 s, then up to
+# 4 s). Clients and peers reconnect by themselves (see deploy/README.md); this only makes
+# them quick. Loopback runs keep zenoh's defaults.
 # A BLOCK publication that finds a link's queue full waits at most half a lease (zenoh:
 # 5 s), then that link is closed: a router forwarding to a host that stopped reading
 # (unplugged, frozen) does so from the receive task of the sender's link, so a longer wait
 # starves the links of live nodes until their own leases expire (zenoh issue #1876).
-# Loopback peers have no router between them and keep zenoh's wait and retries.
 CLUSTER: Mapping[str, Any] = MappingProxyType(
     {
-        **LEASE,
+        "transport/link/tx/lease": 2000,
+        "transport/link/tx/keep_alive": 4,
         BLOCK_WAIT_KEY: 1_000_000,  # microseconds
         "connect/retry": {
             "period_init_ms": 200,
@@ -172,14 +167,13 @@ def make_config(
     """A zenoh Config built from keyword settings (the one place configs are made).
 
     Values go through ``insert_json5(key, json.dumps(value))``: zenoh wants JSON5 *text*.
-    ``lease_ms`` sets ``transport/link/tx/lease`` (default 2000, so a lost host or a frozen
-    process is noticed within ~2 s) and caps the wait of a blocked publication at half of it;
+    ``lease_ms`` sets ``transport/link/tx/lease`` (about 2000 on clusters, so a lost host is
+    noticed within ~2 s) and caps the wait of a blocked publication at half of it;
     ``extra`` maps further config paths to JSON-able values.
 
-    Every session gets the 2 s lease of :data:`LEASE`; ``cluster`` applies :data:`CLUSTER`
-    (also quick reconnection and a short blocked-publication wait) instead, so ``lease_ms``
-    and ``extra`` still win; None decides with :func:`is_cluster`, which keeps loopback
-    peers (``archipel run``) on zenoh's reconnection and wait.
+    ``cluster`` applies :data:`CLUSTER` (short lease, quick reconnection) first, so
+    ``lease_ms`` and ``extra`` still win; None decides with :func:`is_cluster`, which keeps
+    loopback peers (``archipel run``) on zenoh's defaults.
 
     ``config_file`` (default: :func:`zenoh_config_file`) is a zenoh JSON5 config to start
     from, for what the keywords do not cover (TLS, authentication, access control): it then
@@ -203,11 +197,11 @@ def make_config(
         c.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
     c.insert_json5("mode", json.dumps(mode))
     listen, connect = _endpoints("listen", listen), _endpoints("connect", connect)
-    crossing = cluster if cluster is not None else is_cluster(mode, (*listen, *connect))
-    default = zenoh.Config() if path else None
-    for key, value in (CLUSTER if crossing else LEASE).items():
-        if default is None or _json_at(c, key) == _json_at(default, key):
-            c.insert_json5(key, json.dumps(value))
+    if cluster if cluster is not None else is_cluster(mode, (*listen, *connect)):
+        default = zenoh.Config() if path else None
+        for key, value in CLUSTER.items():
+            if default is None or _json_at(c, key) == _json_at(default, key):
+                c.insert_json5(key, json.dumps(value))
     if listen:
         c.insert_json5("listen/endpoints", json.dumps(listen))
     if connect:
