@@ -215,6 +215,35 @@ def test_a_truncated_log_resumes_with_a_note_and_ends_when_no_island_returns(
     assert same_set(again.archive.population, load_front(out / "front.json"), signs)
 
 
+def first_chunk(data: bytes) -> tuple[int, int]:
+    """Where the first MCAP chunk record of ``data`` starts and ends (opcode 0x06)."""
+    at = 8  # the magic
+    while at < len(data):
+        opcode, length = data[at], int.from_bytes(data[at + 1 : at + 9], "little")
+        if opcode == 0x06:
+            return at, at + 9 + length
+        at += 9 + length
+    raise AssertionError("no chunk")
+
+
+@pytest.mark.timeout(120)
+def test_a_log_whose_first_chunk_is_unreadable_is_refused(procs, finished, tmp_path):  # noqa: F811
+    data = bytearray((finished / "bus.mcap").read_bytes())
+    start, end = first_chunk(bytes(data))
+    for i in range(start + (end - start) // 2, min(end, start + (end - start) // 2 + 64)):
+        data[i] ^= 0xFF  # inside the compressed records: the metadata before it is intact
+    bad = tmp_path / "run" / "bus.mcap"
+    bad.parent.mkdir()
+    bad.write_bytes(bytes(data))
+    e = local_endpoint(free_tcp_port())
+    p = procs.start(["coordinator", "--resume", str(bad), "--listen", e, "--quiet"], "resumed")
+    assert finish(procs, p, timeout=60) == 2, procs.output(p)
+    lines = procs.err(p).strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --resume: bus.mcap"), lines
+    assert "nothing to resume from" in lines[0] and f"byte {start}" in lines[0], lines[0]
+    assert not (bad.parent / "bus.1.mcap").exists()  # no new log was started
+
+
 # -- (c) the real thing: kill the coordinator mid-run, resume it, the run completes -------------
 @pytest.mark.timeout(240)
 def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  # noqa: F811
@@ -269,6 +298,39 @@ def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  #
     assert ("joined", "0", "rejoined") in evs and ("joined", "1", "rejoined") in evs
     # nothing merged before the kill is lost: kept, or dominated by the final front
     assert dominated_or_equal(merged_before, final_front(out))
+
+
+# -- (e) islands whose coordinator is gone for good ---------------------------------------------
+@pytest.mark.timeout(180)
+def test_an_island_whose_coordinator_stays_away_checkpoints_and_exits(procs, tmp_path):  # noqa: F811
+    e, run, log = local_endpoint(free_tcp_port()), "orph", tmp_path / "outsider.mcap"
+    args = ["coordinator", "--problem", "dtlz2", "--listen", e, "--run", run, "--islands", "1"]
+    args += ["--generations", "1000000", "--population", "20", "--no-record", "--quiet"]
+    c = procs.start([*args, "--out", str(tmp_path / "out")], "coord")
+    island = ["island", "--connect", e, "--run", run, "--id", "0", "--orphan-timeout", "4"]
+    i0 = procs.start(island, "island0")
+    w = Watch(procs, e, run)
+    w.until(lambda s: gens(s).get("0", 0) >= 20, "island 0 running")
+    # an outsider that hears the island once the coordinator is gone
+    rec = procs.start(["record", "--connect", e, "--run", run, "-o", str(log), "--no-config"])
+    deadline = time.monotonic() + 60
+    while not (log.exists() and read_log(log).counts.get(f"archipel/{run}/island/0/stats")):
+        assert time.monotonic() < deadline, procs.output(rec)
+        time.sleep(0.2)
+    os.killpg(c.pid, signal.SIGKILL)
+    killed = time.monotonic()
+    code = finish(procs, i0, timeout=90)
+    took = time.monotonic() - killed
+    err = procs.err(i0)
+    assert code == 5, err
+    assert took >= 4.0, took  # it evolved on for the orphan timeout first
+    (line,) = [x for x in err.splitlines() if x.startswith("error:")]
+    assert "gone for 4 s (--orphan-timeout)" in line, line
+    gen = int(line.split("checkpoint of generation ")[1].split()[0])
+    rec.send_signal(signal.SIGINT)
+    assert finish(procs, rec) == 0, procs.output(rec)
+    ckpts = [r.message.body for r in read_log(log).records() if r.kind == "checkpoint"]
+    assert [(b["island"], b["reason"], b["gen"]) for b in ckpts][-1:] == [("0", "orphaned", gen)]
 
 
 # -- (d) island --resume without a checkpoint -------------------------------------------------

@@ -538,7 +538,8 @@ class Inbox:
 
     Pass :attr:`callback` to ``session.declare_subscriber``. The callback only copies the
     payload into a bounded queue and never raises; :meth:`drain` (on the caller's thread)
-    decodes, validates against ``expect``/``limits`` and checks that the ids in the body match
+    decodes, validates against ``expect``/``limits`` (only the body ``fields`` named, if
+    given) and checks that the ids in the body match
     the key (``migrants/<src>/<dst>`` must carry that src and dst). Every rejected message is
     counted in :attr:`dropped` by reason -- a :data:`shared.bus.schema.REASONS` code, or
     ``delete``, ``queue_full``, ``callback_error``, ``key_mismatch`` -- and logged,
@@ -556,10 +557,12 @@ class Inbox:
         max_bytes: int = INBOX_MAX_BYTES,
         check_keys: bool = True,
         log_interval: float = 10.0,
+        fields: tuple[str, ...] | None = None,
     ) -> None:
         self.name = name
         self.expect = expect
         self.limits = limits
+        self.fields = fields  # validate and keep only these body fields (codec.decode)
         self.maxsize = maxsize
         self.max_bytes = max_bytes
         self.max_payload = (limits or DEFAULT_LIMITS).max_payload
@@ -639,7 +642,9 @@ class Inbox:
             self._out_bytes += len(raw.payload)
             self.received += 1
             try:
-                msg = codec.decode(raw.payload, expect=self.expect, limits=self.limits)
+                msg = codec.decode(
+                    raw.payload, expect=self.expect, limits=self.limits, fields=self.fields
+                )
             except DecodeError as e:
                 self.drop(e.reason, f"{raw.key}: {e.detail}")
                 continue
