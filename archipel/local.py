@@ -18,6 +18,7 @@ from archipel.coordinator.progress import NoProgress, ProgressSink
 from archipel.coordinator.run_folder import write_run_folder
 from archipel.coordinator.run_setup import RunSetup, coordinator_options, log_summary, run_summary
 from archipel.island.launcher import Launcher
+from archipel.shared.bus.auth import new_secret
 from archipel.shared.bus.session import free_tcp_port, local_endpoint, zenoh_error
 from archipel.shared.errors import ArchipelError, InputError
 from archipel.shared.interrupts import Interrupts
@@ -45,11 +46,15 @@ def run_local(
     island_log_level: int = logging.WARNING,
     progress: ProgressSink | None = None,
     interrupts: Interrupts | None = None,
+    secret: bytes | None = None,
 ) -> RunOutcome:
     """Run ``setup`` on ``islands`` island processes of this machine and a coordinator in
     this process (listening on ``listen``, a free loopback port by default), and write the
-    run folder. Raises InputError for a bad listener, ArchipelError when islands exit
-    before joining; KeyboardInterrupt (a third Ctrl-C while writing) propagates."""
+    run folder. Every message is authenticated with the run ``secret`` (a fresh one by
+    default, handed to the islands at spawn). Raises InputError for a bad listener,
+    ArchipelError when islands exit before joining; KeyboardInterrupt (a third Ctrl-C while
+    writing) propagates."""
+    secret = secret if secret is not None else new_secret()
     if listen is None:
         listen = local_endpoint(free_tcp_port())
     elif "/" not in listen:
@@ -57,7 +62,7 @@ def run_local(
     progress = progress if progress is not None else NoProgress()
     ints = interrupts if interrupts is not None else Interrupts()
     ids = tuple(str(i) for i in range(islands))
-    launcher = Launcher(listen, setup.run, log_level=island_log_level)
+    launcher = Launcher(listen, setup.run, log_level=island_log_level, secret=secret)
 
     def respawn_island(island: str) -> bool:
         if not (respawn and launcher.respawn(island)):
@@ -65,7 +70,9 @@ def run_local(
         coord.record(island).pid = launcher.pid(island)
         return True
 
-    opts = coordinator_options(setup, listen=[listen], expected=islands, reserved_ids=ids)
+    opts = coordinator_options(
+        setup, listen=[listen], expected=islands, reserved_ids=ids, secret=secret
+    )
     try:
         coord = Coordinator(opts, on_failed=respawn_island)
     except ValueError as e:

@@ -11,7 +11,14 @@ import click
 from click.core import ParameterSource
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command
-from archipel.cli.options import mode_option, option, verbose_option, zenoh_config_option
+from archipel.cli.options import (
+    insecure_option,
+    mode_option,
+    option,
+    secret_file_option,
+    verbose_option,
+    zenoh_config_option,
+)
 from archipel.cli.run_options import run_options
 from archipel.coordinator.options import REJOIN_WAIT_S
 from archipel.coordinator.progress import Progress
@@ -23,6 +30,8 @@ from archipel.coordinator.serve import (
     resume_coordinator,
     serve_run,
 )
+from archipel.shared.bus.auth import resolve_secret
+from archipel.shared.bus.session import uses_tls
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
@@ -51,6 +60,8 @@ from archipel.shared.interrupts import Interrupts
 )
 @mode_option
 @zenoh_config_option
+@secret_file_option
+@insecure_option
 @option(
     "--islands",
     type=click.IntRange(1, 100_000),
@@ -95,6 +106,8 @@ def coordinator(
     resume_path: Path | None,
     rejoin_wait: float,
     connect_timeout: float,
+    secret_file: Path | None,
+    insecure: bool,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -113,6 +126,10 @@ def coordinator(
     that define the run must agree with the log; stopping rules and --islands given replace
     the recorded ones.
 
+    Every message is authenticated with the run secret (--secret-file, created when
+    missing, or ARCHIPEL_SECRET); a plain (non-TLS) run without one is refused unless
+    --insecure.
+
     Exit codes: 0 done, 2 bad input, 3 nothing answered on --connect (within
     --connect-timeout, without --listen), 130 interrupted (the results so far are written).
 
@@ -127,6 +144,11 @@ def coordinator(
         format="%(name)s: %(levelname)s %(message)s",
     )
     check_endpoints(list(listen), list(connect))
+    secret, note = resolve_secret(
+        secret_file, insecure, tls=uses_tls([*listen, *connect]), create=True
+    )
+    if note:
+        click.echo(f"note: {note}", err=True)
     endpoints: dict[str, Any] = {"listen": list(listen), "connect": list(connect)}
     resumed_from: list[str] = []
     if resume_path is not None:
@@ -136,7 +158,14 @@ def coordinator(
             if p.name and ctx.get_parameter_source(p.name) not in (None, ParameterSource.DEFAULT)
         }
         resumed = resume_coordinator(
-            resume_path, kw, given, islands=islands, rejoin_wait=rejoin_wait, mode=mode, **endpoints
+            resume_path,
+            kw,
+            given,
+            islands=islands,
+            rejoin_wait=rejoin_wait,
+            mode=mode,
+            secret=secret,
+            **endpoints,
         )
         if _report_resumed(resumed):
             return
@@ -145,7 +174,7 @@ def coordinator(
         if kw["run_name"] is None:
             raise InputError("--run NAME is required (the islands and ctl use it)")
         setup = build_run(islands or 1, kw)
-        coord = new_coordinator(setup, mode=mode, islands=islands, **endpoints)
+        coord = new_coordinator(setup, mode=mode, islands=islands, secret=secret, **endpoints)
     if not kw["quiet"]:
         click.echo(
             f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}", err=True

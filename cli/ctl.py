@@ -5,13 +5,23 @@ from __future__ import annotations
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import click
 
 from archipel.cli.errors import EXIT_BAD_INPUT, Group
-from archipel.cli.options import flag, mode_option, option, zenoh_config_option
+from archipel.cli.options import (
+    flag,
+    insecure_option,
+    mode_option,
+    option,
+    secret_file_option,
+    zenoh_config_option,
+)
 from archipel.coordinator.client import RunClient
+from archipel.shared.bus.auth import resolve_secret
+from archipel.shared.bus.session import uses_tls
 from archipel.shared.errors import InputError
 
 
@@ -107,14 +117,23 @@ class Ctl:
     every subcommand's --help works without them."""
 
     def __init__(
-        self, connect: list[str], run: str | None, mode: str, timeout: float, as_json: bool
+        self,
+        connect: list[str],
+        run: str | None,
+        mode: str,
+        timeout: float,
+        as_json: bool,
+        secret_file: Path | None = None,
+        insecure: bool = False,
     ):
         self.connect, self.run, self.mode = connect, run or "", mode
         self.timeout, self.as_json = timeout, as_json
         self.given_run = run is not None
+        self.secret_file, self.insecure = secret_file, insecure
 
-    def client(self) -> RunClient:
-        """A client of the run's coordinator; InputError for missing or bad options."""
+    def client(self, steer: bool = False) -> RunClient:
+        """A client of the run's coordinator; InputError for missing or bad options, and for
+        a command that ``steer``s a plain run without the run secret (unless --insecure)."""
         usage = "(archipel ctl --connect ENDPOINT --run NAME SUBCOMMAND)"
         if not self.connect:
             raise InputError(f"missing option --connect ENDPOINT {usage}")
@@ -123,8 +142,11 @@ class Ctl:
         for e in self.connect:
             if "/" not in e:
                 raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
+        secret, _ = resolve_secret(
+            self.secret_file, self.insecure, tls=not steer or uses_tls(self.connect)
+        )
         try:
-            return RunClient(self.connect, self.run, self.mode, self.timeout)
+            return RunClient(self.connect, self.run, self.mode, self.timeout, secret=secret)
         except ValueError as e:
             raise InputError(str(e)) from None
 
@@ -141,6 +163,8 @@ class Ctl:
 @option("--run", "run_name", metavar="NAME", help="The run's name; required.")
 @mode_option
 @zenoh_config_option
+@secret_file_option
+@insecure_option
 @option(
     "--timeout",
     type=click.FloatRange(0.1, 600),
@@ -155,11 +179,17 @@ def ctl(
     run_name: str | None,
     mode: str,
     timeout: float,
+    secret_file: Path | None,
+    insecure: bool,
     as_json: bool,
 ) -> None:
     """Look at and steer a running run: status, watch, pause, resume, stop, set, checkpoint.
 
     --connect and --run come before the subcommand.
+
+    Commands that steer (pause, resume, stop, set, checkpoint) are signed with the run
+    secret (--secret-file or ARCHIPEL_SECRET); on a plain (non-TLS) run they are refused
+    without one unless --insecure. status and watch check the reply when given the secret.
 
     Exit codes: 0 done, 1 an error reply, 2 bad input or a refused command, 3 nothing
     answered in --timeout.
@@ -170,7 +200,7 @@ def ctl(
       archipel ctl --connect tcp/127.0.0.1:7447 --run r1 set migration_interval=5
       archipel ctl --mode client --connect tcp/router:7447 --run r1 stop
     """
-    ctx.obj = Ctl(list(connect), run_name, mode, timeout, as_json)
+    ctx.obj = Ctl(list(connect), run_name, mode, timeout, as_json, secret_file, insecure)
 
 
 _json_opt = flag("--json", "as_json", help="Print JSON (for scripts).")
@@ -229,7 +259,7 @@ def watch(c: Ctl, as_json: bool, interval: float) -> None:
 
 
 def _command(c: Ctl, command: str, args: dict[str, Any], target: tuple[str, ...]) -> None:
-    with c.client() as cl:
+    with c.client(steer=True) as cl:
         reply = cl.command(command, args, list(target) or None)
     if c.as_json:
         click.echo(json.dumps(reply))

@@ -5,13 +5,24 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from pathlib import Path
 
 import click
 
 from archipel.cli.errors import Command
-from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
+from archipel.cli.options import (
+    flag,
+    insecure_option,
+    mode_option,
+    option,
+    secret_file_option,
+    verbose_option,
+    zenoh_config_option,
+)
 from archipel.coordinator.client import RunClient
 from archipel.island.launcher import Launcher
+from archipel.shared.bus.auth import resolve_secret
+from archipel.shared.bus.session import uses_tls
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
@@ -53,6 +64,8 @@ log = logging.getLogger("archipel.island")
 )
 @mode_option
 @zenoh_config_option
+@secret_file_option
+@insecure_option
 @option(
     "--timeout",
     type=click.FloatRange(0.1, 3600),
@@ -68,11 +81,15 @@ def island(
     resume: bool,
     mode: str,
     timeout: float,
+    secret_file: Path | None,
+    insecure: bool,
     verbose: int,
 ) -> None:
     """Run --count island processes for run --run NAME: each joins (gets an id from the
     coordinator), fetches the run configuration and evolves until the run stops it or it
     reaches the generation limit. Ctrl-C stops them cleanly (final fronts are sent).
+    Messages are authenticated with the run secret (--secret-file or ARCHIPEL_SECRET); a
+    plain (non-TLS) run without one is refused unless --insecure.
 
     Exit codes: 0 done, 2 bad input or configuration, 3 no coordinator answered within
     --timeout, 4 --resume but the coordinator holds no checkpoint for the island, or the
@@ -93,9 +110,10 @@ def island(
         raise InputError("--id names one island; it cannot be used with --count > 1")
     if resume and island_id is None:
         raise InputError("--resume needs --id ID: the island whose checkpoint to continue from")
+    secret, _ = resolve_secret(secret_file, insecure, tls=uses_tls(endpoints))
     t0 = time.monotonic()
     try:
-        with RunClient(endpoints, run_name, mode, timeout) as cl:
+        with RunClient(endpoints, run_name, mode, timeout, secret=secret) as cl:
             cl.config()  # a coordinator is there, and serves this run
             if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
@@ -109,10 +127,13 @@ def island(
     except ValueError as e:
         raise InputError(str(e)) from None
     if count == 1:
-        _one(endpoints, run_name, island_id, mode, timeout, resume)
+        _one(endpoints, run_name, island_id, mode, timeout, resume, secret)
         return
     codes: dict[str, int | None] = {}
-    with Interrupts() as ints, Launcher(endpoints, run_name, mode=mode, join_timeout=timeout) as la:
+    with (
+        Interrupts() as ints,
+        Launcher(endpoints, run_name, mode=mode, join_timeout=timeout, secret=secret) as la,
+    ):
         la.start_many([None] * count)
         try:
             while la.running() and not ints.event.wait(0.2):
@@ -126,7 +147,13 @@ def island(
 
 
 def _one(
-    connect: list[str], run: str, island_id: str | None, mode: str, timeout: float, resume: bool
+    connect: list[str],
+    run: str,
+    island_id: str | None,
+    mode: str,
+    timeout: float,
+    resume: bool,
+    secret: bytes | None,
 ) -> None:
     """One island in this process; SIGINT/SIGTERM stop it cleanly."""
     from archipel.island.process import IslandError, run_island
@@ -141,6 +168,7 @@ def _one(
                 join_timeout=timeout,
                 stop_event=ints.event,
                 resume=resume,
+                secret=secret,
             )
         except IslandError as e:
             click.echo(f"error: {e}", err=True)

@@ -67,6 +67,23 @@ zenoh_config_option = option(
 )
 
 
+secret_file_option = option(
+    "--secret-file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    show_default="$ARCHIPEL_SECRET",
+    help="The run secret (hex or raw bytes) every message is authenticated with; the same "
+    "file for the coordinator, its islands and ctl. Without it: the environment variable "
+    "ARCHIPEL_SECRET (hex).",
+)
+
+insecure_option = flag(
+    "--insecure",
+    help="Run a plain (non-TLS) bus without a run secret: anyone who reaches it can send "
+    "messages in any member's name (see docs/security.md).",
+)
+
+
 def _scenario(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | None:
     from archipel.shared.scenario.catalog import resolve_scenario
 

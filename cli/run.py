@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from pathlib import Path
 from typing import Any
 
 import click
@@ -14,6 +15,7 @@ from archipel.cli.run_options import run_options
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
+from archipel.shared.bus.auth import load_secret
 from archipel.shared.interrupts import Interrupts
 
 
@@ -41,9 +43,24 @@ from archipel.shared.interrupts import Interrupts
     show_default="tcp/127.0.0.1:<free port>",
     help="The coordinator's zenoh listener.",
 )
+@option(
+    "--secret-file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    show_default="$ARCHIPEL_SECRET, else a fresh one kept in memory",
+    help="Authenticate the run's messages with the secret in this file (created, mode "
+    "0600, when missing), so `archipel ctl --secret-file` can steer the run.",
+)
 @zenoh_config_option
 @verbose_option
-def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any) -> None:
+def run(
+    islands: int,
+    respawn: bool,
+    listen: str | None,
+    secret_file: Path | None,
+    verbose: int,
+    **kw: Any,
+) -> None:
     """Optimise SCENARIO (a built-in name or a TOML file; or a built-in --problem) on N
     island processes of this machine.
 
@@ -72,6 +89,9 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
         format="%(name)s: %(levelname)s %(message)s",
     )
     setup = build_run(islands, kw)
+    secret, created = load_secret(secret_file, create=True)  # None: run_local makes one
+    if created:
+        click.echo(f"note: created the run secret in {secret_file} (mode 0600)", err=True)
     try:
         outcome = run_local(
             setup,
@@ -81,6 +101,7 @@ def run(islands: int, respawn: bool, listen: str | None, verbose: int, **kw: Any
             island_log_level=logging.WARNING - 10 * min(verbose, 1),
             progress=Progress(kw["quiet"]),
             interrupts=Interrupts(),
+            secret=secret,
         )
     except KeyboardInterrupt:  # a third Ctrl-C while writing: the folder may be partial
         sys.exit(EXIT_INTERRUPTED)

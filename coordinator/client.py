@@ -7,12 +7,14 @@ from __future__ import annotations
 import os
 import socket
 import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
 
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import Signer, run_auth
 from archipel.shared.bus.schema import DecodeError
 from archipel.shared.bus.session import (
     close_session,
@@ -41,15 +43,27 @@ class BadEndpoint(InputError):
 
 
 class RunClient:
-    """Queries on one run's coordinator over one session (a context manager)."""
+    """Queries on one run's coordinator over one session (a context manager). With the run
+    ``secret`` every query is signed and only replies the coordinator signed are taken."""
 
-    def __init__(self, connect: list[str], run: str, mode: str = "peer", timeout: float = 5.0):
+    def __init__(
+        self,
+        connect: list[str],
+        run: str,
+        mode: str = "peer",
+        timeout: float = 5.0,
+        *,
+        secret: bytes | None = None,
+    ):
         self.connect = connect
         self.run = bus_keys.check_name(run, "run name")
         self.mode = mode
         self.timeout = timeout
         self.session: zenoh.Session | None = None
         self._seq = 0
+        self.sender = _safe(f"ctl-{socket.gethostname()}-{os.getpid()}")[:64]
+        auth = run_auth(self.run, secret)
+        self.signer = Signer(auth, self.sender) if auth is not None else None
 
     def __enter__(self) -> RunClient:
         where = ", ".join(self.connect)
@@ -69,7 +83,14 @@ class RunClient:
             close_session(self.session)
             self.session = None
 
-    def _ask(self, key: str, expect: str | tuple[str, ...], request: bytes | None = None):
+    def _ask(
+        self,
+        key: str,
+        expect: str | tuple[str, ...],
+        request: Callable[[], bytes] | None = None,
+    ):
+        """The replies to a query on ``key``; ``request`` makes each attempt's payload (a
+        new seq each, so a retry is not taken for a replay)."""
         assert self.session is not None
         deadline = time.monotonic() + self.timeout
         while True:
@@ -78,9 +99,10 @@ class RunClient:
                 replies = query(
                     self.session,
                     key,
-                    request=request,
+                    request=request() if request is not None else None,
                     expect=expect,
                     timeout=max(0.2, min(2.0, left)),
+                    signer=self.signer,
                 )
             except DecodeError as e:
                 raise BadReply(f"the coordinator's reply on {key} is not valid: {e}") from None
@@ -131,9 +153,11 @@ class RunClient:
         body: dict[str, Any] = {"command": command, "args": args or {}}
         if target:
             body["target"] = target
-        sender = _safe(f"ctl-{socket.gethostname()}-{os.getpid()}")[:64]
-        request = codec.encode("command", sender, self._seq, body)
-        self._seq += 1
+
+        def request() -> bytes:
+            self._seq += 1
+            return codec.encode("command", self.sender, self._seq - 1, body)
+
         return self._ask(bus_keys.coordinator_command(self.run), "command_reply", request)[0].body
 
 

@@ -39,9 +39,9 @@ from archipel.coordinator.state import Arrivals, Output, RunState
 from archipel.coordinator.topology import Topology
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import AuthError, run_auth
 from archipel.shared.bus.schema import Limits
 from archipel.shared.bus.session import (
-    MSGPACK,
     AliveWatch,
     BusWriter,
     Inbox,
@@ -89,6 +89,7 @@ class Coordinator:
         self.state = RunState(options, clock(), respawn=on_failed)
         p = self.state.problem
         self.limits = Limits(n_var=p.n_var, n_obj=p.n_obj, n_con=self.state.n_con)
+        self.auth = run_auth(self.run, options.secret)
         self._lock = threading.RLock()  # guards the state against the queryables (reentrant:
         # the respawn callback, run within a step, may read the state through the node)
         self._status: dict[str, Any] = {}
@@ -199,16 +200,25 @@ class Coordinator:
                 scenario_text=o.scenario_text,
                 scenario_name=o.scenario_name,
                 overwrite=True,
+                auth=self.auth,
             )
-        self.writer = BusWriter(s, "coordinator", limits=self.limits)
+        self.writer = BusWriter(s, "coordinator", limits=self.limits, auth=self.auth)
         for name, (key, kind) in _INBOXES.items():
-            box = Inbox(f"coordinator {name}", expect=kind, limits=self.limits, maxsize=50_000)
+            box = Inbox(
+                f"coordinator {name}",
+                expect=kind,
+                limits=self.limits,
+                maxsize=50_000,
+                auth=self.auth,
+            )
             self.inboxes[name] = box.subscribe(s, key(run))
         self.alive_watch = AliveWatch(s, run)
         self._refresh_status(self.clock())  # never answer a status query with nothing
         self._entities.append(s.declare_queryable(bus_keys.config(run), self._on_config))
         self.writer.serve(bus_keys.coordinator_join(run), self._on_join, expect="join")
-        self.writer.serve(bus_keys.coordinator_status(run), self._on_status, expect=())
+        self.writer.serve(
+            bus_keys.coordinator_status(run), self._on_status, expect=(), signed=False
+        )
         self.writer.serve(bus_keys.coordinator_command(run), self._on_command, expect="command")
         self._entities.append(s.liveliness().declare_token(bus_keys.alive_coordinator(run)))
         if self.state.away_until is not None:  # resumed: the islands' wait starts now
@@ -265,15 +275,24 @@ class Coordinator:
     def _on_config(self, q: zenoh.Query) -> None:
         try:
             assert self.writer is not None
+            try:  # anyone may read the configuration; a signed query also admits its island
+                signed = self.writer.check_query(q, None, required=False)
+            except AuthError as e:
+                log.warning("config: refused a query (%s)", e)
+                q.reply_err(f"refused: {e}".encode())
+                return
+            island = q.parameters.get("island")
             with self._lock:
-                cfg, ckpt = self.state.config_reply(q.parameters.get("island"))
+                if island is not None and (signed is not None or self.auth is None):
+                    self.state.admit(island)
+                cfg, ckpt = self.state.config_reply(island)
             body: dict[str, Any] = {"run": self.run, "config": cfg}
             if self.opt.scenario_text is not None:
                 body["scenario"] = self.opt.scenario_text
             key = bus_keys.config(self.run)
-            q.reply(key, self.writer.encode("config", body), encoding=MSGPACK)
+            self.writer.reply(q, key, "config", body)
             if ckpt is not None:
-                q.reply(key, self.writer.encode("checkpoint", ckpt), encoding=MSGPACK)
+                self.writer.reply(q, key, "checkpoint", ckpt)
         except Exception as e:  # never raise into zenoh
             log.exception("config query failed")
             with contextlib.suppress(Exception):
@@ -295,7 +314,7 @@ class Coordinator:
             raise ValueError("command needs a command request")
         b = req.body
         with self._lock:
-            reply = self.state.command(b["command"], b["args"], b.get("target"))
+            reply = self.state.command(b["command"], b["args"], b.get("target"), req.sender)
         return "command_reply", reply
 
     # -- publishing ----------------------------------------------------------------------
@@ -321,20 +340,25 @@ class Coordinator:
         refresh the status snapshot."""
         assert self.alive_watch is not None
         now = self.clock()
-        tokens = [
-            (ch.fields["island"], ch.alive)
-            for ch in self.alive_watch.drain()
-            if ch.kind == "alive_island"
-        ]
         box = self.inboxes
-        arrivals = Arrivals(
-            tokens,
-            [m.body for m in box["checkpoints"].drain(DRAIN_MAX)],
-            [m.body for m in box["stats"].drain(DRAIN_MAX)],
-            [m.body for m in box["fronts"].drain(DRAIN_MAX)],
-            [m.body for m in box["migrants"].drain(DRAIN_MAX)],
-        )
         with self._lock:
+            member = self.state.member
+            tokens = [
+                (ch.fields["island"], ch.alive)
+                for ch in self.alive_watch.drain()
+                if ch.kind == "alive_island" and member(ch.fields["island"], "token")
+            ]
+            arrivals = Arrivals(
+                tokens,
+                [b for b in _bodies(box["checkpoints"]) if member(b["island"], "checkpoint")],
+                [b for b in _bodies(box["stats"]) if member(b["island"], "stats")],
+                [b for b in _bodies(box["fronts"]) if member(b["island"], "front")],
+                [
+                    b
+                    for b in _bodies(box["migrants"])
+                    if member(b["src"], "migrants") and member(b["dst"], "migrants")
+                ],
+            )
             out = self.state.step(now, arrivals, self._isolated)
         self._publish(out)
         self._refresh_status(now)
@@ -413,4 +437,10 @@ class Coordinator:
         if self.session is not None:
             raise RuntimeError("replay() rebuilds a coordinator before open()")
         rebuild(self.state, messages, self.clock(), elapsed, snapshots)
+        self.state.admitted.update(self.state.islands)  # the log's islands are the run's
         self._refresh_status(self.clock())
+
+
+def _bodies(box: Inbox) -> list[dict[str, Any]]:
+    """The bodies of the messages an inbox holds (at most DRAIN_MAX)."""
+    return [m.body for m in box.drain(DRAIN_MAX)]

@@ -36,3 +36,4 @@ class CoordinatorOptions:
     scenario_name: str | None = None  # the scenario attachment's name in the log
     resumed_from: tuple[str, ...] = ()  # the logs this run was rebuilt from, oldest first
     rejoin_wait: float = REJOIN_WAIT_S  # after a resume: seconds for the islands to come back
+    secret: bytes | None = field(default=None, repr=False)  # the run secret (None: no tags)

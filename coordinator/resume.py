@@ -217,6 +217,7 @@ def resume(
     listen: list[str],
     connect: list[str],
     mode: str,
+    secret: bytes | None = None,
 ) -> tuple[RunSetup, Coordinator, LogChain]:
     """Read the log chain ending at ``path``, check the command line (``kw``: the shared run
     options, ``given``: those given explicitly) against it and rebuild a coordinator from
@@ -256,6 +257,7 @@ def resume(
         scenario_name=chain.scenario_name,
         resumed_from=tuple(str(p) for p in chain.paths),
         rejoin_wait=rejoin_wait,
+        secret=secret,
     )
     coord = Coordinator(opts)
     coord.replay(

@@ -132,6 +132,7 @@ def log_summary(coord: Coordinator) -> dict[str, Any] | None:
         "channels": len(st.channels),
         "dropped": st.dropped,
         "late": st.late,
+        "unauthenticated": st.unauthenticated,
         "error": st.error,
     }
 

@@ -66,11 +66,20 @@ def check_endpoints(listen: list[str], connect: list[str]) -> None:
 
 
 def new_coordinator(
-    setup: RunSetup, *, listen: list[str], connect: list[str], mode: str, islands: int | None
+    setup: RunSetup,
+    *,
+    listen: list[str],
+    connect: list[str],
+    mode: str,
+    islands: int | None,
+    secret: bytes | None = None,
 ) -> Coordinator:
-    """A coordinator for ``setup`` (waiting for ``islands`` before it starts, if given), not
-    yet open; InputError on options it refuses."""
-    opts = coordinator_options(setup, listen=listen, connect=connect, mode=mode, expected=islands)
+    """A coordinator for ``setup`` (waiting for ``islands`` before it starts, if given;
+    authenticating with the run ``secret``, if given), not yet open; InputError on options
+    it refuses."""
+    opts = coordinator_options(
+        setup, listen=listen, connect=connect, mode=mode, expected=islands, secret=secret
+    )
     try:
         return Coordinator(opts)
     except ValueError as e:
@@ -87,6 +96,7 @@ def resume_coordinator(
     listen: list[str],
     connect: list[str],
     mode: str,
+    secret: bytes | None = None,
 ) -> Resumed:
     """Rebuild the coordinator from the log at ``path`` (``kw``: the run options, ``given``:
     those given explicitly); InputError on a bad log or a contradicting option."""
@@ -103,6 +113,7 @@ def resume_coordinator(
             listen=listen,
             connect=connect,
             mode=mode,
+            secret=secret,
         )
     except ValueError as e:
         raise InputError(f"--resume: {e}") from None

@@ -92,6 +92,10 @@ class RunState:
         self.islands: dict[str, IslandRecord] = {}
         for i in options.reserved_ids:
             self.islands[i] = IslandRecord(bus_keys.check_name(i, "island id"))
+        # the ids this run admits: handed out by the launcher, expected, assigned, or named
+        # by an authenticated config query; the rest is ignored and counted
+        self.admitted: set[str] = set(options.reserved_ids)
+        self.admitted.update(str(i) for i in range(options.expected or 0))
         self.migration = dict(options.config.migration)
         self.topology = Topology(0, (), ())
         self.events: list[dict[str, Any]] = []
@@ -107,7 +111,9 @@ class RunState:
         self.control_seq = 0
         self.drops: Counter[str] = Counter()  # fronts the archive refused
         self.away_until: float | None = None  # after a resume: the islands' deadline to return
-        self._commands: deque[tuple[int, str, dict[str, Any], list[str] | None]] = deque()
+        self._commands: deque[tuple[int, str, dict[str, Any], list[str] | None, str | None]] = (
+            deque()
+        )
         self._front_published = (-1, 0.0)
         self._join_log: deque[tuple[str, str, int]] = deque()
         self._was_isolated = False
@@ -205,6 +211,21 @@ class RunState:
         self._out.append(("coordinator_front", body))
         self._front_published = (self.archive.version, now)
 
+    # -- membership ----------------------------------------------------------------------
+    def admit(self, island: str) -> None:
+        """Make ``island`` a member id of the run (its messages and token count)."""
+        if bus_keys.is_name(island):
+            self.admitted.add(island)
+
+    def member(self, island: str, what: str) -> bool:
+        """True for an admitted id; a message or token of any other is counted as
+        ``non_member`` (and ``non_member_<what>``) and ignored."""
+        if island in self.admitted:
+            return True
+        self.drops["non_member"] += 1
+        self.drops[f"non_member_{what}"] += 1
+        return False
+
     # -- queries (answered for the bus's queryables) ---------------------------------------
     def config_reply(self, island: str | None) -> tuple[dict[str, Any], dict[str, Any] | None]:
         """The run configuration an island fetches, and the checkpoint it resumes from."""
@@ -230,12 +251,18 @@ class RunState:
             i += 1
         for x in ids:
             self._join_log.append((x, host, pid))
+            self.admitted.add(x)
         return ids
 
     def command(
-        self, cmd: str, args: Mapping[str, Any], target: list[str] | None
+        self,
+        cmd: str,
+        args: Mapping[str, Any],
+        target: list[str] | None,
+        sender: str | None = None,
     ) -> dict[str, Any]:
-        """Accept (queue with a seq) or refuse a ``ctl`` command; the command reply body."""
+        """Accept (queue with a seq) or refuse a ``ctl`` command from ``sender`` (recorded in
+        the command's event); the command reply body."""
         args = dict(args)
         try:
             if cmd == "set":
@@ -250,7 +277,7 @@ class RunState:
             }
         seq = self.control_seq
         self.control_seq += 1
-        self._commands.append((seq, cmd, args, target))
+        self._commands.append((seq, cmd, args, target, sender))
         shown = " ".join(f"{k}={v}" for k, v in args.items()) if cmd == "set" else ""
         return {"ok": True, "message": f"{cmd} {shown}".strip(), "seq": seq}
 
@@ -567,9 +594,11 @@ class RunState:
     def _run_commands(self, now: float) -> None:
         commands = list(self._commands)
         self._commands.clear()
-        for seq, cmd, args, target in commands:
+        for seq, cmd, args, target, sender in commands:
+            by = {"sender": sender} if sender is not None else {}
             if cmd == "stop":
-                self.stop(now, str(args.get("reason") or "stop: requested by a command"), seq=seq)
+                reason = str(args.get("reason") or "stop: requested by a command")
+                self.stop(now, reason, seq=seq, **by)
                 continue
             if cmd in ("pause", "resume"):
                 self.apply_pause(cmd == "pause", target, now)
@@ -579,11 +608,11 @@ class RunState:
                 if args:
                     self.publish_topology()
                 self.event(
-                    now, "note", None, "set " + " ".join(f"{k}={v}" for k, v in args.items())
+                    now, "note", None, "set " + " ".join(f"{k}={v}" for k, v in args.items()), **by
                 )
                 continue
             self._send_control(seq, cmd, args, target)
-            self.event(now, "note", None, f"command {cmd}", target=target)
+            self.event(now, "note", None, f"command {cmd}", target=target, **by)
 
     def apply_pause(self, want: bool, target: list[str] | None, now: float) -> None:
         """The wanted paused state after a pause (``want``) or resume command; an explicit
@@ -611,8 +640,9 @@ class RunState:
                 rec.paused_sent_at = now
                 self.control("pause" if want else "resume", target=[rec.id])
 
-    def stop(self, now: float, reason: str, seq: int | None = None) -> None:
-        """Stop the run: control stop, a 'terminated' event, then wait for final fronts."""
+    def stop(self, now: float, reason: str, seq: int | None = None, **details: Any) -> None:
+        """Stop the run: control stop, a 'terminated' event (with ``details``, such as the
+        command's sender), then wait for final fronts."""
         if self.stop_reason is not None:
             return
         self.stop_reason = reason
@@ -622,7 +652,7 @@ class RunState:
         else:
             self._send_control(seq, "stop", {"reason": reason}, None)
         rule = reason.split(":", 1)[0]
-        self.event(now, "terminated", None, reason, rule=rule)
+        self.event(now, "terminated", None, reason, rule=rule, **details)
 
     def _terminate(self, now: float) -> None:
         if self.stop_reason is None and self.started:

@@ -45,8 +45,10 @@ class Launcher:
         mode: str = "peer",
         join_timeout: float = 10.0,
         log_level: int = logging.WARNING,
+        secret: bytes | None = None,
     ) -> None:
         self.endpoint = endpoint
+        self.secret = secret  # handed to each island through the spawn pipe, not argv or env
         self.run = run
         self.mode = mode
         self.join_timeout = join_timeout
@@ -58,7 +60,7 @@ class Launcher:
         p = self._ctx.Process(
             target=island_main,
             args=(self.endpoint, self.run, island, self.mode, os.getpid(), self.join_timeout),
-            kwargs={"log_level": self.log_level},
+            kwargs={"log_level": self.log_level, "secret": self.secret},
             name=f"archipel-island-{island if island is not None else 'new'}",
             daemon=False,
         )

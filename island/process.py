@@ -36,6 +36,7 @@ from archipel.island.identity import EMIGRATION, island_index, island_rng
 from archipel.island.step import PcMeans, emigrants, first_front, state_stats, step
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import Signer, run_auth
 from archipel.shared.bus.schema import DecodeError, Limits
 from archipel.shared.bus.session import (
     BusWriter,
@@ -119,9 +120,12 @@ class Island:
         parent_pid: int | None = None,
         stop_event: threading.Event | None = None,
         resume: bool = False,
+        secret: bytes | None = None,
     ) -> None:
         self.endpoints = [endpoint] if isinstance(endpoint, str) else list(endpoint)
         self.run_name = bus_keys.check_name(run, "run name")
+        self.auth = run_auth(self.run_name, secret)  # None: no tags sent or checked
+        self.signer = Signer(self.auth, "island") if self.auth is not None else None
         self.id = None if island_id is None else bus_keys.check_name(island_id, "island id")
         self.mode = mode
         self.listen = listen
@@ -172,7 +176,7 @@ class Island:
         )
 
     def _inbox(self, what: str, **kw: Any) -> Inbox:
-        box = Inbox(f"island {self.id or '?'} {what}", **kw)
+        box = Inbox(f"island {self.id or '?'} {what}", auth=self.auth, **kw)
         self.inboxes.append(box)
         return box
 
@@ -182,12 +186,21 @@ class Island:
             return
         assert self.session is not None
         body = {"host": socket.gethostname()[:255], "pid": os.getpid(), "count": 1}
-        request = codec.encode("join", "island", 0, body)
         key = bus_keys.coordinator_join(self.run_name)
         deadline = time.monotonic() + self.join_timeout
+        seq = 0
         while time.monotonic() < deadline and not self.stop_event.is_set():
+            request = codec.encode("join", "island", seq, body)  # a new seq: not a replay
+            seq += 1
             try:
-                replies = query(self.session, key, request=request, expect="join_reply", timeout=2)
+                replies = query(
+                    self.session,
+                    key,
+                    request=request,
+                    expect="join_reply",
+                    timeout=2,
+                    signer=self.signer,
+                )
             except DecodeError as e:
                 raise IslandError(f"join: bad reply: {e}", EXIT_NO_COORDINATOR) from None
             except ValueError as e:  # an error reply; zenoh's "Timeout" means: try again
@@ -216,7 +229,12 @@ class Island:
         while True:
             try:
                 replies = query(
-                    self.session, key, expect=("config", "checkpoint"), timeout=2, all_replies=True
+                    self.session,
+                    key,
+                    expect=("config", "checkpoint"),
+                    timeout=2,
+                    all_replies=True,
+                    signer=self.signer,
                 )
             except DecodeError as e:
                 raise IslandError(f"config query: bad reply: {e}", EXIT_BAD_CONFIG) from None
@@ -449,7 +467,7 @@ class Island:
             self.stats_in = self._inbox("stats", expect="stats", limits=limits).subscribe(
                 session, bus_keys.all_stats(run)
             )
-        self.writer = BusWriter(session, self.id, limits=limits)
+        self.writer = BusWriter(session, self.id, limits=limits, auth=self.auth)
         self.mig_rng = island_rng(rc.seed, self.index, EMIGRATION)
         if ckpt is not None:
             try:
@@ -594,7 +612,7 @@ class Island:
         assert self.session is not None
         key = bus_keys.coordinator_status(self.run_name)
         try:
-            replies = query(self.session, key, expect="status", timeout=1.0)
+            replies = query(self.session, key, expect="status", timeout=1.0, signer=self.signer)
         except (ValueError, DecodeError):  # a timeout, an error reply, a bad reply
             return False
         for r in replies:
@@ -664,10 +682,12 @@ def run_island(
     parent_pid: int | None = None,
     stop_event: threading.Event | None = None,
     resume: bool = False,
+    secret: bytes | None = None,
 ) -> IslandResult:
     """Run one island until its generation limit, a stop command, ``stop_event`` or the
     death of ``parent_pid``; raises :class:`IslandError` when it cannot start (with
-    ``resume``, also when the coordinator holds no checkpoint for ``island_id``)."""
+    ``resume``, also when the coordinator holds no checkpoint for ``island_id``). With
+    ``secret`` every message is signed and only authenticated ones are taken."""
     island = Island(
         endpoint,
         run,
@@ -678,6 +698,7 @@ def run_island(
         parent_pid=parent_pid,
         stop_event=stop_event,
         resume=resume,
+        secret=secret,
     )
     return island.run()
 
@@ -690,6 +711,7 @@ def island_main(
     parent_pid: int | None = None,
     join_timeout: float = 10.0,
     log_level: int = logging.WARNING,
+    secret: bytes | None = None,
 ) -> None:
     """The target of a spawned island process: SIGTERM stops it cleanly (final front and
     checkpoint), SIGINT is left to the parent (which stops the run through the coordinator),
@@ -710,6 +732,7 @@ def island_main(
             join_timeout=join_timeout,
             parent_pid=parent_pid,
             stop_event=stop,
+            secret=secret,
         )
         log.info("island %s: %s at generation %d", res.island, res.reason, res.gen)
     except IslandError as e:

@@ -6,12 +6,19 @@ test fails. The plain helpers they are built on (and that tests call) are in tes
 
 from __future__ import annotations
 
+import os
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from support.cluster import Cluster, running_cluster
 from support.processes import Procs
+
+# One run secret for every process the tests start (they inherit the environment), so
+# coordinators, islands and ctl started by hand authenticate each other as an operator's
+# would; a test of a process without it removes the variable from that process's env.
+os.environ.setdefault("ARCHIPEL_SECRET", secrets.token_hex(32))
 
 
 @pytest.fixture

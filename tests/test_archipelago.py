@@ -192,11 +192,13 @@ def test_an_island_from_another_process_joins_late_and_receives_migrants(procs, 
 
 GARBAGE = textwrap.dedent(
     """
-    import sys, time
+    import os, sys, time
     import msgpack, numpy as np
     from archipel.shared.bus import codec, keys
+    from archipel.shared.bus.auth import BusAuth
     from archipel.shared.bus.session import close_session, make_config, open_session
     endpoint, run = sys.argv[1], sys.argv[2]
+    auth = BusAuth(run, bytes.fromhex(os.environ["ARCHIPEL_SECRET"]))  # a member with bugs
     s = open_session(make_config("peer", connect=[endpoint]))
     time.sleep(1.0)  # let the routes form
     n_var, n_obj = 13, 4  # DTLZ2 with 4 objectives
@@ -233,7 +235,7 @@ GARBAGE = textwrap.dedent(
     for _ in range(3):
         for key, payloads in targets.items():
             for payload in [b"\\xc1garbage", wrong_version, *payloads]:
-                s.put(key, payload)
+                s.put(key, payload, attachment=auth.sign("intruder", bytes(8), key, payload))
         for key in (keys.config(run), keys.coordinator_join(run), keys.coordinator_status(run),
                     keys.coordinator_command(run)):
             for r in s.get(key, payload=b"\\xc1garbage", timeout=2):

@@ -24,6 +24,7 @@ import logging
 import multiprocessing
 import os
 import re
+import secrets
 import socket
 import threading
 import time
@@ -37,6 +38,7 @@ import zenoh
 
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import AuthError, BusAuth, ReplayGuard, Signed, Signer, challenge_of
 from archipel.shared.bus.schema import DecodeError, Limits
 
 __all__ = [
@@ -57,6 +59,7 @@ __all__ = [
     "mp_context",
     "open_session",
     "opened",
+    "uses_tls",
     "query",
 ]
 
@@ -322,7 +325,9 @@ class BusWriter:
     """One sender on the bus: owns its per-sender ``seq`` counter, declares one publisher per
     key with the QoS of :data:`shared.bus.keys.KEYS` (BLOCK for migrants, checkpoints and
     control; DROP for stats), encodes ``application/msgpack`` and stamps each sample with a
-    session timestamp (the MCAP recorder's publish_time). Thread-safe."""
+    session timestamp (the MCAP recorder's publish_time). With ``auth`` every sample and
+    query reply carries its authentication tag in the attachment, and the queries it serves
+    are checked (:mod:`shared.bus.auth`). Thread-safe."""
 
     def __init__(
         self,
@@ -331,11 +336,15 @@ class BusWriter:
         *,
         limits: Limits | None = None,
         validate: bool = True,
+        auth: BusAuth | None = None,
     ) -> None:
         self.session = session
         self.sender = bus_keys.check_name(sender, "sender")
         self.limits = limits
         self.validate = validate
+        self.auth = auth
+        self.signer = Signer(auth, self.sender) if auth is not None else None
+        self._requests = ReplayGuard()
         self._seq = 0
         self._seq_lock = threading.Lock()
         self._pub_lock = threading.Lock()
@@ -398,8 +407,38 @@ class BusWriter:
         pub = self.publisher(key)
         with self._seq_lock:
             seq, payload = self._encode_locked(kind, body)
-            pub.put(payload, timestamp=self.session.new_timestamp())
+            tag = self.signer.sign(key, payload) if self.signer is not None else None
+            pub.put(payload, attachment=tag, timestamp=self.session.new_timestamp())
         return seq
+
+    def reply(self, q: zenoh.Query, key: str, kind: str, body: Mapping[str, Any]) -> None:
+        """Answer query ``q`` on ``key`` with a message of the next seq, its tag bound to
+        the query's challenge."""
+        payload = self.encode(kind, body)
+        tag = None
+        if self.signer is not None:
+            tag = self.signer.sign(key, payload, challenge_of(_attachment(q)))
+        q.reply(key, payload, encoding=MSGPACK, attachment=tag)
+
+    def check_query(
+        self, q: zenoh.Query, request: codec.Message | None, *, required: bool
+    ) -> Signed | None:
+        """The signature of query ``q`` (None for an unsigned one when not ``required``, or
+        without auth); AuthError for a bad one, a request whose envelope names another
+        sender, or a replayed request."""
+        if self.auth is None:
+            return None
+        att, key = _attachment(q), str(q.key_expr)
+        if att is None and not required:
+            return None
+        payload = q.payload.to_bytes() if q.payload is not None else b""
+        signed = self.auth.verify(key, payload, att)
+        if request is not None:
+            if request.sender != signed.sender:
+                raise AuthError("wrong_sender", f"{request.sender!r} signed as {signed.sender!r}")
+            if not self._requests.fresh(key, signed, request.seq):
+                raise AuthError("replayed", f"{key}: seq {request.seq} from {signed.sender!r}")
+        return signed
 
     def wait_matching(self, key: str, timeout: float = 5.0) -> bool:
         """Wait until some subscriber matches ``key`` (publications sent before routes
@@ -418,11 +457,13 @@ class BusWriter:
         handler: Callable[[codec.Message | None], tuple[str, Mapping[str, Any]]],
         *,
         expect: str | Iterable[str] | None = None,
+        signed: bool = True,
     ) -> zenoh.Queryable:
         """Answer queries on ``key``: ``handler(request)`` gets the decoded request (None for
         an empty query) and returns ``(kind, body)`` to reply with. It runs on zenoh's
         callback thread, so it must be quick and must not block (read a snapshot); a bad
-        request or a handler exception becomes a ``reply_err`` with the reason."""
+        request, an unauthenticated one (with auth; an empty query only with ``signed``) or a
+        handler exception becomes a ``reply_err`` with the reason."""
         match = bus_keys.parse(key)
         if match is None or bus_keys.spec(match.kind).use != "queryable":
             raise ValueError(f"{key!r} is not a queryable archipel key")
@@ -440,8 +481,14 @@ class BusWriter:
                     except DecodeError as e:
                         q.reply_err(f"bad request: {e}".encode())
                         return
+                try:
+                    self.check_query(q, request, required=signed or request is not None)
+                except AuthError as e:
+                    log.warning("queryable %s: refused a request (%s)", key, e)
+                    q.reply_err(f"refused: {e}".encode())
+                    return
                 kind, body = handler(request)
-                q.reply(key, self.encode(kind, body), encoding=MSGPACK)
+                self.reply(q, key, kind, body)
             except Exception as e:  # never raise into zenoh
                 log.exception("queryable %s failed", key)
                 with contextlib.suppress(Exception):
@@ -473,18 +520,27 @@ def query(
     limits: Limits | None = None,
     timeout: float = 2.0,
     all_replies: bool = False,
+    signer: Signer | None = None,
 ) -> list[codec.Message]:
     """Query ``key`` and decode the replies (blocking, so never from a callback).
     Error replies and undecodable replies raise ValueError / DecodeError. zenoh keeps only
     the latest reply per key by default; ``all_replies`` turns that consolidation off (for a
-    queryable that answers with several messages on one key)."""
-    kw = {"consolidation": zenoh.ConsolidationMode.NONE} if all_replies else {}
+    queryable that answers with several messages on one key). With ``signer`` the query is
+    signed with a fresh challenge and only replies the coordinator signed for it are kept
+    (others are logged and skipped; consolidation is off, so a forged reply cannot hide the
+    real one)."""
+    kw = {"consolidation": zenoh.ConsolidationMode.NONE} if all_replies or signer else {}
+    challenge = tag = None
+    if signer is not None:
+        challenge = secrets.token_bytes(8)
+        tag = signer.sign(key.split("?", 1)[0], request or b"", challenge)
     replies = session.get(
         key,
         payload=request,
         encoding=MSGPACK if request is not None else None,
         timeout=timeout,
         target=zenoh.QueryTarget.ALL,
+        attachment=tag,
         **kw,
     )
     out = []
@@ -492,8 +548,27 @@ def query(
         if r.ok is None:
             err = r.err.payload.to_bytes().decode("utf-8", "replace") if r.err else "?"
             raise ValueError(f"query {key} failed: {err}")
-        out.append(codec.decode(r.ok.payload.to_bytes(), expect=expect, limits=limits))
+        payload = r.ok.payload.to_bytes()
+        if signer is not None:
+            try:
+                who = signer.auth.verify(str(r.ok.key_expr), payload, _attachment(r.ok), challenge)
+                if who.sender != "coordinator":
+                    raise AuthError("wrong_sender", f"a reply signed by {who.sender!r}")
+            except AuthError as e:
+                log.warning("query %s: skipped a reply (%s)", key, e)
+                continue
+        msg = codec.decode(payload, expect=expect, limits=limits)
+        if signer is not None and msg.sender != "coordinator":
+            log.warning("query %s: skipped a reply from %r", key, msg.sender)
+            continue
+        out.append(msg)
     return out
+
+
+def _attachment(sample: Any) -> bytes | None:
+    """The attachment bytes of a sample, query or reply (None when there is none)."""
+    att = sample.attachment
+    return att.to_bytes() if att is not None else None
 
 
 # -- receiving -------------------------------------------------------------------------------
@@ -522,6 +597,7 @@ class _Raw(NamedTuple):
     key: str
     payload: bytes
     received_ns: int
+    attachment: bytes | None
 
 
 class Inbox:
@@ -530,9 +606,12 @@ class Inbox:
     Pass :attr:`callback` to ``session.declare_subscriber``. The callback only copies the
     payload into a bounded queue and never raises; :meth:`drain` (on the caller's thread)
     decodes, validates against ``expect``/``limits`` and checks that the ids in the body match
-    the key (``migrants/<src>/<dst>`` must carry that src and dst). Every rejected message is
-    counted in :attr:`dropped` by reason -- a :data:`shared.bus.schema.REASONS` code, or
-    ``delete``, ``queue_full``, ``callback_error``, ``key_mismatch`` -- and logged,
+    the key (``migrants/<src>/<dst>`` must carry that src and dst). With ``auth`` it first
+    checks the tag (``unauthenticated``), then that the envelope's sender is the tag's and
+    the key's (``wrong_sender``: the coordinator on its keys, the island of the key on an
+    island's) and that its seq increases (``replayed``). Every rejected message is counted
+    in :attr:`dropped` by reason -- a :data:`shared.bus.schema.REASONS` code, one of those,
+    or ``delete``, ``queue_full``, ``callback_error``, ``key_mismatch`` -- and logged,
     rate-limited.
     """
 
@@ -545,8 +624,11 @@ class Inbox:
         maxsize: int = 10_000,
         check_keys: bool = True,
         log_interval: float = 10.0,
+        auth: BusAuth | None = None,
     ) -> None:
         self.name = name
+        self.auth = auth
+        self._replays = ReplayGuard()
         self.expect = expect
         self.limits = limits
         self.maxsize = maxsize
@@ -587,7 +669,13 @@ class Inbox:
             if len(self._q) >= self.maxsize:
                 self.drop("queue_full", f"{self.maxsize} messages waiting")
                 return
-            self._q.append(_Raw(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+            raw = _Raw(
+                str(sample.key_expr),
+                sample.payload.to_bytes(),
+                time.time_ns(),
+                _attachment(sample) if self.auth is not None else None,
+            )
+            self._q.append(raw)
         except Exception as e:  # a callback must never raise into zenoh
             with contextlib.suppress(Exception):
                 self.drop("callback_error", f"{type(e).__name__}: {e}")
@@ -614,11 +702,26 @@ class Inbox:
         while self._q and (max_items is None or len(out) < max_items):
             raw = self._q.popleft()
             self.received += 1
+            signed = None
+            if self.auth is not None:
+                try:
+                    signed = self.auth.verify(raw.key, raw.payload, raw.attachment)
+                except AuthError as e:
+                    self.drop(e.reason, e.detail)
+                    continue
             try:
                 msg = codec.decode(raw.payload, expect=self.expect, limits=self.limits)
             except DecodeError as e:
                 self.drop(e.reason, f"{raw.key}: {e.detail}")
                 continue
+            if signed is not None:
+                problem = _sender_problem(raw.key, msg, signed)
+                if problem is not None:
+                    self.drop("wrong_sender", problem)
+                    continue
+                if not self._replays.fresh(raw.key, signed, msg.seq):
+                    self.drop("replayed", f"{raw.key}: seq {msg.seq} from {msg.sender!r}")
+                    continue
             if self.check_keys:
                 problem = self._check_key(raw.key, msg)
                 if problem is not None:
@@ -626,6 +729,22 @@ class Inbox:
                     continue
             out.append(msg)
         return out
+
+
+def _sender_problem(key: str, msg: codec.Message, signed: Signed) -> str | None:
+    """Why the sender of an authenticated message may not send it on ``key`` (None if it
+    may): the tag's sender must be the envelope's, the coordinator on the coordinator's
+    keys, the island of an island's key."""
+    if msg.sender != signed.sender:
+        return f"{key}: envelope sender {msg.sender!r}, signed by {signed.sender!r}"
+    m = bus_keys.parse(key)
+    if m is None:
+        return None  # check_keys reports it
+    who = bus_keys.spec(m.kind).sender
+    want = "coordinator" if who == "coordinator" else m.fields.get("island", m.fields.get("src"))
+    if want is not None and msg.sender != want:
+        return f"{key}: sent by {msg.sender!r}"
+    return None
 
 
 class AliveChange(NamedTuple):
@@ -722,3 +841,22 @@ def wait_connected(session: zenoh.Session, timeout: float) -> bool:
         if time.monotonic() >= deadline:
             return False
         time.sleep(0.02)
+
+
+def uses_tls(endpoints: Iterable[str], config_file: str | None = None) -> bool:
+    """True when the session's endpoints (given, or the zenoh config file's, by default
+    :func:`zenoh_config_file`) are TLS or QUIC: the links are encrypted and authenticated."""
+    eps = list(endpoints)
+    path = config_file if config_file is not None else zenoh_config_file()
+    if path and os.path.isfile(path):
+        try:
+            c = zenoh.Config.from_file(path)
+        except Exception:  # make_config reports a bad file
+            c = None
+        for section in ("listen/endpoints", "connect/endpoints"):
+            found = _json_at(c, section) if c is not None else None
+            if isinstance(found, list):
+                eps += [e for e in found if isinstance(e, str)]
+            elif isinstance(found, dict):  # per-mode endpoints
+                eps += [e for v in found.values() if isinstance(v, list) for e in v]
+    return bool(eps) and all(e.split("/", 1)[0] in ("tls", "quic") for e in eps)

@@ -55,6 +55,7 @@ from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, Writer
 
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import AuthError, BusAuth
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -189,6 +190,7 @@ class RecorderStats:
     bytes) written; ``dropped`` counts messages lost to a full queue or a writer failure;
     ``late`` those zenoh delivered after :meth:`Recorder.close` began (callbacks already under
     way when the subscribers went: after the end of the recording, not lost from it);
+    ``unauthenticated`` the samples without a valid tag (with ``auth``: not written);
     ``durable`` is how many messages were in finished, flushed chunks at the last
     flush (what survives a kill); ``error`` is the writer's failure, if any."""
 
@@ -206,6 +208,7 @@ class RecorderStats:
     closed: bool
     error: str | None = None
     late: int = 0
+    unauthenticated: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data (JSON-able)."""
@@ -271,8 +274,11 @@ class Recorder:
         max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES,
         liveliness: bool = True,
         compression: str = "zstd",
+        auth: BusAuth | None = None,
     ) -> None:
         self.run = bus_keys.check_name(run, "run name")
+        self.auth = auth  # with it, samples without a valid tag are counted, not written
+        self._unauthenticated = 0
         self.path = Path(path)
         if chunk_size < 1024:
             raise ValueError(f"chunk_size must be at least 1024 bytes, got {chunk_size}")
@@ -414,6 +420,13 @@ class Recorder:
                 self._deletes += 1  # the protocol has no DELETEs; counted, not recorded
                 return
             payload = sample.payload.to_bytes()
+            if self.auth is not None:
+                att = sample.attachment
+                try:
+                    self.auth.verify(key, payload, att.to_bytes() if att is not None else None)
+                except AuthError:
+                    self._unauthenticated += 1  # callbacks only: no lock needed
+                    return
             enc = None
             if key not in self._seen_keys:
                 self._seen_keys.add(key)
@@ -592,6 +605,7 @@ class Recorder:
             closed=self._closed,
             error=self._error,
             late=self._late,
+            unauthenticated=self._unauthenticated,
         )
 
     def close(self) -> RecorderStats:
@@ -628,6 +642,7 @@ class Recorder:
                             "dropped": str(st.dropped),
                             "deletes": str(st.deletes),
                             "liveliness": str(st.liveliness),
+                            "unauthenticated": str(st.unauthenticated),
                             "stopped_ns": str(time.time_ns()),
                         },
                     )

@@ -41,7 +41,8 @@ class FakeTimestamp:
 
 
 class FakeSample:
-    """A received sample: key, payload, kind (PUT by default), optional timestamp."""
+    """A received sample: key, payload, kind (PUT by default), optional timestamp and
+    attachment (an authentication tag)."""
 
     def __init__(
         self,
@@ -49,9 +50,11 @@ class FakeSample:
         data: bytes | Exception,
         kind: Any = zenoh.SampleKind.PUT,
         ts: FakeTimestamp | None = None,
+        attachment: bytes | None = None,
     ) -> None:
         self.key_expr, self.payload, self.kind, self.timestamp = key, _Payload(data), kind, ts
         self.encoding = "application/msgpack"
+        self.attachment = _Payload(attachment) if attachment is not None else None
 
 
 class _Sub:
