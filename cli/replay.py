@@ -20,6 +20,7 @@ import click
 
 from archipel.cli.errors import EXIT_FAILED, EXIT_INTERRUPTED, Command
 from archipel.cli.options import flag, mode_option, option, zenoh_config_option
+from archipel.shared.bus.auth import load_secret
 from archipel.shared.errors import InputError
 
 
@@ -246,6 +247,7 @@ def replay(
             speed=speed,
             run=as_run,
             linger=linger,
+            secret=load_secret(None)[0],  # ARCHIPEL_SECRET: ctl of that run trusts the replies
         )
         if run_republish(file, opts, strict=strict, say=_say).interrupted:
             sys.exit(EXIT_INTERRUPTED)

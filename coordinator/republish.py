@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ import zenoh
 
 from archipel.coordinator.replay import ReplayStatus
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import run_auth
 from archipel.shared.bus.session import (
     MSGPACK,
     BusWriter,
@@ -64,7 +65,9 @@ _SET_NAMES = {"migration_interval": "interval", "migration_size": "size"}
 class RepublishOptions:
     """Where and how to republish: ``connect`` and/or ``listen`` endpoints, zenoh ``mode``,
     ``speed`` (0: no sleeping), ``run`` (the new run name; None keeps the recorded one),
-    ``linger`` (seconds the status stays up after the end) and ``progress_every``."""
+    ``linger`` (seconds the status stays up after the end), ``progress_every`` and
+    ``secret``, which signs the status, config and command replies (the recorded messages
+    go out as recorded, without tags)."""
 
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
@@ -73,6 +76,7 @@ class RepublishOptions:
     run: str | None = None
     linger: float = 3.0
     progress_every: float = PROGRESS_EVERY_S
+    secret: bytes | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -105,9 +109,11 @@ class _Bus:
     """The republisher's session: publishers per recorded channel, liveliness tokens and
     the status, config and command queryables."""
 
-    def __init__(self, session: zenoh.Session, lg: Log, old: str | None, run: str) -> None:
+    def __init__(
+        self, session: zenoh.Session, lg: Log, old: str | None, run: str, secret: bytes | None
+    ) -> None:
         self.session, self.run = session, run
-        self.writer = BusWriter(session, SENDER)
+        self.writer = BusWriter(session, SENDER, auth=run_auth(run, secret))
         self.publishers: dict[int, zenoh.Publisher] = {}
         self.tokens: dict[str, Any] = {}
         for cid, ch in lg.channels.items():
@@ -205,7 +211,7 @@ def republish(
     duration = ((lg.end_time or t0) - t0) / 1e9
     total = lg.message_count
     status = ReplayStatus(lg.config)
-    bus = _Bus(session, lg, old, run)
+    bus = _Bus(session, lg, old, run, opts.secret)
     n_keys = len(bus.publishers)
     counts = {"records": 0, "sent": 0, "liveliness": 0}
     pos = 0.0

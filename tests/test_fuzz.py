@@ -54,6 +54,7 @@ from archipel.island.identity import island_rng
 from archipel.island.migration import select_emigrants
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import REASONS as AUTH_REASONS
 from archipel.shared.bus.codec import decode, encode
 from archipel.shared.bus.messages import SCHEMA
 from archipel.shared.bus.schema import (
@@ -1089,11 +1090,13 @@ def flood_corpus(run: str, n: int, seed: int = 5) -> list[tuple[str, bytes]]:
 
 FLOODER = textwrap.dedent(
     """
-    import sys, time
+    import os, sys, time
     import msgpack, zenoh
     from archipel.shared.bus import keys
+    from archipel.shared.bus.auth import BusAuth
     from archipel.shared.bus.session import close_session, make_config, open_session
     endpoint, run, corpus = sys.argv[1], sys.argv[2], sys.argv[3]
+    auth = BusAuth(run, bytes.fromhex(os.environ["ARCHIPEL_SECRET"]))  # a member with bugs
     items = msgpack.unpackb(open(corpus, "rb").read())
     s = open_session(make_config("peer", connect=[endpoint]))
     block = zenoh.CongestionControl.BLOCK
@@ -1107,7 +1110,7 @@ FLOODER = textwrap.dedent(
         time.sleep(0.05)
     time.sleep(0.5)
     for i, (key, payload) in enumerate(items):
-        pubs[key].put(payload)
+        pubs[key].put(payload, attachment=auth.sign("flooder", bytes(8), key, payload))
         if i % 500 == 499:
             time.sleep(0.01)  # a flood, not a blast: the inboxes hold 10,000
     for key in (keys.config(run), keys.coordinator_join(run), keys.coordinator_status(run),
@@ -1177,7 +1180,7 @@ def test_a_flooded_run_completes_with_every_drop_counted(procs, tmp_path):  # no
     summary = json.loads((out / "summary.json").read_text())
     assert summary["termination"].startswith("generations")
     by_coordinator = summary["dropped_by_coordinator"]
-    assert set(by_coordinator) <= set(REASONS)
+    assert set(by_coordinator) <= set(REASONS) | set(AUTH_REASONS)
     assert sum(st_["dropped"]["coordinator"].values()) <= sum(by_coordinator.values())
     # the run's own recorder subscribes in the coordinator's session: what it holds of the
     # flood reached the coordinator process, and each of those must be counted exactly once

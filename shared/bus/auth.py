@@ -27,6 +27,7 @@ from typing import NamedTuple
 from archipel.shared.errors import InputError
 
 __all__ = [
+    "REASONS",
     "SECRET_ENV",
     "AuthError",
     "BusAuth",
@@ -47,6 +48,16 @@ VERSION = 1
 NO_CHALLENGE = bytes(8)
 _HEAD = struct.Struct("!B8s8sB")
 _TAG = 32
+
+
+# drop reasons of authentication (next to the codec's, in every drop counter)
+REASONS: dict[str, str] = {
+    "unauthenticated": "no tag, a malformed one, or one that does not match (another "
+    "secret, run, key, sender or payload; a reply to another query)",
+    "wrong_sender": "the envelope's sender is not the tag's, or may not send on the key "
+    "(the coordinator's keys, the island of an island's key)",
+    "replayed": "the seq does not increase for this key, sender and incarnation",
+}
 
 
 class AuthError(Exception):

@@ -11,6 +11,7 @@ import argparse
 import sys
 from dataclasses import fields
 
+from archipel.shared.bus import auth as _auth
 from archipel.shared.bus import keys as _keys
 from archipel.shared.bus.codec import EXT_ARRAY, EXT_BIGINT, MAX_NDIM
 from archipel.shared.bus.messages import SCHEMA, SCHEMA_VERSION
@@ -98,6 +99,29 @@ def protocol_markdown() -> str:
         "| `seq` | int >= 0 | per-sender sequence number, +1 per message |",
         "| `t` | int >= 0 | sender wall clock, unix ns |",
         "| `body` | map | the kind's fields |",
+        "",
+        "## Authentication",
+        "",
+        "With a run secret (`--secret-file`, `ARCHIPEL_SECRET`; `archipel run` makes its own)",
+        "every sample, query and query reply carries a tag in its zenoh attachment; the",
+        "payload is unchanged. The attachment is `version (1 byte, "
+        f"{_auth.VERSION}) | incarnation (8) |",
+        "challenge (8) | sender length (1) | sender (ASCII) | tag (32)`. The tag is",
+        "HMAC-SHA256, under the key HMAC-SHA256(secret, `archipel sender\\0` + sender),",
+        f"of `archipel/{_auth.VERSION}\\0<run>\\0<key>\\0`, the attachment up to the tag, and",
+        "the payload.",
+        "The incarnation is random per writer (a restarted sender has a new one); the",
+        "challenge is random per query, echoed by its replies (zero on puts). Receivers check",
+        "the tag before decoding, then that the envelope's `sender` is the tag's and may send",
+        "on the key, and that `seq` increases per key, sender and incarnation. Queries of",
+        "`coordinator/join` and `coordinator/command` must be signed; `config` and",
+        "`coordinator/status` answer anyone, and a signed `config` query admits its island id.",
+        "Liveliness tokens carry no attachment: the coordinator counts only tokens of ids it",
+        "admitted (expected, assigned, handed out, or named by a signed `config` query).",
+        "",
+        "| reason | meaning |",
+        "|---|---|",
+        *(f"| `{r}` | {_esc(m)} |" for r, m in _auth.REASONS.items()),
         "",
         "## Arrays and big integers",
         "",

@@ -526,9 +526,9 @@ def query(
     Error replies and undecodable replies raise ValueError / DecodeError. zenoh keeps only
     the latest reply per key by default; ``all_replies`` turns that consolidation off (for a
     queryable that answers with several messages on one key). With ``signer`` the query is
-    signed with a fresh challenge and only replies the coordinator signed for it are kept
-    (others are logged and skipped; consolidation is off, so a forged reply cannot hide the
-    real one)."""
+    signed with a fresh challenge and only replies signed for it, by the sender their
+    envelope names, are kept (others are logged and skipped; consolidation is off, so a
+    forged reply cannot hide the real one)."""
     kw = {"consolidation": zenoh.ConsolidationMode.NONE} if all_replies or signer else {}
     challenge = tag = None
     if signer is not None:
@@ -552,14 +552,12 @@ def query(
         if signer is not None:
             try:
                 who = signer.auth.verify(str(r.ok.key_expr), payload, _attachment(r.ok), challenge)
-                if who.sender != "coordinator":
-                    raise AuthError("wrong_sender", f"a reply signed by {who.sender!r}")
             except AuthError as e:
                 log.warning("query %s: skipped a reply (%s)", key, e)
                 continue
         msg = codec.decode(payload, expect=expect, limits=limits)
-        if signer is not None and msg.sender != "coordinator":
-            log.warning("query %s: skipped a reply from %r", key, msg.sender)
+        if signer is not None and msg.sender != who.sender:
+            log.warning("query %s: skipped a reply of %r signed by %r", key, msg.sender, who.sender)
             continue
         out.append(msg)
     return out
