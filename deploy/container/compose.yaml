@@ -5,7 +5,9 @@
 #                                          (TLS, user/password and access control; see README)
 # Settings from the environment or an .env file next to this one: ARCHIPEL_RUN (r1),
 # ARCHIPEL_ISLANDS (2), ARCHIPEL_SCENARIO (/opt/archipel/src/scenarios/paper.toml),
-# ARCHIPEL_GENERATIONS (1100). Results: the volume "runs", folder /data/<run>.
+# ARCHIPEL_GENERATIONS (1100), and ARCHIPEL_SECRET, the run secret every message is
+# authenticated with (required: `openssl rand -hex 32`; docs/security.md). Results: the
+# volume "runs", folder /data/<run>.
 # Islands on other machines: `archipel island --connect tcp/THIS_HOST:7447 --mode client`.
 name: archipel
 
@@ -15,6 +17,8 @@ x-archipel: &archipel
     context: ../..
     dockerfile: deploy/container/Containerfile
   init: true
+  environment:
+    ARCHIPEL_SECRET: ${ARCHIPEL_SECRET:?set ARCHIPEL_SECRET to 64 hex digits (openssl rand -hex 32)}
   volumes:
     - runs:/data
   depends_on:

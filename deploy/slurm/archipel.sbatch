@@ -51,6 +51,17 @@ else
 fi
 [ -n "${GENERATIONS:-}" ] && extra+=(--generations "$GENERATIONS")
 
+# The run secret every message is authenticated with: ARCHIPEL_SECRET if set, else a new
+# one in $out/run.secret (mode 0600), for `archipel ctl --secret-file` from the login node.
+# Job steps inherit the environment.
+if [ -z "${ARCHIPEL_SECRET:-}" ]; then
+    mkdir -p "$out"
+    secret_file=$out/run.secret
+    [ -f "$secret_file" ] || (umask 077 && od -An -tx1 -N32 /dev/urandom | tr -d ' \n' >"$secret_file")
+    ARCHIPEL_SECRET=$(cat "$secret_file")
+fi
+export ARCHIPEL_SECRET
+
 mapfile -t nodes < <(scontrol show hostnames "$SLURM_JOB_NODELIST")
 first=${nodes[0]}
 endpoint=tcp/$first:$port
