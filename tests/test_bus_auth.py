@@ -65,6 +65,22 @@ def test_a_tag_binds_run_key_sender_challenge_and_payload():
         auth.verify(key, payload, reply, b"\x08" * 8)  # the reply to another query
 
 
+def test_a_large_payload_checked_again_is_compared_not_trusted():
+    auth = BusAuth(RUN, SECRET)
+    key, big = keys.front(RUN, "1"), bytes(range(256)) * 64
+    att = auth.sign("1", bytes(8), key, big)
+    assert auth.verify(key, big, att).sender == "1"
+    assert auth.verify(key, bytes(big), att).sender == "1"  # the same bytes: remembered
+    forged = [
+        (key, big[:-1] + b"x", att),  # another payload under a remembered tag
+        (keys.front(RUN, "2"), big, att),  # another key
+        (key, big, att.replace(b"\x011", b"\x012")),  # another sender in the header
+    ]
+    for k, p, a in forged:
+        with pytest.raises(AuthError):
+            auth.verify(k, p, a)
+
+
 def test_replay_guard_wants_an_increasing_seq_per_key_sender_and_incarnation():
     g = ReplayGuard(maxsize=3)
     sa, sb = Signed("1", b"a" * 8, bytes(8)), Signed("1", b"b" * 8, bytes(8))

@@ -20,6 +20,7 @@ import hmac
 import os
 import secrets
 import struct
+import threading
 from collections import OrderedDict
 from pathlib import Path
 from typing import NamedTuple
@@ -48,6 +49,9 @@ VERSION = 1
 NO_CHALLENGE = bytes(8)
 _HEAD = struct.Struct("!B8s8sB")
 _TAG = 32
+RECHECK_MIN = 4096  # payloads at least this large are remembered once verified ...
+RECHECK_BYTES = 64 << 20  # ... up to this many bytes of them, so a second check compares
+# bytes instead of hashing again (the coordinator's recorder and inboxes check one sample)
 
 
 # drop reasons of authentication (next to the codec's, in every drop counter)
@@ -122,7 +126,9 @@ def load_secret(path: Path | None, *, create: bool = False) -> tuple[bytes | Non
 
 
 class BusAuth:
-    """Signs and checks the messages of one run under its secret."""
+    """Signs and checks the messages of one run under its secret. A large payload checked
+    once is remembered with its attachment (a bounded cache, attachment -> key and payload),
+    and checked again by comparing bytes."""
 
     def __init__(self, run: str, secret: bytes) -> None:
         if len(secret) < SECRET_BYTES:
@@ -131,6 +137,9 @@ class BusAuth:
         self._secret = secret
         self._prefix = b"archipel/%d\0%s\0" % (VERSION, run.encode())
         self._keyed: dict[str, hmac.HMAC] = {}
+        self._checked: OrderedDict[bytes, tuple[str, bytes]] = OrderedDict()  # attachment ->
+        self._checked_bytes = 0
+        self._lock = threading.Lock()
 
     def _mac(self, sender: str) -> hmac.HMAC:
         """The HMAC state of ``sender``'s key with the run prefix fed (copied per message)."""
@@ -178,12 +187,36 @@ class BusAuth:
             sender = attachment[_HEAD.size : end].decode("ascii")
         except UnicodeDecodeError:
             raise AuthError("unauthenticated", f"{key}: a malformed sender") from None
-        want = self._tag(sender, key, attachment[:end], payload)
-        if not hmac.compare_digest(want, attachment[end:]):
-            raise AuthError("unauthenticated", f"{key}: the tag does not match (sender {sender!r})")
+        if not self._seen(attachment, key, payload):
+            want = self._tag(sender, key, attachment[:end], payload)
+            if not hmac.compare_digest(want, attachment[end:]):
+                raise AuthError(
+                    "unauthenticated", f"{key}: the tag does not match (sender {sender!r})"
+                )
+            self._remember(attachment, key, payload)
         if challenge is not None and chal != challenge:
             raise AuthError("unauthenticated", f"{key}: a reply to another query")
         return Signed(sender, incarnation, chal)
+
+    def _seen(self, attachment: bytes, key: str, payload: bytes) -> bool:
+        """True when this very attachment was verified for these key and payload bytes."""
+        if len(payload) < RECHECK_MIN:
+            return False
+        with self._lock:
+            hit = self._checked.get(attachment)
+        return hit is not None and hit[0] == key and hit[1] == payload
+
+    def _remember(self, attachment: bytes, key: str, payload: bytes) -> None:
+        if len(payload) < RECHECK_MIN:
+            return
+        with self._lock:
+            if attachment in self._checked:
+                return
+            self._checked[attachment] = (key, payload)
+            self._checked_bytes += len(payload)
+            while self._checked_bytes > RECHECK_BYTES:
+                _, (_, old) = self._checked.popitem(last=False)
+                self._checked_bytes -= len(old)
 
 
 class ReplayGuard:
