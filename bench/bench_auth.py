@@ -2,9 +2,11 @@
 
 For the island messages of the paper scenario (statistics, a 5-member migrant batch, a
 100-member front, a checkpoint of the whole population) it measures, on one thread: the
-HMAC-SHA256 tag a writer adds (``sign``), its check by a receiver (``verify``), and an
-inbox's whole drain of one message with and without authentication (tag check, decode,
-sender and replay checks). Medians of ``--rounds`` rounds of ``--reps`` calls each.
+HMAC-SHA256 tag a writer adds (``sign``), its check by a receiver (``verify``, with a
+fresh BusAuth each time, so the sender key is derived too), the second check of the same
+large payload (``again``: a byte comparison, as the coordinator's inboxes after its
+recorder), and an inbox's whole drain of one message with and without authentication (tag
+check, decode, sender and replay checks). Medians of ``--rounds`` rounds of ``--reps`` calls each.
 Run pinned to one core, e.g. ``taskset -c 0 python bench/bench_auth.py``.
 """
 
@@ -105,12 +107,14 @@ def drain_cost(
     key: str,
     payloads: list[tuple[bytes, bytes | None]],
     lim: Limits,
-    auth: BusAuth | None,
+    secret: bytes | None,
     rounds: int,
 ) -> Summary:
-    """Microseconds per message of an inbox's callback plus drain."""
+    """Microseconds per message of an inbox's callback plus drain (with ``secret``: a fresh
+    BusAuth each round, so no payload is checked from memory)."""
     out = []
     for _ in range(rounds):
+        auth = BusAuth(RUN, secret) if secret is not None else None
         box = Inbox("bench", limits=lim, auth=auth, maxsize=len(payloads) + 1, check_keys=True)
         c = time.thread_time()
         for p, att in payloads:
@@ -127,7 +131,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--json", default=None, help="write the figures here")
     a = ap.parse_args()
-    auth = BusAuth(RUN, new_secret())
+    secret = new_secret()
+    auth = BusAuth(RUN, secret)
     signer = Signer(auth, "0")
     msgs, lim = messages()
     rows, data = [], {}
@@ -135,7 +140,10 @@ def main() -> None:
         reps = max(50, a.reps * 300 // max(300, len(payload)))
         att = signer.sign(key, payload)
         sign = cost(lambda k=key, p=payload: signer.sign(k, p), reps, a.rounds)
-        verify = cost(lambda k=key, p=payload, t=att: auth.verify(k, p, t), reps, a.rounds)
+        verify = cost(
+            lambda k=key, p=payload, t=att: BusAuth(RUN, secret).verify(k, p, t), reps, a.rounds
+        )
+        again = cost(lambda k=key, p=payload, t=att: auth.verify(k, p, t), reps, a.rounds)
         decode = cost(lambda p=payload: codec.decode(p, limits=lim), reps, a.rounds)
         n = max(20, reps // 4)
         signed = []
@@ -143,12 +151,13 @@ def main() -> None:
             p = codec.encode(kind, "0", seq, codec.decode(payload, limits=lim).body, validate=False)
             signed.append((p, signer.sign(key, p)))
         plain = drain_cost(key, [(p, None) for p, _ in signed], lim, None, a.rounds)
-        authed = drain_cost(key, signed, lim, auth, a.rounds)
+        authed = drain_cost(key, signed, lim, secret, a.rounds)
         data[name] = {
             "bytes": len(payload),
             "attachment_bytes": len(att),
             "sign_us": sign.as_dict(),
             "verify_us": verify.as_dict(),
+            "verify_again_us": again.as_dict(),
             "decode_us": decode.as_dict(),
             "drain_us": plain.as_dict(),
             "drain_auth_us": authed.as_dict(),
@@ -160,6 +169,7 @@ def main() -> None:
                 len(att),
                 sign.median,
                 verify.median,
+                again.median,
                 decode.median,
                 plain.median,
                 authed.median,
@@ -174,6 +184,7 @@ def main() -> None:
                 "tag bytes",
                 "sign us",
                 "verify us",
+                "again us",
                 "decode us",
                 "drain us",
                 "drain+auth us",
