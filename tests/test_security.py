@@ -309,8 +309,11 @@ def test_secured_run_admits_only_credentials_and_islands_write_only_their_keys(
             (own_seen if key in OWN else forged_seen).add(key)
         elif rec.message is not None:
             senders.setdefault(key, set()).add(rec.message.sender)
-    assert own_seen == set(OWN), "island 1's own keys must reach the recorder"
-    assert forged_seen == set(), f"forged messages reached the recorder on {forged_seen}"
+    # the router lets island 1's unsigned markers through on its own keys only, 3 rounds
+    # each; the recorder checks their tags and writes none of them
+    assert own_seen == set() and forged_seen == set(), (own_seen, forged_seen)
+    unsigned = summary["recorder"]["unauthenticated"]
+    assert len(OWN) <= unsigned <= 3 * len(OWN), (unsigned, OWN)
     assert FORGED_TOKEN not in tokens and "alive/island/0" in tokens
     assert senders["island/0/stats"] == {"0"} and senders["control"] == {"coordinator"}
 
