@@ -527,9 +527,10 @@ def query(
     the latest reply per key by default; ``all_replies`` turns that consolidation off (for a
     queryable that answers with several messages on one key). With ``signer`` the query is
     signed with a fresh challenge and only replies signed for it, by the sender their
-    envelope names, are kept (others are logged and skipped; consolidation is off, so a
-    forged reply cannot hide the real one)."""
-    kw = {"consolidation": zenoh.ConsolidationMode.NONE} if all_replies or signer else {}
+    envelope names, are kept (others are logged and skipped). Consolidation stays as asked:
+    turning it off for every signed query made status queries wait out their whole
+    timeout (a 3-generation paper run took 66 s instead of 6 s)."""
+    kw = {"consolidation": zenoh.ConsolidationMode.NONE} if all_replies else {}
     challenge = tag = None
     if signer is not None:
         challenge = secrets.token_bytes(8)
