@@ -12,7 +12,14 @@ import click
 from click.core import ParameterSource
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
-from archipel.cli.options import mode_option, option, verbose_option, zenoh_config_option
+from archipel.cli.options import (
+    insecure_option,
+    mode_option,
+    option,
+    secret_file_option,
+    verbose_option,
+    zenoh_config_option,
+)
 from archipel.cli.run_options import run_options
 from archipel.coordinator.options import REJOIN_WAIT_S
 from archipel.coordinator.out_claim import claim_run_folder
@@ -25,6 +32,8 @@ from archipel.coordinator.serve import (
     resume_coordinator,
     serve_run,
 )
+from archipel.shared.bus.auth import resolve_secret
+from archipel.shared.bus.session import uses_tls
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
@@ -53,6 +62,8 @@ from archipel.shared.interrupts import Interrupts
 )
 @mode_option
 @zenoh_config_option
+@secret_file_option
+@insecure_option
 @option(
     "--islands",
     type=click.IntRange(1, 100_000),
@@ -98,6 +109,8 @@ def coordinator(
     rejoin_wait: float,
     connect_timeout: float,
     force: bool,
+    secret_file: Path | None,
+    insecure: bool,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -120,6 +133,10 @@ def coordinator(
     with --resume), and while another run writes to --out; --out must be writable with room
     for the results and the log, and not hold a finished run unless --force.
 
+    Every message is authenticated with the run secret (--secret-file, created when
+    missing, or ARCHIPEL_SECRET); a plain (non-TLS) run without one is refused unless
+    --insecure.
+
     Exit codes: 0 done, 2 bad input (a live coordinator of the run, --out included), 3
     nothing answered on --connect (within --connect-timeout, without --listen), 5 the
     results could not be written to --out (they are in the fallback folder named), 6 the
@@ -136,6 +153,11 @@ def coordinator(
         format="%(name)s: %(levelname)s %(message)s",
     )
     check_endpoints(list(listen), list(connect))
+    secret, note = resolve_secret(
+        secret_file, insecure, tls=uses_tls([*listen, *connect]), create=True
+    )
+    if note:
+        click.echo(f"note: {note}", err=True)
     endpoints: dict[str, Any] = {"listen": list(listen), "connect": list(connect)}
     resumed_from: list[str] = []
     said: list[str] = []  # what to say once the bus shows no other coordinator of the run
@@ -154,6 +176,7 @@ def coordinator(
                 islands=islands,
                 rejoin_wait=rejoin_wait,
                 mode=mode,
+                secret=secret,
                 **endpoints,
             )
             lock = claim_run_folder(resumed.setup, resumed.islands, force=True, resuming=True)
@@ -167,7 +190,7 @@ def coordinator(
                 raise InputError("--run NAME is required (the islands and ctl use it)")
             setup = build_run(islands or 1, kw)
             held.enter_context(claim_run_folder(setup, islands or 1, force=force))
-            coord = new_coordinator(setup, mode=mode, islands=islands, **endpoints)
+            coord = new_coordinator(setup, mode=mode, islands=islands, secret=secret, **endpoints)
         if not kw["quiet"]:
             said.append(f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}")
         try:

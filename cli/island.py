@@ -5,14 +5,25 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from pathlib import Path
 
 import click
 
 from archipel.cli.errors import Command
-from archipel.cli.options import flag, mode_option, option, verbose_option, zenoh_config_option
+from archipel.cli.options import (
+    flag,
+    insecure_option,
+    mode_option,
+    option,
+    secret_file_option,
+    verbose_option,
+    zenoh_config_option,
+)
 from archipel.coordinator.client import RunClient
 from archipel.island.launcher import Launcher
 from archipel.island.process import ORPHAN_TIMEOUT_S
+from archipel.shared.bus.auth import resolve_secret
+from archipel.shared.bus.session import uses_tls
 from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 
@@ -54,6 +65,8 @@ log = logging.getLogger("archipel.island")
 )
 @mode_option
 @zenoh_config_option
+@secret_file_option
+@insecure_option
 @option(
     "--timeout",
     type=click.FloatRange(0.1, 3600),
@@ -79,11 +92,15 @@ def island(
     mode: str,
     timeout: float,
     orphan_timeout: float,
+    secret_file: Path | None,
+    insecure: bool,
     verbose: int,
 ) -> None:
     """Run --count island processes for run --run NAME: each joins (gets an id from the
     coordinator), fetches the run configuration and evolves until the run stops it or it
     reaches the generation limit. Ctrl-C stops them cleanly (final fronts are sent).
+    Messages are authenticated with the run secret (--secret-file or ARCHIPEL_SECRET); a
+    plain (non-TLS) run without one is refused unless --insecure.
 
     Exit codes: 0 done, 2 bad input or configuration (an --id that is running), 3 no
     coordinator answered within
@@ -105,9 +122,10 @@ def island(
         raise InputError("--id names one island; it cannot be used with --count > 1")
     if resume and island_id is None:
         raise InputError("--resume needs --id ID: the island whose checkpoint to continue from")
+    secret, _ = resolve_secret(secret_file, insecure, tls=uses_tls(endpoints))
     t0 = time.monotonic()
     try:
-        with RunClient(endpoints, run_name, mode, timeout) as cl:
+        with RunClient(endpoints, run_name, mode, timeout, secret=secret) as cl:
             cl.config()  # a coordinator is there, and serves this run
             if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
@@ -127,11 +145,16 @@ def island(
     except ValueError as e:
         raise InputError(str(e)) from None
     if count == 1:
-        _one(endpoints, run_name, island_id, mode, timeout, resume, orphan_timeout)
+        _one(endpoints, run_name, island_id, mode, timeout, resume, orphan_timeout, secret)
         return
     codes: dict[str, int | None] = {}
     launcher = Launcher(
-        endpoints, run_name, mode=mode, join_timeout=timeout, orphan_timeout=orphan_timeout
+        endpoints,
+        run_name,
+        mode=mode,
+        join_timeout=timeout,
+        orphan_timeout=orphan_timeout,
+        secret=secret,
     )
     with Interrupts() as ints, launcher as la:
         la.start_many([None] * count)
@@ -154,6 +177,7 @@ def _one(
     timeout: float,
     resume: bool,
     orphan_timeout: float,
+    secret: bytes | None,
 ) -> None:
     """One island in this process; SIGINT/SIGTERM stop it cleanly."""
     from archipel.island.process import IslandError, run_island
@@ -169,6 +193,7 @@ def _one(
                 stop_event=ints.event,
                 resume=resume,
                 orphan_timeout=orphan_timeout,
+                secret=secret,
             )
         except IslandError as e:
             click.echo(f"error: {e}", err=True)

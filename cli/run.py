@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from pathlib import Path
 from typing import Any
 
 import click
@@ -15,6 +16,7 @@ from archipel.coordinator.out_claim import claim_run_folder
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
+from archipel.shared.bus.auth import load_secret
 from archipel.shared.interrupts import Interrupts
 from archipel.shared.problems.capacity import check_cores, check_memory
 
@@ -48,6 +50,14 @@ from archipel.shared.problems.capacity import check_cores, check_memory
     show_default="tcp/127.0.0.1:<free port>",
     help="The coordinator's zenoh listener.",
 )
+@option(
+    "--secret-file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    show_default="$ARCHIPEL_SECRET, else a fresh one kept in memory",
+    help="Authenticate the run's messages with the secret in this file (created, mode "
+    "0600, when missing), so `archipel ctl --secret-file` can steer the run.",
+)
 @zenoh_config_option
 @verbose_option
 def run(
@@ -56,6 +66,7 @@ def run(
     ignore_limits: bool,
     listen: str | None,
     force: bool,
+    secret_file: Path | None,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -93,6 +104,9 @@ def run(
     )
     check_cores(islands, ignore=ignore_limits)
     setup = build_run(islands, kw)
+    secret, created = load_secret(secret_file, create=True)  # None: run_local makes one
+    if created:
+        click.echo(f"note: created the run secret in {secret_file} (mode 0600)", err=True)
     check_memory(
         setup.spec,
         setup.config.population,
@@ -110,6 +124,7 @@ def run(
                 island_log_level=logging.WARNING - 10 * min(verbose, 1),
                 progress=Progress(kw["quiet"]),
                 interrupts=Interrupts(),
+                secret=secret,
             )
         except KeyboardInterrupt:  # a third Ctrl-C while writing: the folder may be partial
             sys.exit(EXIT_INTERRUPTED)

@@ -139,6 +139,7 @@ def log_summary(coord: Coordinator) -> dict[str, Any] | None:
         "invalid_dropped_bytes": st.invalid_dropped_bytes,
         "invalid_dropped_by_key": st.invalid_dropped_by_key,
         "late": st.late,
+        "unauthenticated": st.unauthenticated,
         "error": st.error,
     }
 

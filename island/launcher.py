@@ -46,8 +46,10 @@ class Launcher:
         join_timeout: float = 10.0,
         log_level: int = logging.WARNING,
         orphan_timeout: float = ORPHAN_TIMEOUT_S,
+        secret: bytes | None = None,
     ) -> None:
         self.endpoint = endpoint
+        self.secret = secret  # handed to each island through the spawn pipe, not argv or env
         self.run = run
         self.mode = mode
         self.join_timeout = join_timeout
@@ -60,7 +62,11 @@ class Launcher:
         p = self._ctx.Process(
             target=island_main,
             args=(self.endpoint, self.run, island, self.mode, os.getpid(), self.join_timeout),
-            kwargs={"log_level": self.log_level, "orphan_timeout": self.orphan_timeout},
+            kwargs={
+                "log_level": self.log_level,
+                "orphan_timeout": self.orphan_timeout,
+                "secret": self.secret,
+            },
             name=f"archipel-island-{island if island is not None else 'new'}",
             daemon=False,
         )

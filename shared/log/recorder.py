@@ -60,6 +60,7 @@ from mcap.writer import CompressionType, Writer
 
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.auth import AuthError, BusAuth
 from archipel.shared.bus.schema import DEFAULT_LIMITS, DecodeError, Limits
 
 __all__ = [
@@ -197,6 +198,7 @@ class RecorderStats:
     bytes) written; ``dropped`` counts messages lost to a full queue or a writer failure;
     ``late`` those zenoh delivered after :meth:`Recorder.close` began (callbacks already under
     way when the subscribers went: after the end of the recording, not lost from it);
+    ``unauthenticated`` the samples without a valid tag (with ``auth``: not written);
     ``durable`` is how many messages were in finished, flushed chunks at the last
     flush (what survives a kill); ``error`` is the writer's failure, if any. ``invalid``
     counts the invalid payloads written; ``invalid_dropped`` (and ``invalid_dropped_bytes``,
@@ -220,6 +222,7 @@ class RecorderStats:
     invalid_dropped: int = 0
     invalid_dropped_bytes: int = 0
     invalid_dropped_by_key: dict[str, int] = field(default_factory=dict)
+    unauthenticated: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data (JSON-able)."""
@@ -287,8 +290,11 @@ class Recorder:
         compression: str = "zstd",
         limits: Limits | None = None,
         invalid_rate: float = DEFAULT_INVALID_RATE,
+        auth: BusAuth | None = None,
     ) -> None:
         self.run = bus_keys.check_name(run, "run name")
+        self.auth = auth  # with it, samples without a valid tag are counted, not written
+        self._unauthenticated = 0
         self.path = Path(path)
         if chunk_size < 1024:
             raise ValueError(f"chunk_size must be at least 1024 bytes, got {chunk_size}")
@@ -482,6 +488,13 @@ class Recorder:
                 self._leave_out(key, size)
                 return
             payload = sample.payload.to_bytes()
+            if self.auth is not None:
+                att = sample.attachment
+                try:
+                    self.auth.verify(key, payload, att.to_bytes() if att is not None else None)
+                except AuthError:
+                    self._unauthenticated += 1  # callbacks only: no lock needed
+                    return
             enc = None
             if key not in self._seen_keys:
                 self._seen_keys.add(key)
@@ -682,6 +695,7 @@ class Recorder:
             invalid_dropped=invalid_dropped,
             invalid_dropped_bytes=invalid_dropped_bytes,
             invalid_dropped_by_key=invalid_by_key,
+            unauthenticated=self._unauthenticated,
         )
 
     def close(self) -> RecorderStats:
@@ -721,6 +735,7 @@ class Recorder:
                             "invalid": str(st.invalid),
                             "invalid_dropped": str(st.invalid_dropped),
                             "invalid_dropped_bytes": str(st.invalid_dropped_bytes),
+                            "unauthenticated": str(st.unauthenticated),
                             "stopped_ns": str(time.time_ns()),
                         },
                     )
