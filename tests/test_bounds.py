@@ -27,6 +27,7 @@ OUTSIDER = textwrap.dedent(
     import numpy as np
     import zenoh
     from archipel.shared.bus import keys
+    from archipel.shared.bus.auth import BusAuth
     from archipel.shared.bus.codec import encode
     from archipel.shared.bus.session import make_config, open_session, wait_connected
 
@@ -42,7 +43,10 @@ OUTSIDER = textwrap.dedent(
     r = np.random.default_rng(0)
     body = {"island": "0", "gen": 1, "X": r.random((rows, 13)), "F": r.random((rows, 4)),
             "V": np.zeros((rows, 0)), "CV": np.zeros(rows)}
-    s.put(keys.front(run, "0"), encode("front", "0", 0, body), congestion_control=block)
+    key, payload = keys.front(run, "0"), encode("front", "0", 0, body)
+    auth = BusAuth(run, bytes.fromhex(os.environ["ARCHIPEL_SECRET"]))  # a member with bugs
+    tag = auth.sign("0", os.urandom(8), key, payload)
+    s.put(key, payload, congestion_control=block, attachment=tag)
     print("sent", flush=True)
     time.sleep(600)
     """

@@ -29,10 +29,12 @@ ROWS = 20  # rows of each forged front
 
 OUTSIDER = textwrap.dedent(
     """
-    import json, sys, time
+    import json, os, sys, time
     import numpy as np
     import zenoh
     from archipel.shared.bus import codec, keys
+    from archipel.shared.bus.auth import BusAuth
+    auth = BusAuth(sys.argv[2], bytes.fromhex(os.environ["ARCHIPEL_SECRET"]))  # a member with bugs
     endpoint, run, rows = sys.argv[1], sys.argv[2], int(sys.argv[3])
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("peer"))
@@ -63,7 +65,8 @@ OUTSIDER = textwrap.dedent(
         print("matching", sorted(k for k, p in pubs.items() if p.matching_status.matching))
         for seq in range(3):
             for key, (kind, sender, body) in forged.items():
-                pubs[key].put(codec.encode(kind, sender, seq, body))
+                payload = codec.encode(kind, sender, seq, body)
+                pubs[key].put(payload, attachment=auth.sign(sender, os.urandom(8), key, payload))
             time.sleep(0.2)
         print("sent", flush=True)
     finally:
@@ -108,7 +111,7 @@ def test_forged_migrants_and_fronts_change_nothing_and_are_counted(procs, tmp_pa
         archive, island0 = s["dropped"]["archive"], s["dropped"]["islands"].get("0", {})
         return (
             archive.get("0", {}).get("mismatch", 0) >= ROWS
-            and archive.get("999", {}).get("mismatch", 0) >= ROWS
+            and s["dropped"]["coordinator"].get("non_member_front", 0) >= 1  # island 999
             and island0.get("not_a_neighbour", 0) >= 1
         )
 
@@ -128,7 +131,8 @@ def test_forged_migrants_and_fronts_change_nothing_and_are_counted(procs, tmp_pa
     summary = json.loads((out / "summary.json").read_text())
     hv = summary["archive"]["hv"]
     assert 0.0 < hv < 1.0, hv
-    assert summary["archive"]["refused"]["999"]["mismatch"] >= ROWS
+    assert summary["archive"]["refused"]["0"]["mismatch"] >= ROWS
+    assert "999" not in summary["islands"] and not (out / "islands" / "999").exists()
     assert summary["islands"]["0"]["dropped"]["immigrant_mismatch"] >= 5
     front = load_front(out / "front.json")
     assert len(front) > 0 and (front.F > -1.0).all()  # DTLZ2's objectives are >= 0
