@@ -138,14 +138,18 @@ class RunClient:
         return self._ask(bus_keys.config(self.run), ("config", "checkpoint"))[0].body["config"]
 
     def island_running(self, island: str, wait: float = ALIVE_CHECK_S) -> bool:
-        """Whether ``island`` of the run holds its liveliness token now: as the coordinator
-        sees it (a new peer may not have met the island yet), or as this session does
-        within ``wait`` seconds."""
+        """Whether ``island`` of the run holds its liveliness token now: as this session
+        sees it within ``wait`` seconds, or as the coordinator does (a new peer may not have
+        met the island yet; a session whose access control forbids the status, after its
+        timeout, says no)."""
         assert self.session is not None
-        islands = self.status().get("islands", [])
-        if any(i.get("id") == island and i.get("alive") for i in islands):
+        if token_alive(self.session, bus_keys.alive_island(self.run, island), wait):
             return True
-        return token_alive(self.session, bus_keys.alive_island(self.run, island), wait)
+        try:  # an island's credentials may not read the status (access control): no answer
+            islands = self.status().get("islands", [])
+        except NoAnswer:
+            return False
+        return any(i.get("id") == island and i.get("alive") for i in islands)
 
     def command(
         self, command: str, args: dict[str, Any] | None = None, target: list[str] | None = None
