@@ -5,7 +5,9 @@ incomplete)."""
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -91,7 +93,12 @@ def reported() -> Iterator[None]:
             raise CliError(str(e), exit_code(e)) from None
         except KeyboardInterrupt:
             click.echo("interrupted", err=True)
-            raise click.exceptions.Exit(EXIT_INTERRUPTED) from None
+            # exit at once: a Ctrl-C that went through an extension module's start-up code
+            # (run by the C API while a command imports it) makes the interpreter end itself
+            # by SIGINT at exit (exit -2) even when caught; everything above has unwound
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(EXIT_INTERRUPTED)
 
 
 class Command(click.Command):
