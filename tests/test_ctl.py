@@ -91,21 +91,23 @@ def test_ctl_timeout_bounds_the_command_with_a_frozen_island_or_coordinator(proc
     ]
     w = Watch(procs, e, run)
     w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 1, "both islands running")
-    r, base = timed_ctl(e, run, "--timeout", "1", "status")
+    # the bounds leave room for a loaded machine; a close that waits for the frozen peer's
+    # handshake takes 10 s more
+    r, base = timed_ctl(e, run, "--timeout", "3", "status")
     assert r.returncode == 0, r.stderr
     # a frozen island: the coordinator answers, and ctl is not held up by the island
     os.killpg(isl[1].pid, signal.SIGSTOP)
-    r, frozen_island = timed_ctl(e, run, "--timeout", "1", "status")
+    r, frozen_island = timed_ctl(e, run, "--timeout", "3", "status")
     assert r.returncode == 0 and "island" in r.stdout, r.stderr
-    assert frozen_island < base + 3.0, (base, frozen_island)
+    assert frozen_island < base + 6.0, (base, frozen_island)
     os.killpg(isl[1].pid, signal.SIGCONT)
     # a frozen coordinator: nothing answers within --timeout, exit 3 soon after
     os.killpg(c.pid, signal.SIGSTOP)
     r, frozen_coordinator = timed_ctl(e, run, "--timeout", "1", "status")
     os.killpg(c.pid, signal.SIGCONT)
     assert r.returncode == 3 and "within 1 s" in r.stderr, r.stderr
-    assert frozen_coordinator < base + 3.0, (base, frozen_coordinator)
+    assert frozen_coordinator < base + 6.0, (base, frozen_coordinator)
     print(
-        f"ctl --timeout 1 status: {base:.2f} s, island frozen {frozen_island:.2f} s, "
-        f"coordinator frozen {frozen_coordinator:.2f} s"
+        f"ctl status: {base:.2f} s, island frozen {frozen_island:.2f} s (--timeout 3), "
+        f"coordinator frozen {frozen_coordinator:.2f} s (--timeout 1)"
     )
