@@ -19,7 +19,7 @@ import textwrap
 import time
 
 import pytest
-from support.processes import CLI, ROOT, WAIT, Watch, finish
+from support.processes import CLI, ROOT, WAIT, Watch, ctl, finish
 from support.runs import DTLZ, events, gens, load_front, run_args
 
 from archipel.coordinator.archive import dominated_or_equal
@@ -27,16 +27,6 @@ from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.moea.population import Population
 
 pytestmark = pytest.mark.slow
-
-
-def ctl(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [*CLI, "ctl", "--connect", endpoint, "--run", run, *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=WAIT,
-    )
 
 
 # -- the tests ---------------------------------------------------------------------------------

@@ -14,23 +14,12 @@ import subprocess
 import time
 
 import pytest
-from support.processes import CLI, ROOT, WAIT, Watch, finish
+from support.processes import Watch, ctl, finish
 from support.runs import DTLZ, gens
 
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 
 pytestmark = pytest.mark.slow
-
-
-def ctl(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess:
-    """``archipel ctl --connect ENDPOINT --run RUN ARGS``, run to its end."""
-    return subprocess.run(
-        [*CLI, "ctl", "--connect", endpoint, "--run", run, *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=WAIT,
-    )
 
 
 def refused(r: subprocess.CompletedProcess, *words: str) -> None:

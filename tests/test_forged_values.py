@@ -16,7 +16,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from support.processes import CLI, ROOT, WAIT, Watch, finish
+from support.processes import CLI, ROOT, WAIT, Watch, ctl, finish
 from support.runs import DTLZ, gens, load_front, run_args
 
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
@@ -75,16 +75,6 @@ OUTSIDER = textwrap.dedent(
 )
 
 
-def ctl(endpoint: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [*CLI, "ctl", "--connect", endpoint, "--run", RUN, *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=WAIT,
-    )
-
-
 @pytest.mark.timeout(300)
 def test_forged_migrants_and_fronts_change_nothing_and_are_counted(procs, tmp_path):
     e, out = local_endpoint(free_tcp_port()), tmp_path / "out"
@@ -94,7 +84,7 @@ def test_forged_migrants_and_fronts_change_nothing_and_are_counted(procs, tmp_pa
     w.until(lambda s: min(gens(s).values(), default=0) >= 20, "the islands running")
     # paused islands still take in what arrives (and the coordinator merges), so the run
     # stays short while the outsider sends
-    assert ctl(e, "pause").returncode == 0
+    assert ctl(e, RUN, "pause").returncode == 0
     w.until(lambda s: all(i["paused"] for i in s["islands"]), "the islands paused")
     outsider = subprocess.run(
         [sys.executable, "-c", OUTSIDER, e, RUN, str(ROWS)],
@@ -117,15 +107,15 @@ def test_forged_migrants_and_fronts_change_nothing_and_are_counted(procs, tmp_pa
 
     st = w.until(refused, "the forged fronts and the non-neighbour's batches refused")
     assert st["archive"]["rechecked"] > 0
-    assert ctl(e, "resume").returncode == 0  # island 0 consumes the batch from "1"
+    assert ctl(e, RUN, "resume").returncode == 0  # island 0 consumes the batch from "1"
     w.until(
         lambda s: s["dropped"]["islands"].get("0", {}).get("immigrant_mismatch", 0) >= 5,
         "the forged immigrants refused",
     )
-    table = ctl(e, "status")
+    table = ctl(e, RUN, "status")
     assert "front rows refused by the archive: 0: mismatch=" in table.stdout, table.stdout
     assert "not_a_neighbour=" in table.stdout, table.stdout
-    assert ctl(e, "stop").returncode == 0
+    assert ctl(e, RUN, "stop").returncode == 0
     assert finish(procs, p, timeout=150) == 0, procs.output(p)
 
     summary = json.loads((out / "summary.json").read_text())

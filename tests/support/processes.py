@@ -142,6 +142,11 @@ def archipel(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
+def ctl(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess:
+    """``archipel ctl --connect ENDPOINT --run RUN ARGS``, run to its end."""
+    return archipel("ctl", "--connect", endpoint, "--run", run, *args, timeout=WAIT)
+
+
 # -- status through `archipel ctl watch --json` --------------------------------------------------
 WATCH_ARGS = ["watch", "--json", "--interval", "0.2"]
 
