@@ -223,7 +223,7 @@ def front_of(body: dict[str, Any]) -> Population:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(400)
 def test_islands_on_two_hosts_give_the_front_a_local_run_gives(cluster, tmp_path):  # noqa: F811
     """sync migration makes a run a function of its seed, so the cluster run (router and
     coordinator on host 1, islands on hosts 2 and 3) must write exactly the merged front of
@@ -237,8 +237,8 @@ def test_islands_on_two_hosts_give_the_front_a_local_run_gives(cluster, tmp_path
     out = tmp_path / "cluster"
     p = coordinator(c, out, "a", *same)
     islands = [island(c, 2, "a"), island(c, 3, "a")]
-    assert finish(c, p, timeout=120) == 0, c.output(p)
-    assert finish(c, local, timeout=120) == 0, c.output(local)
+    assert finish(c, p, timeout=300) == 0, c.output(p)
+    assert finish(c, local, timeout=300) == 0, c.output(local)
     for i in islands:
         assert finish(c, i) == 0, c.output(i)
     summary = json.loads((out / "summary.json").read_text())
@@ -256,7 +256,7 @@ def test_islands_on_two_hosts_give_the_front_a_local_run_gives(cluster, tmp_path
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(400)
 def test_a_cut_host_is_noticed_within_the_lease_and_nothing_merged_is_lost(cluster, tmp_path):  # noqa: F811
     """Unplug island host 3 mid-run: its token goes within two leases (+ slack), the
     coordinator calls it failed fail_grace later, the run finishes on host 2's island, and
@@ -271,7 +271,7 @@ def test_a_cut_host_is_noticed_within_the_lease_and_nothing_merged_is_lost(clust
     w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 100, "both islands running")
     victim = next(i for i, st in w.islands().items() if st["pid"] == i3.pid)
     cut = c.cut(3)
-    assert finish(c, p, timeout=60) == 0, c.output(p)
+    assert finish(c, p, timeout=300) == 0, c.output(p)
     assert i2.poll() is not None or finish(c, i2) == 0
 
     recs = log_records(out)
@@ -309,7 +309,7 @@ def test_a_cut_host_is_noticed_within_the_lease_and_nothing_merged_is_lost(clust
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(400)
 def test_a_restarted_core_router_is_rejoined_and_migration_resumes(cluster, tmp_path):  # noqa: F811
     """Routers on all three hosts, 2 and 3 meshed with 1; each island is a client of its
     own host's router, the coordinator of host 1's with host 2's as a second endpoint. Kill
@@ -349,7 +349,7 @@ def test_a_restarted_core_router_is_rejoined_and_migration_resumes(cluster, tmp_
     st = c.run(3, [*ask, "--timeout", "15", "--json", "status"])
     assert st.returncode == 0, st.stderr
     assert len(json.loads(st.stdout)["islands"]) == 2
-    assert finish(c, p, timeout=90) == 0, c.output(p)
+    assert finish(c, p, timeout=300) == 0, c.output(p)
 
     recs = log_records(out)
 
@@ -404,7 +404,7 @@ def finished_without_failures(
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(480)
+@pytest.mark.timeout(800)
 def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster, tmp_path):  # noqa: F811
     """One router, every session its client: while it is down the coordinator loses every
     token, but the outage is its own, so it defers the verdicts; when the router is back the
@@ -428,7 +428,7 @@ def test_the_only_router_down_for_longer_than_the_lease_fails_no_island(cluster,
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(480)
+@pytest.mark.timeout(800)
 def test_islands_that_finish_while_the_only_router_is_down_send_their_final_front_again(
     cluster,  # noqa: F811
     tmp_path,
@@ -451,7 +451,7 @@ def test_islands_that_finish_while_the_only_router_is_down_send_their_final_fron
     os.killpg(r1.pid, signal.SIGKILL)
     r1.wait(10)
     waiting = "no coordinator in sight"
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 180
     while not all(waiting in c.output(i) for i in islands):
         assert time.monotonic() < deadline, [c.output(i)[-1500:] for i in islands]
         assert all(i.poll() is None for i in islands), [c.output(i)[-1500:] for i in islands]
@@ -470,7 +470,7 @@ def test_islands_that_finish_while_the_only_router_is_down_send_their_final_fron
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(1500)
 def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tmp_path):  # noqa: F811
     """(d) Kill the coordinator (host 1) mid-run; the islands on hosts 2 and 3 evolve on;
     `archipel coordinator --resume` from its log, on host 1 again, takes them back and the
@@ -496,8 +496,9 @@ def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tm
     resume = ["coordinator", "--resume", str(log), "--connect", e, "--mode", "client"]
     p2 = c.start([*resume, "--rejoin-wait", "30", "--quiet"], "resumed", 1)
     # the islands still have most of their 6000 generations to go: about a minute on a
-    # quiet machine, over two when both cores are loaded
-    assert finish(c, p2, timeout=420) == 0, c.output(p2)
+    # quiet machine, over two when both cores are loaded and
+    # over seven at a load of 80
+    assert finish(c, p2, timeout=1200) == 0, c.output(p2)
     for i in islands:
         assert finish(c, i) == 0, c.output(i)
     summary = json.loads((out / "summary.json").read_text())

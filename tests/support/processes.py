@@ -21,7 +21,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "archipel"]
-WAIT = 60.0  # the longest any single step may take before a test gives up
+WAIT = 180.0  # the longest any single step may take before a test gives up (a loaded machine
+# starts a process in tens of seconds)
 
 
 class Procs:
