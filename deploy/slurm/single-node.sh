@@ -38,47 +38,8 @@ die() {
     echo "single-node: $*" >&2
     exit 1
 }
-now() { date +%s.%N; }
-since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
-
-# Is process $1 running? (A daemon that ended stays a zombie until init reaps it.)
-running() { [ -r "/proc/$1/stat" ] && [[ $(<"/proc/$1/stat") != *") Z "* ]]; }
-
-# Is the daemon whose pid file is $1 running?
-alive() { [ -s "$1" ] && running "$(cat "$1")"; }
-
-install_packages() {
-    local t0 log=$dir/apt.log
-    if command -v slurmctld >/dev/null && command -v slurmd >/dev/null \
-        && command -v sbatch >/dev/null && command -v munged >/dev/null \
-        && command -v mungekey >/dev/null; then
-        return
-    fi
-    command -v apt-get >/dev/null || die "slurm-wlm and munge are not installed and there is no apt-get"
-    t0=$(now)
-    export DEBIAN_FRONTEND=noninteractive
-    local apt=(apt-get install -y -q --no-install-recommends slurm-wlm munge) rc=0
-    # man-db's trigger (re-indexing every manual page) is half of the install time: switch
-    # it off for this install as man-db provides (its auto-update flag file), then back on.
-    local mandb=/var/lib/man-db/auto-update mandb_off=false
-    if [ -e "$mandb" ]; then
-        rm -f "$mandb"
-        mandb_off=true
-    fi
-    if ! "${apt[@]}" >"$log" 2>&1; then
-        # stale package lists on a fresh machine: refresh once and retry
-        apt-get update -q >>"$log" 2>&1 || true
-        "${apt[@]}" >>"$log" 2>&1 || rc=$?
-    fi
-    if $mandb_off; then
-        touch "$mandb"
-    fi
-    if [ "$rc" -ne 0 ]; then
-        tail -n 20 "$log" >&2
-        die "apt-get install failed (exit $rc)"
-    fi
-    say "installed slurm-wlm and munge in $(since "$t0") s"
-}
+# shellcheck source=deploy/slurm/common.sh
+. "$(dirname "$0")/common.sh"
 
 write_conf() {
     local host node
@@ -129,14 +90,10 @@ up() {
     chmod 755 "$dir"
     touch "$marker"
     install_packages
-    local t0 sock=$dir/munge/munge.socket
+    local t0
     t0=$(now)
-    mkdir -p "$dir/munge" "$dir/state" "$dir/spool" "$dir/log"
-    chmod 755 "$dir/munge"
-    mungekey --create --force --keyfile="$dir/munge/munge.key"
-    munged --socket="$sock" --key-file="$dir/munge/munge.key" \
-        --pid-file="$dir/munge/munged.pid" --log-file="$dir/munge/munged.log" \
-        --seed-file="$dir/munge/munged.seed"
+    mkdir -p "$dir/state" "$dir/spool" "$dir/log"
+    start_munged "$dir/munge"
     write_conf
     slurmctld -f "$conf"
     slurmd -f "$conf"
@@ -153,36 +110,10 @@ up() {
     say "cluster up in $(since "$t0") s: export SLURM_CONF=$conf"
 }
 
-# Send TERM to the daemons in the pid files "$@", wait until they are gone (KILL after 10 s).
-stop_daemons() {
-    local f pid pids=() deadline=$((SECONDS + 10))
-    for f in "$@"; do
-        if alive "$f"; then
-            pids+=("$(cat "$f")")
-        fi
-    done
-    [ ${#pids[@]} -gt 0 ] || return 0
-    kill "${pids[@]}" 2>/dev/null || true
-    for pid in "${pids[@]}"; do
-        while running "$pid" && [ "$SECONDS" -lt "$deadline" ]; do
-            sleep 0.05
-        done
-        if running "$pid"; then
-            kill -KILL "$pid" 2>/dev/null || true
-        fi
-    done
-}
-
 down() {
     [ -e "$marker" ] || return 0
     if alive "$dir/slurmctld.pid" && alive "$dir/slurmd.pid"; then
-        # ends every job step (its slurmstepd outlives slurmd otherwise)
-        squeue --noheader --format=%i 2>/dev/null | xargs -r scancel || true
-        local deadline=$((SECONDS + 30))
-        while [ -n "$(squeue --noheader --format=%i 2>/dev/null || true)" ] \
-            && [ "$SECONDS" -lt "$deadline" ]; do
-            sleep 0.2
-        done
+        cancel_jobs
     fi
     stop_daemons "$dir/slurmd.pid" "$dir/slurmctld.pid"
     stop_daemons "$dir/munge/munged.pid" # last: the slurm daemons use it until they end
