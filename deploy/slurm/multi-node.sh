@@ -139,7 +139,7 @@ up() {
     if [ -d "$dir" ] && [ ! -e "$marker" ] && [ -n "$(ls -A "$dir")" ]; then
         die "$dir is not empty (down would remove it)"
     fi
-    trap "${KEEP:+:} down" EXIT # a failed start leaves nothing behind
+    trap down EXIT # a failed start leaves nothing behind
     mkdir -p "$dir"
     chmod 755 "$dir"
     touch "$marker"
