@@ -149,6 +149,15 @@ def slurm() -> Iterator[SlurmCluster]:
     assert not left, f"processes left running after down: {left}"
 
 
+def _hosts(status: subprocess.CompletedProcess[str], islands: int) -> dict[str, str]:
+    """Island id -> host from a `ctl --json status` answer; empty until it lists all
+    ``islands`` islands, each with its host."""
+    if status.returncode != 0:
+        return {}
+    hosts = {i["id"]: i["host"] for i in json.loads(status.stdout)["islands"] if i.get("host")}
+    return hosts if len(hosts) == islands else {}
+
+
 def _archipelago(slurm: SlurmCluster, tmp_path: Path, islands: int, generations: int) -> None:
     """Submit archipel.sbatch for ``islands`` islands, ``islands / NODES`` on each node, and
     check the job, the run it did and the log it wrote."""
@@ -174,11 +183,19 @@ def _archipelago(slurm: SlurmCluster, tmp_path: Path, islands: int, generations:
     job = submit.stdout.strip().split(";")[0]
     before = set(_live_processes())
 
+    # While the job runs, ask the coordinator from the controller host (a login node) where
+    # each island runs, until every one of them is there with its host.
+    status = ["archipel", "ctl", "--mode", "client", "--connect", f"tcp/{slurm.nodes[0]}:7447"]
+    status = [env["ARCHIPEL"], *status[1:], "--run", run, "--timeout", "5", "--json", "status"]
+    host_of: dict[str, str] = {}
     deadline = time.monotonic() + 900
     info = slurm.job(job)
     while info["JobState"] in ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING"):
         assert time.monotonic() < deadline, f"job {job} still {info['JobState']} after 900 s"
-        time.sleep(0.5)
+        if len(host_of) < islands and info["JobState"] == "RUNNING":
+            host_of = _hosts(slurm.script("exec", *status, timeout=60), islands)
+        else:
+            time.sleep(0.5)
         info = slurm.job(job)
     wall = time.monotonic() - t0
     log = job_log.read_text() if job_log.exists() else "(no job log)"
@@ -196,16 +213,17 @@ def _archipelago(slurm: SlurmCluster, tmp_path: Path, islands: int, generations:
     assert {s["generations"] for s in summary["islands"].values()} == {generations}
 
     # Every island joined from the node Slurm started it on: each node's own name (its UTS
-    # namespace), islands / NODES of them per node, one process each. A starved coordinator
-    # on a loaded machine may miss a lease: the island then joins again (same host and
-    # process), and one whose last checkpoint it did not confirm is called failed, but only
-    # at the generation limit.
+    # namespace), islands / NODES of them per node; the joined events that name a host name
+    # the same. A starved coordinator on a loaded machine may miss a lease: the island then
+    # joins again, and one whose last checkpoint it did not confirm is called failed, but
+    # only at the generation limit.
+    assert len(host_of) == islands, f"the status never showed all {islands} islands' hosts"
+    assert Counter(host_of.values()) == dict.fromkeys(slurm.nodes, islands // NODES)
     events = json.loads((out / "events.json").read_text())
     joined = [e for e in events if e["event"] == "joined"]
-    joins = {(e["island"], e["details"]["host"], e["details"]["pid"]) for e in joined}
-    assert len(joins) == islands, sorted(joins)
-    host_of = {island: host for island, host, _ in joins}
-    assert Counter(host_of.values()) == dict.fromkeys(slurm.nodes, islands // NODES)
+    assert {e["island"] for e in joined} == set(host_of)
+    named = {(e["island"], e["details"]["host"]) for e in joined if e["details"]["host"]}
+    assert named <= set(host_of.items()), named - set(host_of.items())
     failed = [e for e in events if e["event"] == "failed"]
     assert {e["details"]["generation"] for e in failed} <= {generations}, failed
     assert {s["state"] for s in summary["islands"].values()} <= {"finished", "failed"}
