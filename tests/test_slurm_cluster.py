@@ -50,8 +50,8 @@ pytestmark = [
 ]
 
 
-def _live_processes() -> dict[int, str]:
-    """pid -> command line (with the command's name first) of every non-zombie process."""
+def _processes() -> dict[int, tuple[str, str]]:
+    """pid -> (network namespace, name and command line) of every non-zombie process."""
     found = {}
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
@@ -60,22 +60,26 @@ def _live_processes() -> dict[int, str]:
             state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
             comm = (proc / "comm").read_text().strip()
             cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            net = os.readlink(proc / "ns" / "net")
         except OSError:  # gone meanwhile
             continue
         if state != "Z":
-            found[int(proc.name)] = f"{comm} {cmdline}"
+            found[int(proc.name)] = (net, f"{comm} {cmdline}")
     return found
 
 
-def _leftover(before: set[int], marks: tuple[str, ...], wait: float = 15) -> dict[int, str]:
-    """Processes not in ``before`` whose name or command line holds one of ``marks``, after
-    waiting up to ``wait`` seconds for them to end."""
+def _leftover(
+    nets: set[str], mark: str, keep: tuple[str, ...] = (), wait: float = 15
+) -> dict[int, str]:
+    """Processes in the network namespaces ``nets`` (``net:[inode]``), or whose command line
+    holds ``mark``, except those whose name starts with one of ``keep``, after waiting up to
+    ``wait`` seconds for them to end. Only this cluster's: other tests run Slurm too."""
     deadline = time.monotonic() + wait
     while True:
         found = {
             pid: cmd
-            for pid, cmd in _live_processes().items()
-            if pid not in before and any(m in cmd for m in marks)
+            for pid, (net, cmd) in _processes().items()
+            if (net in nets or mark in cmd) and not cmd.startswith(keep)
         }
         if not found or time.monotonic() > deadline:
             return found
@@ -107,6 +111,7 @@ class SlurmCluster:
         self.dir = Path(f"/tmp/archipel-slurm-{self.prefix}")
         self.nodes = [f"{self.prefix}-h{i}" for i in range(2, NODES + 2)]
         self.env = {**os.environ, "SLURM_CONF": str(self.dir / "slurm.conf")}
+        self.nets: set[str] = set()  # its hosts' network namespaces, once up
 
     def script(self, *args: str, timeout: float = 400) -> subprocess.CompletedProcess[str]:
         """``multi-node.sh ARGS --prefix P`` (``exec`` puts the command last)."""
@@ -117,6 +122,8 @@ class SlurmCluster:
         r = self.script("up", "--nodes", str(NODES), "--cpus", str(CPUS))
         assert r.returncode == 0, f"multi-node.sh up failed:\n{r.stdout}{r.stderr}"
         print(r.stdout, end="")
+        names = [f"{self.prefix}-h{i}" for i in range(1, NODES + 2)] + [f"{self.prefix}-br"]
+        self.nets = {f"net:[{os.stat(f'/run/netns/{n}').st_ino}]" for n in names}
 
     def down(self) -> None:
         r = self.script("down", timeout=180)
@@ -138,14 +145,13 @@ def slurm() -> Iterator[SlurmCluster]:
     """Five namespace hosts running Slurm, brought down at the end whatever happened; then
     no daemon, job step or namespace of it may be left."""
     _remove_stale()
-    before = set(_live_processes())
     c = SlurmCluster()
     try:
         c.up()
         yield c
     finally:
         c.down()
-    left = _leftover(before, ("slurmctld", "slurmd", "slurmstepd", "munged", str(c.dir)))
+    left = _leftover(c.nets, str(c.dir))
     assert not left, f"processes left running after down: {left}"
 
 
@@ -181,7 +187,6 @@ def _archipelago(slurm: SlurmCluster, tmp_path: Path, islands: int, generations:
     submit = slurm.script("exec", *env_args, *sbatch, str(SLURM / "archipel.sbatch"), timeout=30)
     assert submit.returncode == 0, submit.stderr
     job = submit.stdout.strip().split(";")[0]
-    before = set(_live_processes())
 
     # While the job runs, ask the coordinator from the controller host (a login node) where
     # each island runs, until every one of them is there with its host.
@@ -262,7 +267,7 @@ def _archipelago(slurm: SlurmCluster, tmp_path: Path, islands: int, generations:
     assert f"re-executed {islands} islands" in replay.stdout
     assert "every island re-executed bit for bit" in replay.stdout
 
-    left = _leftover(before, ("slurmstepd", run))
+    left = _leftover(slurm.nets, run, keep=("slurmd ", "slurmctld ", "slurmscriptd ", "munged "))
     assert not left, f"job processes left running: {left}"
     print(
         f"{islands} islands x {generations} generations on {NODES} nodes: job RunTime"
