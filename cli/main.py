@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "experiment": "archipel.cli.experiment:experiment",
     "router": "archipel.cli.router:router",
     "scenarios": "archipel.cli.scenarios:scenarios",
+    "view": "archipel.cli.view:view",
 }
 CONTEXT = {"help_option_names": ["-h", "--help"], "show_default": True, "max_content_width": 100}
 

@@ -16,3 +16,8 @@ if [ ! -e "$stamp" ]; then
     .venv/bin/python -m pip install -q -e "$spec"
     touch "$stamp"
 fi
+# The browser tests drive Debian's chromium (Playwright's own browser download is not used).
+if [[ ",$extras," == *",test,"* ]] && ! command -v chromium >/dev/null \
+    && command -v apt-get >/dev/null && [ "$(id -u)" -eq 0 ]; then
+    scripts/install-chromium.sh
+fi

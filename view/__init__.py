@@ -1,0 +1,1 @@
+"""`archipel view`: a web page of a live or recorded run, served by archipel itself."""
