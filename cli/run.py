@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -16,9 +16,13 @@ from archipel.coordinator.out_claim import claim_run_folder
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
-from archipel.shared.bus.auth import load_secret
+from archipel.shared.bus.auth import load_secret, new_secret
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.interrupts import Interrupts
 from archipel.shared.problems.capacity import check_cores, check_memory
+
+if TYPE_CHECKING:
+    from archipel.view.server import ViewServer
 
 
 @click.command(cls=Command, short_help="Run N island processes and a coordinator on this machine.")
@@ -58,6 +62,17 @@ from archipel.shared.problems.capacity import check_cores, check_memory
     help="Authenticate the run's messages with the secret in this file (created, mode "
     "0600, when missing), so `archipel ctl --secret-file` can steer the run.",
 )
+@flag(
+    "--view",
+    "with_view",
+    help="Also serve `archipel view` of the run (read-only) while it runs; see --view-port.",
+)
+@option(
+    "--view-port",
+    type=click.IntRange(0, 65535),
+    default=8765,
+    help="With --view: the page's port on 127.0.0.1 (0: any free one).",
+)
 @zenoh_config_option
 @verbose_option
 def run(
@@ -67,6 +82,8 @@ def run(
     listen: str | None,
     force: bool,
     secret_file: Path | None,
+    with_view: bool,
+    view_port: int,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -114,6 +131,11 @@ def run(
         islands=islands,
         ignore=ignore_limits,
     )
+    page = None
+    if with_view:  # the view needs the endpoint and the secret before the run makes them
+        listen = listen or local_endpoint(free_tcp_port())
+        secret = secret if secret is not None else new_secret()
+        page = start_view(listen, setup.run, secret, view_port)
     with claim_run_folder(setup, islands, force=force):
         try:
             outcome = run_local(
@@ -128,6 +150,11 @@ def run(
             )
         except KeyboardInterrupt:  # a third Ctrl-C while writing: the folder may be partial
             sys.exit(EXIT_INTERRUPTED)
+        finally:
+            if page is not None:
+                page.shutdown()
+                page.source.close()
+                page.server_close()
     summary = outcome.summary
     click.echo((outcome.out / "summary.txt").read_text())
     click.echo(
@@ -141,3 +168,17 @@ def run(
         sys.exit(EXIT_INTERRUPTED)
     if lost:
         sys.exit(lost)
+
+
+def start_view(listen: str, run_name: str, secret: bytes, port: int) -> ViewServer:
+    """Serve the live view of this run on 127.0.0.1:``port`` from a thread; the server."""
+    import threading
+
+    from archipel.view.live import LiveSource
+    from archipel.view.server import ViewServer
+
+    server = ViewServer(("127.0.0.1", port), LiveSource([listen], run_name, secret=secret), None)
+    server.source.start()
+    threading.Thread(target=server.serve_forever, name="view-http", daemon=True).start()
+    click.echo(f"archipel view of run {run_name!r} on {server.url()}", err=True)
+    return server

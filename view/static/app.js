@@ -12,7 +12,8 @@ const view = {
   selected: 0,
   playing: null,
 };
-const FRONT_EVERY_MS = 4000;
+const FRONT_EVERY_MS = 10000;
+const PLAY_FRONT_MS = 2000;
 view.frontAt = 0;
 const token = new URLSearchParams(location.search).get("token") || "";
 
@@ -61,7 +62,16 @@ function startLive(st) {
     if (u.point && (!view.points.length || view.points[view.points.length - 1].t !== u.point.t)) {
       view.points.push(u.point);
     }
-    applyUpdate(u);
+    // draw only the newest update, once the browser is free: a slow page never falls behind
+    const due = view.pending === undefined;
+    view.pending = u;
+    if (due) {
+      setTimeout(() => {
+        const latest = view.pending;
+        view.pending = undefined;
+        applyUpdate(latest);
+      }, 0);
+    }
   });
 }
 
@@ -125,6 +135,7 @@ function togglePlay() {
     clearInterval(view.playing);
     view.playing = null;
     $("play").textContent = "play";
+    showFrameFront();
     return;
   }
   const frames = view.state.frames;
@@ -154,8 +165,16 @@ function showFrame(i) {
   }));
   showStatus(f, st.events.filter((e) => e.time_s <= f.t));
   drawHypervolume();
+  showFrameFront();
+}
+
+function showFrameFront() {
+  // while playing, the front (the page's heaviest drawing) follows at most every PLAY_FRONT_MS
+  const f = view.state.frames[view.frame];
   const version = f.archive ? f.archive.version : null;
-  if (version !== view.frontKey) loadFront(version, `?frame=${i}`);
+  if (version === view.frontKey || (view.playing && Date.now() - view.frontAt < PLAY_FRONT_MS)) return;
+  view.frontAt = Date.now();
+  loadFront(version, `?frame=${view.frame}`);
 }
 
 // -- status, graph, events -----------------------------------------------------------------
@@ -375,7 +394,7 @@ async function selectMember(i, redraw) {
   if (!m || view.selected !== i) return;
   sel.innerHTML = `selected member ${i}: ${memberText(i).replaceAll("<br>", ", ")}`;
   if (redraw) drawFront();
-  if (m.trajectories && view.scene) drawTrajectories(m);
+  if (m.trajectories && view.scene) await drawTrajectories(m);
 }
 
 // -- the UAV scene -----------------------------------------------------------------------------
@@ -421,7 +440,7 @@ function sceneBase() {
   return { traces3d, traces2d, shapes };
 }
 
-function drawTrajectories(m) {
+async function drawTrajectories(m) {
   const sc = view.scene;
   view.base = view.base || sceneBase();
   const traces3d = [...view.base.traces3d];
@@ -435,14 +454,14 @@ function drawTrajectories(m) {
   traces3d.push({ type: "scatter3d", mode: "markers", x: [sc.target[0]], y: [sc.target[1]], z: [sc.target[2]], marker: { size: 6, color: "#000", symbol: "diamond" }, name: "target" });
   traces2d.push({ type: "scatter", mode: "markers", x: [sc.target[0]], y: [sc.target[1]], marker: { size: 14, color: "#000", symbol: "star" }, name: "target" });
   const sp = sc.space;
-  Plotly.react("scene3d", traces3d, {
+  await Plotly.react("scene3d", traces3d, {
     margin: { t: 10, r: 0, b: 0, l: 0 },
     uirevision: "scene",
     scene: { xaxis: { range: sp.x, title: { text: "x (grid)" } }, yaxis: { range: sp.y, title: { text: "y (grid)" } },
       zaxis: { range: sp.z, title: { text: "z (m)" } }, aspectmode: "manual", aspectratio: { x: 1, y: 1, z: 0.5 } },
     legend: { x: 0, y: 1 },
   }, { displaylogo: false, responsive: true });
-  Plotly.react("top", traces2d, {
+  await Plotly.react("top", traces2d, {
     margin: { t: 10, r: 10, b: 40, l: 50 },
     uirevision: "top",
     xaxis: { range: sp.x, title: { text: "x (grid)" } },
