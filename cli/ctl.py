@@ -43,6 +43,14 @@ def refused_text(refused: dict[str, dict[str, int]]) -> str:
     return "; ".join(f"{i}: {_drops(r)}" for i, r in refused.items()) or "-"
 
 
+def island_state(i: dict[str, Any], run_state: str | None) -> str:
+    """One word for an island's state: a live island paused by the coordinator shows the
+    run's word while the run waits for its islands, ``paused`` otherwise."""
+    if i.get("paused") and i["alive"] and i["state"] == "running":
+        return "waiting" if run_state == "waiting" else "paused"
+    return str(i["state"])
+
+
 def status_table(st: dict[str, Any], run: str) -> str:
     """The status as text: one row per island, then archive, topology, drops, termination."""
     lines = [
@@ -71,7 +79,7 @@ def status_table(st: dict[str, Any], run: str) -> str:
         rows.append(
             [
                 i["id"],
-                i["state"] + (" (paused)" if i.get("paused") and i["alive"] else ""),
+                island_state(i, st.get("state")),
                 _fmt(i["alive"]),
                 _fmt(i["gen"]),
                 _fmt(i["evals_per_s"], ".0f"),

@@ -11,7 +11,7 @@ from typing import Any
 import click
 
 from archipel.cli.errors import EXIT_FAILED, EXIT_INTERRUPTED, Group
-from archipel.cli.options import flag, option, scenario_argument
+from archipel.cli.options import option, quiet_option, scenario_argument
 from archipel.experiment.protocol import PARTS, Job, build_plan
 from archipel.shared.errors import InputError
 from archipel.shared.scenario import ScenarioError, load_scenario
@@ -50,6 +50,7 @@ def experiment() -> None:
     help="Runs at a time (an island run counts one per island).",
 )
 @option(
+    "-o",
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     default=Path("results/experiment-paper"),
@@ -78,7 +79,7 @@ def experiment() -> None:
     show_default="the scenario's, 1100",
     help="Generations G of the protocol; Fig. 3 sweeps G/11..12 G/11.",
 )
-@flag("--quiet", help="No progress line.")
+@quiet_option("No progress line.")
 def paper(
     scenario: Path,
     runs: int | None,

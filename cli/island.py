@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,11 +16,13 @@ from archipel.cli.options import (
     insecure_option,
     mode_option,
     option,
+    quiet_option,
     secret_file_option,
     verbose_option,
     zenoh_config_option,
 )
 from archipel.coordinator.client import RunClient
+from archipel.coordinator.watch import RunWatch
 from archipel.island.launcher import Launcher
 from archipel.island.process import ORPHAN_TIMEOUT_S
 from archipel.shared.bus.auth import resolve_secret
@@ -82,6 +85,7 @@ log = logging.getLogger("archipel.island")
     "evolve on this long in case it is resumed (`archipel coordinator --resume`), then "
     "publish a checkpoint and exit with code 5.",
 )
+@quiet_option("No lines on start, join and progress (errors and the last line stay).")
 @verbose_option
 def island(
     connect: tuple[str, ...],
@@ -94,6 +98,7 @@ def island(
     orphan_timeout: float,
     secret_file: Path | None,
     insecure: bool,
+    quiet: bool,
     verbose: int,
 ) -> None:
     """Run --count island processes for run --run NAME: each joins (gets an id from the
@@ -127,6 +132,16 @@ def island(
     try:
         with RunClient(endpoints, run_name, mode, timeout, secret=secret) as cl:
             cl.config()  # a coordinator is there, and serves this run
+            if not quiet:
+                st = cl.status()
+                click.echo(
+                    f"run {run_name!r}: the coordinator answered on {', '.join(endpoints)} "
+                    f"({st.get('state')}, {st.get('algorithm')} on {st.get('problem')}, "
+                    f"{st.get('generations')} generations, {len(st.get('islands', []))} of "
+                    f"{st.get('expected')} islands joined); starting {count} island"
+                    f"{'s' if count > 1 else ''}",
+                    err=True,
+                )
             if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
                     f"error: cannot resume island {island_id}: it is running (its liveliness "
@@ -145,7 +160,11 @@ def island(
     except ValueError as e:
         raise InputError(str(e)) from None
     if count == 1:
-        _one(endpoints, run_name, island_id, mode, timeout, resume, orphan_timeout, secret)
+        with RunWatch(endpoints, run_name, mode, secret, lambda: {os.getpid()}, quiet):
+            last = _one(
+                endpoints, run_name, island_id, mode, timeout, resume, orphan_timeout, secret
+            )
+        click.echo(last, err=True)
         return
     codes: dict[str, int | None] = {}
     launcher = Launcher(
@@ -156,7 +175,15 @@ def island(
         orphan_timeout=orphan_timeout,
         secret=secret,
     )
-    with Interrupts() as ints, launcher as la:
+
+    def pids() -> set[int]:
+        return {s.process.pid for s in launcher.slots.values() if s.process.pid is not None}
+
+    with (
+        Interrupts() as ints,
+        launcher as la,
+        RunWatch(endpoints, run_name, mode, secret, pids, quiet),
+    ):
         la.start_many([None] * count)
         try:
             while la.running() and not ints.event.wait(0.2):
@@ -178,8 +205,8 @@ def _one(
     resume: bool,
     orphan_timeout: float,
     secret: bytes | None,
-) -> None:
-    """One island in this process; SIGINT/SIGTERM stop it cleanly."""
+) -> str:
+    """One island in this process; SIGINT/SIGTERM stop it cleanly. Returns its last line."""
     from archipel.island.process import IslandError, run_island
 
     with Interrupts() as ints:
@@ -198,4 +225,4 @@ def _one(
         except IslandError as e:
             click.echo(f"error: {e}", err=True)
             sys.exit(e.exit_code)
-    click.echo(f"island {res.island}: {res.reason} at generation {res.gen}", err=True)
+    return f"island {res.island}: {res.reason} at generation {res.gen}"

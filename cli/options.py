@@ -38,6 +38,12 @@ def flag(*decls: str, help: str) -> Decorator:  # noqa: A002 - click's name
 
 verbose_option = option("--verbose", "-v", count=True, help="Log more (-v info, -vv debug).")
 
+
+def quiet_option(help: str = "No progress lines.") -> Decorator:  # noqa: A002 - click's name
+    """``--quiet``/``-q``, the same short option on every command that has it."""
+    return flag("--quiet", "-q", help=help)
+
+
 mode_option = option(
     "--mode",
     type=click.Choice(["peer", "client"]),

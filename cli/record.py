@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from archipel.cli.errors import EXIT_LOG_INCOMPLETE, Command
-from archipel.cli.options import flag, mode_option, option, zenoh_config_option
+from archipel.cli.options import flag, mode_option, option, quiet_option, zenoh_config_option
 
 
 def _human(n: float) -> str:
@@ -77,7 +77,7 @@ def _human(n: float) -> str:
     help="Seconds between forced chunk flushes (the most a killed recorder loses).",
 )
 @flag("--force", help="Overwrite the output file if it exists.")
-@flag("--quiet", "-q", help="No progress lines.")
+@quiet_option()
 def record(
     connect: tuple[str, ...],
     listen: tuple[str, ...],

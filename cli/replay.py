@@ -124,6 +124,7 @@ def summary_text(s: dict[str, Any]) -> str:
 @click.command(cls=Command, short_help="Summarise and draw a recorded run (MCAP).")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @option(
+    "-o",
     "--out",
     "out_dir",
     type=click.Path(file_okay=False, path_type=Path),

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from archipel.cli.options import flag, option, scenario_argument
+from archipel.cli.options import flag, option, quiet_option, scenario_argument
 from archipel.coordinator.commands import SET_RANGES
 from archipel.coordinator.topology import KINDS
 from archipel.shared.moea.registry import ALGORITHMS
@@ -176,6 +176,7 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
             help="Relative hypervolume gain for --hv-window.",
         ),
         option(
+            "-o",
             "--out",
             type=click.Path(file_okay=False, path_type=Path),
             default=None,
@@ -196,7 +197,7 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
             help="Write into a --out (or --record) that holds a finished run's summary or "
             "log, overwriting it.",
         ),
-        flag("--quiet", help="No progress display."),
+        quiet_option("No progress display."),
     ]
     for o in reversed(opts):
         f = o(f)

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
-from archipel.cli.options import flag, option
+from archipel.cli.options import flag, option, quiet_option
 from archipel.cli.run_options import (
     generations_option,
     pc_rule_option,
@@ -36,6 +36,7 @@ from archipel.shared.problems.spec import build_problem
 @seed_option
 @pc_rule_option
 @option(
+    "-o",
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
@@ -43,7 +44,7 @@ from archipel.shared.problems.spec import build_problem
     help="Result folder.",
 )
 @flag("--force", help="Write into an --out that holds a finished run, overwriting it.")
-@flag("--quiet", help="No progress line.")
+@quiet_option("No progress line.")
 def solve(
     scenario: Path | None,
     problem_name: str | None,

@@ -37,6 +37,7 @@ def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
         return {
             "ideal": ideal,
             "reference": reference,
+            "name": str(problem.name),
             "names": [str(n) for n in problem.objective_names],
             "signs": np.asarray(problem.signs, float),
         }
@@ -64,7 +65,9 @@ def summarise(
 ) -> dict[str, Any]:
     """What happened in a recorded run, as JSON-able data.
 
-    Keys: ``file``, ``run``, ``complete``/``salvaged``/``stopped_at``/``problem``/``note``,
+    Keys: ``file``, ``run``, ``problem`` (the recorded problem's name, None when the
+    configuration does not rebuild it), ``complete``/``salvaged``/``stopped_at``/
+    ``stopped_because`` (why reading stopped early, None for a whole file)/``note``,
     ``duration_s``, ``messages``, ``bytes``, ``islands``, ``kinds`` and ``keys`` (messages and
     bytes per key kind and per key), ``undecodable`` (count by reason and key),
     ``migrations`` (per src->dst pair: batches and emigrant rows), ``events`` (count per
@@ -225,7 +228,8 @@ def summarise(
         "complete": lg.complete,
         "salvaged": lg.salvaged,
         "stopped_at": lg.stopped_at,
-        "problem": lg.problem,
+        "problem": info["name"] if info is not None else None,
+        "stopped_because": lg.problem,
         "note": lg.note,
         "crc_checks": dict(lg.crc_checks),
         "recorder": {

@@ -19,6 +19,13 @@ class StatusLine:
         sys.stderr.write(("\r" + line + "\x1b[K") if self.tty else line + "\n")
         sys.stderr.flush()
 
+    def say(self, line: str) -> None:
+        """A line that stays, above the line a terminal is rewriting."""
+        if self.quiet:
+            return
+        sys.stderr.write(("\r" + line + "\x1b[K\n") if self.tty else line + "\n")
+        sys.stderr.flush()
+
     def close(self) -> None:
         if self.tty and not self.quiet:
             sys.stderr.write("\n")

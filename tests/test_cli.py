@@ -84,6 +84,46 @@ def test_every_help_works_alone_and_documents_every_option_with_examples():
                     assert p.show_default == "off", (words, p.name)
 
 
+def test_a_short_option_means_the_same_on_every_command_that_has_it():
+    meaning = {"-o": {"out", "output"}, "-q": {"quiet"}, "-v": {"verbose"}, "-h": {"help"}}
+    seen: dict[str, set[str]] = {k: set() for k in meaning}
+    for words, cmd in _commands():
+        longs = {o for p in cmd.params if isinstance(p, click.Option) for o in p.opts}
+        for p in cmd.params:
+            if not isinstance(p, click.Option):
+                continue
+            for short in (o for o in p.opts if len(o) == 2 and o in meaning):
+                name = next(o for o in p.opts if o.startswith("--"))[2:]
+                assert name in meaning[short], (words, short, name)
+                seen[short].add(words[0])
+        for short, names in meaning.items():  # the long option is there: so is the short one
+            if short != "-h" and any(f"--{n}" in longs for n in names):
+                assert any(short in p.opts for p in cmd.params if isinstance(p, click.Option)), (
+                    words,
+                    short,
+                )
+    assert {"run", "solve", "coordinator", "record", "replay", "experiment"} <= seen["-o"]
+    assert {"run", "solve", "coordinator", "record", "island", "experiment"} <= seen["-q"]
+
+
+def test_replay_json_names_the_problem_and_export_names_the_flag(tmp_path):
+    from support.recorded_log import build_log
+
+    log = tmp_path / "r.mcap"
+    build_log(log)
+    res = _invoke("replay", str(log), "--json", "--no-plots")
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["problem"] == "DTLZ2" and summary["stopped_because"] is None
+    (tmp_path / "m.mcap").write_bytes(b"")
+    res = _invoke("replay", str(log), "--no-plots", "--export-json", str(tmp_path / "m.mcap"))
+    assert res.exit_code == 2 and "exists (give --force to overwrite it)" in res.stderr
+    res = _invoke(
+        "replay", str(log), "--no-plots", "--export-json", str(tmp_path / "m.mcap"), "--force"
+    )
+    assert res.exit_code == 0 and "JSON mirror" in res.stdout
+
+
 def test_ctl_subcommands_need_connect_and_run_only_when_they_run():
     res = _invoke("ctl", "status")
     assert res.exit_code == 2 and res.stderr.startswith("error: missing option --connect")

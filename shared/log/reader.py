@@ -746,7 +746,7 @@ def export_json(
     try:
         fh = open(dst, "wb" if overwrite else "xb")  # noqa: SIM115 - closed below
     except FileExistsError:
-        raise LogError(f"{dst}: exists (pass overwrite)") from None
+        raise LogError(f"{dst}: exists (give --force to overwrite it)") from None
     except OSError as e:
         raise LogError(f"{dst}: cannot create: {e.strerror or e}") from None
     n = 0
