@@ -1,4 +1,5 @@
-"""The status line of `archipel solve` on stderr: one island's generation statistics."""
+"""The status line of `archipel solve` on stderr: one island's generation statistics (the
+population means of the objectives under their full names)."""
 
 from __future__ import annotations
 
@@ -23,10 +24,10 @@ class Progress(StatusLine):
         self.next_report = s.gen + max(1, self.generations // 10)
         rate = s.gen / elapsed if elapsed > 0 else 0.0
         eta = (self.generations - s.gen) / rate if rate > 0 else 0.0
-        means = " ".join(f"{n[:5]}={m:.5g}" for n, m in zip(self.names, s.means, strict=True))
+        means = " ".join(f"{n}={m:.5g}" for n, m in zip(self.names, s.means, strict=True))
         line = (
             f"gen {s.gen}/{self.generations} ({done:4.0%})  feasible {s.feasible_share:4.0%}"
-            f"  hv {s.hv:.4f}  pc {s.pc1:.2f}/{s.pc2:.2f}  {means}  "
+            f"  hv {s.hv:.4f}  pc {s.pc1:.2f}/{s.pc2:.2f}  mean {means}  "
             f"{rate:.0f} gen/s  eta {eta:.0f}s"
         )
         self.write(line)

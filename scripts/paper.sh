@@ -7,4 +7,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
+echo "paper.sh: archipel run scenarios/paper.toml --out results/paper --force $*" >&2
+echo "paper.sh: --force replaces the results of an earlier run in results/paper/" >&2
 exec .venv/bin/archipel run scenarios/paper.toml --out results/paper --force "$@"

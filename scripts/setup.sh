@@ -5,6 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
+    echo "setup: creating .venv with $("$PY" --version 2>&1)" >&2
     "$PY" -m venv .venv
 fi
 extras=${1:-}
@@ -12,7 +13,10 @@ spec="."
 [ -n "$extras" ] && spec=".[$extras]"
 stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-${extras:-none}"
 if [ ! -e "$stamp" ]; then
+    echo "setup: installing archipel${extras:+ with $extras} and its dependencies into .venv" \
+        "(pip, from PyPI; about 20 s the first time)" >&2
     .venv/bin/python -m pip install -q --upgrade pip
     .venv/bin/python -m pip install -q -e "$spec"
     touch "$stamp"
+    echo "setup: done; .venv/bin/archipel is installed" >&2
 fi

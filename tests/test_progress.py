@@ -79,3 +79,15 @@ def test_island_names_run_coordinator_ids_and_shows_progress(procs, tmp_path, qu
     assert re.search(rf"run '{run}': the coordinator answered on {e} \(", err), err
     assert sorted(re.findall(rf"island (\d) joined run '{run}' \(pid \d+\)", err)) == ["0", "1"]
     assert re.search(r"(running|finished) +\d+%  gen 0:", err), err
+
+
+def test_solve_names_each_objective_in_full(capsys):
+    from types import SimpleNamespace
+
+    from archipel.island.progress import Progress
+
+    names = ("distance", "time", "threat", "coordination")
+    s = SimpleNamespace(gen=5, feasible_share=0.5, hv=0.1, pc1=0.8, pc2=0.8, means=[1, 2, 3, 4])
+    Progress(10, names, quiet=False)(s, 1.0)  # type: ignore[arg-type]
+    line = capsys.readouterr().err
+    assert "mean distance=1 time=2 threat=3 coordination=4" in line and "( 50%)" in line
