@@ -20,6 +20,7 @@ from archipel.cli.options import (
     verbose_option,
     zenoh_config_option,
 )
+from archipel.cli.run_notes import run_notes
 from archipel.cli.run_options import run_options
 from archipel.coordinator.options import REJOIN_WAIT_S
 from archipel.coordinator.out_claim import claim_run_folder
@@ -208,6 +209,8 @@ def coordinator(
             sys.exit(EXIT_INTERRUPTED)
     click.echo((served.out / "summary.txt").read_text())
     click.echo(f"stopped by {served.stop_reason}; results in {served.out}/")
+    for note in run_notes(served.summary, setup.record, coord.now_s()):
+        click.echo(note)
     lost = disk_losses(served.write_error, served.out, served.summary.get("recorder"))
     if served.interrupted:
         sys.exit(EXIT_INTERRUPTED)

@@ -11,6 +11,7 @@ import click
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
 from archipel.cli.options import flag, option, verbose_option, zenoh_config_option
+from archipel.cli.run_notes import run_notes
 from archipel.cli.run_options import run_options
 from archipel.coordinator.out_claim import claim_run_folder
 from archipel.coordinator.progress import Progress
@@ -135,6 +136,8 @@ def run(
         f"{summary['evaluations']} evaluations in {outcome.elapsed_s:.1f} s; "
         f"stopped by {outcome.stop_reason}; results in {outcome.out}/"
     )
+    for note in run_notes(summary, setup.record, outcome.elapsed_s):
+        click.echo(note)
     lost = disk_losses(outcome.write_error, outcome.out, summary.get("recorder"))
     if outcome.interrupted:
         click.echo("interrupted: the results above are those gathered so far", err=True)

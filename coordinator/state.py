@@ -773,8 +773,9 @@ class RunState:
 
     def merged_history(self) -> list[dict[str, Any]]:
         """One row per generation over the islands that reported it: summed evaluations,
-        population-weighted means and feasible share, mean pc, and the merged archive's
-        size and hypervolume when that generation was last reported."""
+        population-weighted means and feasible share, mean pc, the merged archive's size
+        and hypervolume when that generation was last reported, and ``time_s``, when the
+        last island reported it (seconds since the coordinator started)."""
         names = self.problem.objective_names
         by_gen: dict[int, list[dict[str, Any]]] = {}
         for rec in self.islands.values():
@@ -803,6 +804,8 @@ class RunState:
                 hv=float(hv),
                 immigrants=int(sum(r["immigrants"] for r in rs)),
             )
+            if all("time_s" in r for r in rs):  # when the last island reported this generation
+                row["time_s"] = float(max(r["time_s"] for r in rs))
             rows.append(row)
         if rows:  # the last row shows the final archive (final fronts arrive after stats)
             rows[-1].update(front_size=len(self.archive), hv=self.hv(force=True))

@@ -25,6 +25,13 @@ PNG_META = {"Software": None}  # no version string: same bytes across matplotlib
 COLOURS = plt.get_cmap("tab10").colors
 # Trajectory line styles per 'best for' objective, so several plans are told apart.
 STYLES = ("-", "--", ":", "-.")
+# Units of the UAV problem's objectives (docs/scenario.md, "Objectives").
+UNITS = {"distance": "m", "time": "s", "threat": "m in radar spheres", "coordination": "m"}
+CAPTION = "Means over the whole population, not its best solution."
+UAV_CAPTION = (
+    " As the population spreads along the front (long, spread-out plans for coordination, "
+    "detours round the radars), the mean distance can rise while the best distance falls."
+)
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
@@ -65,11 +72,14 @@ def plot_trajectories(
     Colours name the UAVs, line styles the plans."""
     GX, GY, H = _terrain_grid(scenario, height)
     hs = scenario.space.horizontal_scale
-    legend = _legend(plans, scenario.uavs.count)
+    legend = _legend(plans, scenario.uavs.count) + _obstacles(scenario)
     # -- 3D view ---------------------------------------------------------------------------
-    fig = plt.figure(figsize=(9, 7))
-    ax = fig.add_subplot(projection="3d")
-    ax.plot_surface(GX, GY, H, cmap="terrain", alpha=0.55, linewidth=0, antialiased=False)
+    fig = plt.figure(figsize=(10, 7))
+    # drawn in call order (terrain first), so the terrain never hides a path
+    ax = fig.add_subplot(projection="3d", computed_zorder=False)
+    alpha = 0.55 if scenario.uavs.count <= 3 else 0.3  # many UAVs: let the paths show
+    surf = ax.plot_surface(GX, GY, H, cmap="terrain", alpha=alpha, linewidth=0, antialiased=False)
+    fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.1, label="terrain height (m)")
     for r in scenario.radars:
         radii = np.array([r.radius / hs, r.radius / hs, r.radius])
         sx, sy, sz = _sphere(np.array(r.centre), radii)
@@ -92,12 +102,13 @@ def plot_trajectories(
     ax.set(
         xlabel="x (grid)",
         ylabel="y (grid)",
-        zlabel="z (m)",
         xlim=scenario.space.x,
         ylim=scenario.space.y,
         zlim=scenario.space.z,
-        title=f"{scenario.name}: planned trajectories (red: radar spheres)",
+        title=f"{scenario.name}: planned trajectories ({_obstacle_words(scenario)})",
     )
+    ax.zaxis.set_rotate_label(False)  # else it reads "(m) z", bottom to top
+    ax.set_zlabel("z (m)", rotation=90)
     ax.view_init(elev=28, azim=-125)
     ax.legend(handles=legend, loc="upper left", fontsize=7)
     _save(fig, path_3d)
@@ -137,7 +148,7 @@ def plot_trajectories(
         xlim=scenario.space.x,
         ylim=scenario.space.y,
         aspect="equal",
-        title="top view (red: radar spheres, hatched: weather)",
+        title=f"top view ({_obstacle_words(scenario).replace('blue box', 'hatched')})",
     )
     ax.legend(handles=legend, loc="lower right", fontsize=7)
     _save(fig, path_top)
@@ -150,6 +161,26 @@ def _legend(plans: Sequence[tuple[str, np.ndarray]], q: int) -> list[Line2D]:
         Line2D([], [], color="black", ls=STYLES[p % len(STYLES)], label=label)
         for p, (label, _) in enumerate(plans)
     ]
+    return handles
+
+
+def _obstacle_words(scenario: Scenario) -> str:
+    """What the red and blue shapes are, for a title."""
+    words = ["red: radar spheres"] if scenario.radars else []
+    w = scenario.weather
+    if w is not None:
+        slows = f", speed x {w.speed_factor:g}" if w.speed_factor != 1.0 else ""
+        words.append(f"blue box: weather{slows}")
+    return ", ".join(words) or "no radars, no weather"
+
+
+def _obstacles(scenario: Scenario) -> list[Line2D]:
+    """Legend handles for the radar spheres and the weather box."""
+    handles = []
+    if scenario.radars:
+        handles.append(Line2D([], [], color="red", lw=1, alpha=0.6, label="radar sphere"))
+    if scenario.weather is not None:
+        handles.append(Line2D([], [], color="steelblue", lw=1, label="weather box"))
     return handles
 
 
@@ -168,7 +199,7 @@ def plot_convergence(
     """Fig. 3 style: the population mean of each objective per generation, plus the
     feasible share and the hypervolume."""
     gens = np.array([r["gen"] for r in history])
-    panels = [(f"mean_{n}", f"mean {n}") for n in names]
+    panels = [(f"mean_{n}", f"mean {n}" + (f" ({UNITS[n]})" if n in UNITS else "")) for n in names]
     panels += [("feasible_share", "feasible share"), ("hv", "hypervolume (normalised)")]
     cols = 3
     rows = -(-len(panels) // cols)
@@ -180,28 +211,47 @@ def plot_convergence(
     for ax in list(axes.flat)[len(panels) :]:
         ax.axis("off")
     fig.suptitle(title or "convergence")
-    fig.tight_layout()
+    caption = CAPTION + (UAV_CAPTION if "distance" in names else "")
+    fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize=8, wrap=True)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     _save(fig, path)
 
 
 def plot_parallel(
-    F_reported: np.ndarray, feasible: np.ndarray, names: Sequence[str], path: Path, title: str = ""
+    F_reported: np.ndarray,
+    feasible: np.ndarray,
+    names: Sequence[str],
+    path: Path,
+    title: str = "",
+    signs: Sequence[float] | None = None,
+    derived: Mapping[str, str] | None = None,
 ) -> None:
-    """The final front in parallel coordinates, each objective scaled to [0, 1]."""
+    """The final front in parallel coordinates, each objective scaled to [0, 1] over the
+    front; each axis says whether higher is better (``signs``: -1 for a maximised one). An
+    objective in ``derived`` (a multiple of another) gets no axis of its own: the axis
+    label says why."""
+    derived = derived or {}
+    keep = [k for k, n in enumerate(names) if n not in derived]
+    sense = list(signs) if signs is not None else [1.0] * len(names)
     fig, ax = plt.subplots(figsize=(8, 4.5))
     if len(F_reported):
-        lo, hi = F_reported.min(axis=0), F_reported.max(axis=0)
+        F = F_reported[:, keep]
+        lo, hi = F.min(axis=0), F.max(axis=0)
         span = np.where(hi > lo, hi - lo, 1.0)
-        G = (F_reported - lo) / span
-        xs = np.arange(len(names))
+        G = (F - lo) / span
+        xs = np.arange(len(keep))
         for g, ok in zip(G, feasible, strict=True):
             ax.plot(xs, g, color="tab:green" if ok else "tab:red", alpha=0.45, lw=0.9)
-        ax.set_xticks(
-            xs, [f"{n}\n[{a:.4g}, {b:.4g}]" for n, a, b in zip(names, lo, hi, strict=True)]
-        )
+        labels = [
+            f"{names[k]}\n[{a:.4g}, {b:.4g}]\n{'higher' if sense[k] < 0 else 'lower'} is better"
+            for k, a, b in zip(keep, lo, hi, strict=True)
+        ]
+        ax.set_xticks(xs, labels)
+    note = "; ".join(f"{n} not drawn: {why}" for n, why in derived.items())
     ax.set(
-        ylabel="scaled value (0 = min, 1 = max)",
-        title=title or "final front (green: feasible, red: infeasible)",
+        ylabel="scaled over the front (0 = lowest, 1 = highest)",
+        title=(title or "final front (green: feasible, red: infeasible)")
+        + (f"\n{note}" if note else ""),
     )
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -318,7 +368,7 @@ def write_replay_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
             names = [f"f{i + 1}" for i in range(F.shape[1])]
         feasible = np.asarray(f["CV"], dtype=float) <= 0
         title = f"final merged front: {f['size']} solutions (green feasible, red infeasible)"
-        plot_parallel(F * signs, feasible, names, paths[2], title=title)
+        plot_parallel(F * signs, feasible, names, paths[2], title=title, signs=signs)
     else:
         plot_parallel(np.zeros((0, len(names))), np.zeros(0, bool), names, paths[2],
                       title="final merged front: none recorded")  # fmt: skip

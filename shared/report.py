@@ -68,12 +68,22 @@ def write_result_folder(
             f"generation {h['gen']}, {h['evaluations']} evaluations, feasible share "
             f"{h['feasible_share']:.2f}, hypervolume {h['hv']:.6f}"
         )
-    text += ["", "best solution for each objective:", results.table(best, names)]
+    derived = results.derived_objectives(problem)
+    if derived:
+        summary["derived_objectives"] = derived
+    text += [results.senses(problem), "", "best solution for each objective:"]
+    text.append(results.table(best, names, derived))
     results.write_summary(out, summary, "\n".join(text))
     if history:
         plots.plot_convergence(history, names, out / "convergence.png", title=title)
     plots.plot_parallel(
-        front.F * problem.signs, front.feasible, names, out / "front_parallel.png", title=title
+        front.F * problem.signs,
+        front.feasible,
+        names,
+        out / "front_parallel.png",
+        title=title,
+        signs=problem.signs,
+        derived=derived,
     )
     if scenario is not None and best:
         plans = [

@@ -107,24 +107,55 @@ def write_history(out: Path, rows: Sequence[dict[str, Any]], name: str = "histor
     _json_dump(list(rows), out / f"{name}.json")
 
 
-def table(best: Sequence[dict[str, Any]], names: Sequence[str]) -> str:
-    """The best-per-objective table as aligned text (the paper's Table 2)."""
+def derived_objectives(problem: Problem) -> dict[str, str]:
+    """Objectives that repeat another, as ``{name: why}``: with one speed and no slowing
+    weather a plan's time is exactly its distance / speed, so the plan best for time is the
+    one best for distance."""
+    speed = getattr(problem, "fixed_speed", None)
+    names = problem.objective_names
+    if speed is None or "time" not in names or "distance" not in names:
+        return {}
+    return {
+        "time": f"as best for distance: time = distance / {speed:g} (one speed, no slowing weather)"
+    }
+
+
+def senses(problem: Problem) -> str:
+    """Which objectives are minimised and which maximised, in one line."""
+    pairs = list(zip(problem.objective_names, problem.signs, strict=True))
+    lo, hi = [n for n, s in pairs if s > 0], [n for n, s in pairs if s < 0]
+    parts = [f"{', '.join(lo)} minimised"] if lo else []
+    return "objectives: " + "; ".join(parts + ([f"{', '.join(hi)} maximised"] if hi else []))
+
+
+def table(
+    best: Sequence[dict[str, Any]], names: Sequence[str], derived: dict[str, str] | None = None
+) -> str:
+    """The best-per-objective table as aligned text (the paper's Table 2); the row of a
+    ``derived`` objective says why instead of repeating another row's numbers."""
+    derived = derived or {}
     head = ["best for"] + list(names) + ["cv"]
     lines = [head]
     for row in best:
-        lines.append(
-            [row["best_for"]]
-            + [f"{row['objectives'][n]:.2f}" for n in names]
-            + [f"{row['cv']:.3g}"]
-        )
+        if row["best_for"] not in derived:
+            lines.append(
+                [row["best_for"]]
+                + [f"{row['objectives'][n]:.2f}" for n in names]
+                + [f"{row['cv']:.3g}"]
+            )
     widths = [max(len(r[c]) for r in lines) for c in range(len(head))]
-    return "\n".join(
+    text = [
         "  ".join(
             cell.rjust(w) if c else cell.ljust(w)
             for c, (cell, w) in enumerate(zip(r, widths, strict=True))
         )
         for r in lines
-    )
+    ]
+    order = [row["best_for"] for row in best]
+    for name, why in derived.items():  # in the place of its row
+        if name in order:
+            text.insert(1 + order.index(name), f"{name.ljust(widths[0])}  {why}")
+    return "\n".join(text)
 
 
 def write_summary(out: Path, summary: dict[str, Any], text: str) -> None:

@@ -160,6 +160,8 @@ class UAVProblem(Problem):
         w = sc.weather
         self.speed = float(sc.uavs.speed)
         self.weather_slows = w is not None and w.speed_factor != 1.0
+        # the one speed that makes time exactly distance / speed (None: time is its own)
+        self.fixed_speed = None if self.has_speeds or self.weather_slows else self.speed
         if w is not None:
             xm = 0.5 * (self.slice_x[:, :-1] + self.slice_x[:, 1:]).T  # (n, q)
             self.mid_in_x = (w.box_min[0] <= xm) & (xm <= w.box_max[0])
