@@ -282,6 +282,7 @@ def test_malformed_messages_on_every_key_are_dropped_counted_and_harmless(procs,
 
 @pytest.mark.timeout(150)
 def test_paper_scenario_run_writes_the_solve_files_and_the_run_files(procs, tmp_path):
+    from archipel.shared.out_folder import human_bytes
     from archipel.shared.problems.uav import UAVProblem
     from archipel.shared.results import write_front
     from archipel.shared.scenario import load_scenario
@@ -320,10 +321,18 @@ def test_paper_scenario_run_writes_the_solve_files_and_the_run_files(procs, tmp_
     assert (out / "hypervolume.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = list(csv.DictReader((out / "history.csv").open()))
     assert [int(r["gen"]) for r in rows] == list(range(31))
+    times = [float(r["time_s"]) for r in rows]  # as the island histories have it
+    assert times == sorted(times) and times[0] > 0
     island_rows = list(csv.DictReader((out / "islands" / "1" / "history.csv").open()))
     assert int(island_rows[-1]["gen"]) == 30
     assert "merged front" in (tmp_path / "run.err").read_text()  # the live progress
-    assert "results in" in (tmp_path / "run.out").read_text()
+    said = (tmp_path / "run.out").read_text()
+    assert "results in" in said
+    assert "coordination maximised" in said and "time = distance / 200" in said
+    assert "--migration-mode sync" in said  # an async run: the same seed, another front
+    size = (out / "bus.mcap").stat().st_size
+    assert f"bus log {out / 'bus.mcap'} holds {human_bytes(size)}" in said
+    assert "--no-record skips it" in said
 
 
 @pytest.mark.timeout(120)
