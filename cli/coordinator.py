@@ -23,7 +23,7 @@ from archipel.cli.options import (
 from archipel.cli.run_notes import run_notes
 from archipel.cli.run_options import run_options
 from archipel.coordinator.options import REJOIN_WAIT_S
-from archipel.coordinator.out_claim import claim_run_folder
+from archipel.coordinator.out_claim import claim_run_folder, log_rate_note
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.coordinator.serve import (
@@ -191,6 +191,8 @@ def coordinator(
                 raise InputError("--run NAME is required (the islands and ctl use it)")
             setup = build_run(islands or 1, kw)
             held.enter_context(claim_run_folder(setup, islands or 1, force=force))
+            if (warning := log_rate_note(setup, islands or 1)) is not None:
+                click.echo(f"warning: {warning}", err=True)
             coord = new_coordinator(setup, mode=mode, islands=islands, secret=secret, **endpoints)
         if not kw["quiet"]:
             said.append(f"coordinator of run {setup.run!r} on {', '.join((*listen, *connect))}")

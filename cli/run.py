@@ -13,7 +13,7 @@ from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
 from archipel.cli.options import flag, option, verbose_option, zenoh_config_option
 from archipel.cli.run_notes import run_notes
 from archipel.cli.run_options import run_options
-from archipel.coordinator.out_claim import claim_run_folder
+from archipel.coordinator.out_claim import claim_run_folder, log_rate_note
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
@@ -116,6 +116,8 @@ def run(
         ignore=ignore_limits,
     )
     with claim_run_folder(setup, islands, force=force):
+        if (warning := log_rate_note(setup, islands)) is not None:
+            click.echo(f"warning: {warning}", err=True)
         try:
             outcome = run_local(
                 setup,

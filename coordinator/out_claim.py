@@ -5,14 +5,15 @@ holds it, the log) locked for the run, and a bus log elsewhere checked the same 
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 from archipel.coordinator.run_setup import RunSetup
-from archipel.shared.disk_need import log_need, results_need
+from archipel.shared.disk_need import log_need, log_rate_warning, results_need
 from archipel.shared.errors import InputError
 from archipel.shared.out_folder import FolderLock, Need, check_room, claim, make_folder
 
-__all__ = ["claim_run_folder"]
+__all__ = ["claim_run_folder", "log_rate_note"]
 
 
 def _check_log_path(path: Path, needs: list[Need], force: bool) -> None:
@@ -76,3 +77,25 @@ def claim_run_folder(
         lock.release()
         raise
     return lock
+
+
+def log_rate_note(setup: RunSetup, islands: int) -> str | None:
+    """A warning for a recorded run whose log has no size estimate (a wall-time limit, or no
+    limit) when the log, at the fastest expected rate, would fill its disk within the run's
+    wall time; None otherwise (the claim refuses a generation-limited run that lacks room)."""
+    cfg, rules, rec = setup.config, setup.rules, setup.record
+    bounded = rules.wall_time is None and (cfg.generations > 0 or rules.evaluations is not None)
+    if rec is None or bounded or not rec.parent.is_dir():
+        return None
+    p = setup.spec.problem
+    return log_rate_warning(
+        islands=islands,
+        population=cfg.population,
+        cores=os.cpu_count() or 1,
+        dims=(p.n_var, p.n_obj, len(p.constraint_names)),
+        front_every=cfg.front_every,
+        checkpoint_every=cfg.checkpoint_every,
+        migration=dict(cfg.migration),
+        wall_time=rules.wall_time,
+        free=shutil.disk_usage(rec.parent).free,
+    )

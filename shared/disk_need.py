@@ -16,12 +16,15 @@ from typing import Any
 
 from archipel.shared.out_folder import Need, human_bytes
 
-__all__ = ["log_need", "results_need"]
+__all__ = ["log_need", "log_rate_warning", "results_need"]
 
 STATS_BYTES = 600  # one generation's statistics message
 TEXT_BYTES_PER_VALUE = 45  # front.csv (about 18 characters a value) plus front.json (27)
 HISTORY_BYTES_PER_ROW = 550  # history.csv plus history.json
 PICTURE_BYTES = 1_000_000  # the pictures of a result folder together
+# The fastest generations one core runs at N = 100 (DSNSGA-III on the paper scenario,
+# 5.9-7.5 ms: docs/performance.md); a generation's time grows about linearly with N.
+GENERATIONS_PER_CORE_S = 150.0
 
 
 def _row_bytes(n_var: int, n_obj: int, n_con: int) -> int:
@@ -74,3 +77,43 @@ def results_need(
         + PICTURE_BYTES
     )
     return Need(total, f"the result files: {members} front rows, {histories} histories")
+
+
+def log_rate_warning(
+    *,
+    islands: int,
+    population: int,
+    cores: int,
+    dims: tuple[int, int, int],
+    front_every: int,
+    checkpoint_every: int,
+    migration: dict[str, Any],
+    wall_time: float | None,
+    free: int,
+) -> str | None:
+    """For a run whose log has no size estimate (a wall-time limit, or none): a warning
+    when the log, at the fastest expected rate, fills ``free`` bytes within ``wall_time``
+    (or at all, without a limit); None when it fits."""
+    per_gen = (
+        log_need(
+            islands=1,
+            population=population,
+            generations=1000,
+            dims=dims,
+            front_every=front_every,
+            checkpoint_every=checkpoint_every,
+            migration=migration,
+        ).bytes
+        / 1001
+    )
+    gens_s = min(islands, max(cores, 1)) * GENERATIONS_PER_CORE_S * 100 / population
+    rate = per_gen * gens_s
+    fill_s = free / rate
+    if wall_time is not None and fill_s >= wall_time:
+        return None
+    within = f"within the --wall-time of {wall_time:g} s" if wall_time else "if it runs that long"
+    return (
+        f"the bus log may grow at up to {human_bytes(rate)}/s ({gens_s:.0f} generations/s "
+        f"over {islands} islands) and fill the {human_bytes(free)} free in {fill_s:.0f} s, "
+        f"{within}; --front-every N and --checkpoint-every N thin it, --no-record skips it"
+    )

@@ -104,6 +104,37 @@ def test_a_run_too_big_for_the_free_space_is_refused_before_it_starts(tmp_path: 
         assert (out / "front.csv").exists() and not (out / "bus.mcap").exists()
 
 
+def test_the_log_rate_is_warned_of_when_it_would_fill_the_disk_within_the_wall_time():
+    from archipel.shared.disk_need import log_rate_warning
+
+    paper = {"dims": (294, 4, 5), "front_every": 10, "checkpoint_every": 50, "migration": {}}
+    kw = {"islands": 2, "population": 100, "cores": 2, **paper}
+    said = log_rate_warning(**kw, wall_time=3600, free=10**10)
+    assert said is not None and "fill the 10.0 GB free in 10" in said
+    assert "within the --wall-time of 3600 s" in said and "--no-record skips it" in said
+    assert log_rate_warning(**kw, wall_time=60, free=10**10) is None  # it fits
+    assert "if it runs that long" in (log_rate_warning(**kw, wall_time=None, free=10**10) or "")
+    one_core = log_rate_warning(**{**kw, "cores": 1}, wall_time=3600, free=10**10) or ""
+    assert "150 generations/s over 2 islands" in one_core  # the islands share one core
+
+
+@pytest.mark.timeout(180)
+def test_a_wall_time_run_whose_log_would_fill_the_disk_is_warned_at_start(
+    procs: Procs, tmp_path: Path
+) -> None:
+    with tmpfs(tmp_path / "disk", "8m") as disk:
+        args = ["run", "paper", "--islands", "1", "--wall-time", "600", "-o", str(disk / "out")]
+        p = procs.start([*args, "-q"], "run")
+        deadline = time.monotonic() + 120
+        while "warning" not in procs.err(p) and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        os.kill(p.pid, signal.SIGINT)
+        finish(procs, p)
+        first = procs.err(p).splitlines()[0]
+        assert first.startswith("warning: the bus log may grow at up to"), procs.err(p)
+        assert "within the --wall-time of 600 s" in first
+
+
 @pytest.mark.timeout(120)
 def test_a_read_only_out_with_no_record_is_refused_before_the_run_starts(tmp_path: Path) -> None:
     with tmpfs(tmp_path / "ro", "1m", read_only=True) as ro:

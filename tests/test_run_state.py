@@ -215,6 +215,9 @@ def test_the_last_history_row_shows_the_final_archive():
     assert rows[0]["front_size"] == 0 and rows[-1]["front_size"] == len(s.archive) == 4
     assert rows[-1]["hv"] == s.hv(force=True) > 0
     assert rows[1]["evaluations"] == 2 * 16
+    # when the last island reported each generation, as in the island histories
+    assert [r["time_s"] for r in rows] == [s.islands["0"].history[g]["time_s"] for g in range(3)]
+    assert rows[0]["time_s"] < rows[1]["time_s"] < rows[2]["time_s"]
 
 
 def _live_run() -> tuple[RunState, list[tuple[float, str, dict[str, Any] | None, Any]]]:
