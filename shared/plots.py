@@ -110,7 +110,7 @@ def plot_trajectories(
     ax.zaxis.set_rotate_label(False)  # else it reads "(m) z", bottom to top
     ax.set_zlabel("z (m)", rotation=90)
     ax.view_init(elev=28, azim=-125)
-    ax.legend(handles=legend, loc="upper left", fontsize=7)
+    fig.legend(handles=legend, loc="upper right", fontsize=7)  # clear of the z axis
     _save(fig, path_3d)
     # -- top view --------------------------------------------------------------------------
     fig, ax = plt.subplots(figsize=(8, 7))

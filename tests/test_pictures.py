@@ -39,7 +39,7 @@ def test_trajectories_3d_names_the_weather_box_shows_the_terrain_scale_and_the_p
     )
     fig = figures["t3.png"]
     ax = fig.axes[0]
-    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert "radar sphere" in labels
     if scenario.weather is not None:
         assert "weather box" in labels and "blue box: weather" in ax.get_title()
