@@ -14,9 +14,10 @@ spec="."
 stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-${extras:-none}"
 if [ ! -e "$stamp" ]; then
     echo "setup: installing archipel${extras:+ with $extras} and its dependencies into .venv" \
-        "(pip, from PyPI; about 20 s the first time)" >&2
-    .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e "$spec"
+        "(pip, from PyPI; about 20 s on a quiet machine)" >&2
+    # PYTHONWARNINGS: no setuptools notice about editable installs in the middle of it
+    PYTHONWARNINGS=ignore .venv/bin/python -m pip install -q --upgrade pip
+    PYTHONWARNINGS=ignore .venv/bin/python -m pip install -q -e "$spec"
     touch "$stamp"
     echo "setup: done; .venv/bin/archipel is installed" >&2
 fi
