@@ -31,6 +31,7 @@ def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
         return None
     try:
         from archipel.shared.problems.registry import problem_from_config
+        from archipel.shared.results import derived_objectives
 
         problem, _ = problem_from_config(dict(config["problem"]))
         ideal, reference = problem.hv_box()
@@ -40,6 +41,7 @@ def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
             "name": str(problem.name),
             "names": [str(n) for n in problem.objective_names],
             "signs": np.asarray(problem.signs, float),
+            "derived": derived_objectives(problem),
         }
     except Exception:
         return None
@@ -216,7 +218,11 @@ def summarise(
         else (np.asarray(final["F"]).shape[1] if final and final["size"] else 0)
     )
     if info is not None and len(info["names"]) == n_obj:
-        objectives = {"names": info["names"], "signs": info["signs"].tolist()}
+        objectives = {
+            "names": info["names"],
+            "signs": info["signs"].tolist(),
+            "derived": info["derived"],
+        }
     else:
         objectives = {"names": [f"f{i + 1}" for i in range(n_obj)], "signs": [1.0] * n_obj}
 

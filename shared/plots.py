@@ -224,7 +224,7 @@ def plot_parallel(
     path: Path,
     title: str = "",
     signs: Sequence[float] | None = None,
-    derived: Mapping[str, str] | None = None,
+    derived: Mapping[str, Mapping[str, str]] | None = None,
 ) -> None:
     """The final front in parallel coordinates, each objective scaled to [0, 1] over the
     front; each axis says whether higher is better (``signs``: -1 for a maximised one). An
@@ -247,7 +247,7 @@ def plot_parallel(
             for k, a, b in zip(keep, lo, hi, strict=True)
         ]
         ax.set_xticks(xs, labels)
-    note = "; ".join(f"{n} not drawn: {why}" for n, why in derived.items())
+    note = "; ".join(f"no {n} axis: {d['why']}" for n, d in derived.items())
     ax.set(
         ylabel="scaled over the front (0 = lowest, 1 = highest)",
         title=(title or "final front (green: feasible, red: infeasible)")
@@ -363,12 +363,16 @@ def write_replay_pictures(summary: dict[str, Any], out: Path) -> list[Path]:
     if f and f["size"]:
         F = np.asarray(f["F"], dtype=float)
         signs = np.asarray(summary["objectives"]["signs"], dtype=float)
+        derived = summary["objectives"].get("derived")
         if signs.shape[0] != F.shape[1]:
             signs = np.ones(F.shape[1])
             names = [f"f{i + 1}" for i in range(F.shape[1])]
+            derived = None
         feasible = np.asarray(f["CV"], dtype=float) <= 0
         title = f"final merged front: {f['size']} solutions (green feasible, red infeasible)"
-        plot_parallel(F * signs, feasible, names, paths[2], title=title, signs=signs)
+        plot_parallel(
+            F * signs, feasible, names, paths[2], title=title, signs=signs, derived=derived
+        )
     else:
         plot_parallel(np.zeros((0, len(names))), np.zeros(0, bool), names, paths[2],
                       title="final merged front: none recorded")  # fmt: skip

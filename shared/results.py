@@ -107,17 +107,16 @@ def write_history(out: Path, rows: Sequence[dict[str, Any]], name: str = "histor
     _json_dump(list(rows), out / f"{name}.json")
 
 
-def derived_objectives(problem: Problem) -> dict[str, str]:
-    """Objectives that repeat another, as ``{name: why}``: with one speed and no slowing
-    weather a plan's time is exactly its distance / speed, so the plan best for time is the
-    one best for distance."""
+def derived_objectives(problem: Problem) -> dict[str, dict[str, str]]:
+    """Objectives that repeat another, as ``{name: {"as": other, "why": ...}}``: with one
+    speed and no slowing weather a plan's time is exactly its distance / speed, so the plan
+    best for time is the one best for distance."""
     speed = getattr(problem, "fixed_speed", None)
     names = problem.objective_names
     if speed is None or "time" not in names or "distance" not in names:
         return {}
-    return {
-        "time": f"as best for distance: time = distance / {speed:g} (one speed, no slowing weather)"
-    }
+    why = f"time = distance / {speed:g} (one speed, no slowing weather)"
+    return {"time": {"as": "distance", "why": why}}
 
 
 def senses(problem: Problem) -> str:
@@ -129,7 +128,9 @@ def senses(problem: Problem) -> str:
 
 
 def table(
-    best: Sequence[dict[str, Any]], names: Sequence[str], derived: dict[str, str] | None = None
+    best: Sequence[dict[str, Any]],
+    names: Sequence[str],
+    derived: dict[str, dict[str, str]] | None = None,
 ) -> str:
     """The best-per-objective table as aligned text (the paper's Table 2); the row of a
     ``derived`` objective says why instead of repeating another row's numbers."""
@@ -152,9 +153,10 @@ def table(
         for r in lines
     ]
     order = [row["best_for"] for row in best]
-    for name, why in derived.items():  # in the place of its row
+    for name, d in derived.items():  # in the place of its row
         if name in order:
-            text.insert(1 + order.index(name), f"{name.ljust(widths[0])}  {why}")
+            line = f"{name.ljust(widths[0])}  as best for {d['as']}: {d['why']}"
+            text.insert(1 + order.index(name), line)
     return "\n".join(text)
 
 

@@ -115,6 +115,7 @@ def test_replay_json_names_the_problem_and_export_names_the_flag(tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads(res.stdout)
     assert summary["problem"] == "DTLZ2" and summary["stopped_because"] is None
+    assert summary["objectives"]["derived"] == {}  # DTLZ2: no objective repeats another
     (tmp_path / "m.mcap").write_bytes(b"")
     res = _invoke("replay", str(log), "--no-plots", "--export-json", str(tmp_path / "m.mcap"))
     assert res.exit_code == 2 and "exists (give --force to overwrite it)" in res.stderr

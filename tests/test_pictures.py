@@ -67,7 +67,9 @@ def test_convergence_gives_units_and_says_the_means_are_of_the_population(figure
 def test_parallel_axes_say_which_way_is_better_and_drop_a_derived_objective(figures, tmp_path):
     problem = UAVProblem(load_scenario(resolve_scenario("paper")))
     derived = results.derived_objectives(problem)
-    assert list(derived) == ["time"] and "distance / 200" in derived["time"]
+    assert derived == {
+        "time": {"as": "distance", "why": "time = distance / 200 (one speed, no slowing weather)"}
+    }
     F = np.array([[1.0, 0.005, 3.0, 9.0], [2.0, 0.01, 1.0, 4.0]])
     plots.plot_parallel(
         F, np.ones(2, bool), problem.objective_names, tmp_path / "p.png",
@@ -77,7 +79,9 @@ def test_parallel_axes_say_which_way_is_better_and_drop_a_derived_objective(figu
     ticks = [t.get_text() for t in ax.get_xticklabels()]
     assert [t.split("\n")[0] for t in ticks] == ["distance", "threat", "coordination"]
     assert ticks[0].endswith("lower is better") and ticks[2].endswith("higher is better")
-    assert "time not drawn" in ax.get_title() and "1 = max" not in ax.get_ylabel()
+    assert (
+        "no time axis: time = distance / 200" in ax.get_title() and "1 = max" not in ax.get_ylabel()
+    )
 
 
 def test_the_table_says_why_a_row_would_repeat_and_which_objectives_are_maximised():
@@ -89,7 +93,7 @@ def test_the_table_says_why_a_row_would_repeat_and_which_objectives_are_maximise
     text = results.table(best, problem.objective_names, results.derived_objectives(problem))
     lines = text.splitlines()
     assert [ln.split()[0] for ln in lines[1:]] == ["distance", "time", "threat", "coordination"]
-    assert "time = distance / 200" in lines[2] and "2.00" not in lines[2]
+    assert "as best for distance: time = distance / 200" in lines[2] and "2.00" not in lines[2]
     assert results.senses(problem) == (
         "objectives: distance, time, threat minimised; coordination maximised"
     )
