@@ -11,8 +11,9 @@ import click
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
 from archipel.cli.options import flag, option, verbose_option, zenoh_config_option
+from archipel.cli.run_notes import run_notes
 from archipel.cli.run_options import run_options
-from archipel.coordinator.out_claim import claim_run_folder
+from archipel.coordinator.out_claim import claim_run_folder, log_rate_note
 from archipel.coordinator.progress import Progress
 from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
@@ -137,6 +138,8 @@ def run(
         secret = secret if secret is not None else new_secret()
         page = start_view(listen, setup.run, secret, view_port)
     with claim_run_folder(setup, islands, force=force):
+        if (warning := log_rate_note(setup, islands)) is not None:
+            click.echo(f"warning: {warning}", err=True)
         try:
             outcome = run_local(
                 setup,
@@ -162,6 +165,8 @@ def run(
         f"{summary['evaluations']} evaluations in {outcome.elapsed_s:.1f} s; "
         f"stopped by {outcome.stop_reason}; results in {outcome.out}/"
     )
+    for note in run_notes(summary, setup.record, outcome.elapsed_s):
+        click.echo(note)
     lost = disk_losses(outcome.write_error, outcome.out, summary.get("recorder"))
     if outcome.interrupted:
         click.echo("interrupted: the results above are those gathered so far", err=True)

@@ -31,14 +31,17 @@ def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
         return None
     try:
         from archipel.shared.problems.registry import problem_from_config
+        from archipel.shared.results import derived_objectives
 
         problem, _ = problem_from_config(dict(config["problem"]))
         ideal, reference = problem.hv_box()
         return {
             "ideal": ideal,
             "reference": reference,
+            "name": str(problem.name),
             "names": [str(n) for n in problem.objective_names],
             "signs": np.asarray(problem.signs, float),
+            "derived": derived_objectives(problem),
         }
     except Exception:
         return None
@@ -64,7 +67,9 @@ def summarise(
 ) -> dict[str, Any]:
     """What happened in a recorded run, as JSON-able data.
 
-    Keys: ``file``, ``run``, ``complete``/``salvaged``/``stopped_at``/``problem``/``note``,
+    Keys: ``file``, ``run``, ``problem`` (the recorded problem's name, None when the
+    configuration does not rebuild it), ``complete``/``salvaged``/``stopped_at``/
+    ``stopped_because`` (why reading stopped early, None for a whole file)/``note``,
     ``duration_s``, ``messages``, ``bytes``, ``islands``, ``kinds`` and ``keys`` (messages and
     bytes per key kind and per key), ``undecodable`` (count by reason and key),
     ``migrations`` (per src->dst pair: batches and emigrant rows), ``events`` (count per
@@ -213,7 +218,11 @@ def summarise(
         else (np.asarray(final["F"]).shape[1] if final and final["size"] else 0)
     )
     if info is not None and len(info["names"]) == n_obj:
-        objectives = {"names": info["names"], "signs": info["signs"].tolist()}
+        objectives = {
+            "names": info["names"],
+            "signs": info["signs"].tolist(),
+            "derived": info["derived"],
+        }
     else:
         objectives = {"names": [f"f{i + 1}" for i in range(n_obj)], "signs": [1.0] * n_obj}
 
@@ -225,7 +234,8 @@ def summarise(
         "complete": lg.complete,
         "salvaged": lg.salvaged,
         "stopped_at": lg.stopped_at,
-        "problem": lg.problem,
+        "problem": info["name"] if info is not None else None,
+        "stopped_because": lg.problem,
         "note": lg.note,
         "crc_checks": dict(lg.crc_checks),
         "recorder": {
