@@ -192,6 +192,12 @@ def island(
             pass
         codes = la.stop_all(wait=0.0 if ints.requested else 10.0)
     bad = [c for c in codes.values() if c]
+    click.echo(
+        f"{len(codes)} island processes of run {run_name!r} ended: "
+        f"{len(codes) - len(bad)} with exit 0"
+        + (f", exit codes {sorted(c for c in bad if c is not None)}" if bad else ""),
+        err=True,
+    )
     if bad:
         sys.exit(max(bad) if all(c > 0 for c in bad) else 1)
 

@@ -6,9 +6,10 @@ last line)."""
 from __future__ import annotations
 
 import re
+import time
 
 import pytest
-from support.processes import finish
+from support.processes import WAIT, Watch, ctl, finish
 from support.runs import DTLZ
 
 from archipel.cli.ctl import island_state
@@ -61,24 +62,35 @@ def test_a_paused_island_of_a_waiting_run_shows_the_runs_word():
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("quiet", [False, True])
 def test_island_names_run_coordinator_ids_and_shows_progress(procs, tmp_path, quiet):
     e, run = local_endpoint(free_tcp_port()), "talk"
-    args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "2", "--insecure"]
-    args += ["--generations", "60", "--population", "20", "--no-record", "--quiet"]
+    args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "2"]
+    args += ["--generations", "1000000", "--population", "20", "--no-record", "--quiet"]
     c = procs.start([*args, "--out", str(tmp_path / "out")], "coord")
-    isl = ["island", "--connect", e, "--run", run, "--count", "2", "--insecure", "--timeout", "60"]
+    isl = ["island", "--connect", e, "--run", run, "--count", "2", "--timeout", "60"]
     i = procs.start(isl + (["-q"] if quiet else []), "island")
+    progress = re.compile(r"running +\d+%  gen 0:")
+    if quiet:  # both islands at work, seen from the coordinator
+        w = Watch(procs, e, run)
+        w.until(lambda s: len(s["islands"]) == 2 and all(x["gen"] for x in s["islands"]), "2")
+    else:  # the event under test: a progress line (every 5 s off a terminal)
+        deadline = time.monotonic() + WAIT
+        while not progress.search(procs.err(i)):
+            assert time.monotonic() < deadline and i.poll() is None, procs.err(i)
+            time.sleep(0.2)
+    assert ctl(e, run, "stop").returncode == 0
     assert finish(procs, c) == 0, procs.output(c)
     assert finish(procs, i) == 0, procs.output(i)
     err = procs.err(i)
+    last = f"2 island processes of run '{run}' ended: 2 with exit 0"
     if quiet:
-        assert err == "", err
+        assert err.strip() == last, err
         return
     assert re.search(rf"run '{run}': the coordinator answered on {e} \(", err), err
     assert sorted(re.findall(rf"island (\d) joined run '{run}' \(pid \d+\)", err)) == ["0", "1"]
-    assert re.search(r"(running|finished) +\d+%  gen 0:", err), err
+    assert err.rstrip().endswith(last), err
 
 
 def test_solve_names_each_objective_in_full(capsys):
