@@ -5,6 +5,9 @@ Per run (``island.solve.solve(algorithm, generations, seed)``, i.e. ``archipel s
 island 0), from the final population:
 
 * ``best_dist``: the smallest total distance (metres) among feasible solutions;
+* ``best0``: the smallest total distance among feasible solutions with threat exactly 0, and
+  ``ratio``: best0 over the best known plan's (``experiment/best_known.py``, 3482.32 on the
+  paper scenario; NaN on a scenario without one);
 * ``zero_thr``: the share of feasible solutions whose threat is exactly 0;
 * ``hv``: ``history[-1]["hv"]``, the normalised hypervolume of the feasible first front in
   the scenario's fixed box (``[indicators]`` of the scenario file), a value in [0, 1];
@@ -15,7 +18,10 @@ island 0), from the final population:
   process (``max_tasks_per_child=1``) so the peak is that run's alone.
 
 Then, per algorithm, the median / min / max of each column. Runs are queued interleaved
-(seed 1: dsnsga3, nsga3; seed 2: ...) so the two algorithms share the machine's noise.
+(seed 1: dsnsga3, nsga3; seed 2: ...) so the algorithms share the machine's noise. An
+algorithm name with ``+ls`` (``dsnsga3+ls``) runs it with ``local_search = "shorten"``.
+``--plot PATH`` draws each run's ratio per algorithm (dots, the seed beside each) and the
+median (bar), with the best known plan at 1.
 ``--set KEY=VALUE`` overrides a field of the scenario's ``[algorithm]`` table for every run
 (VALUE is read as TOML, falling back to a plain string), e.g. ``--set mutation_scope=variable``,
 ``--set segment_sbx=variable`` or ``--set repair=false``, to re-measure the ablations of
@@ -35,6 +41,7 @@ import argparse  # noqa: E402
 import math  # noqa: E402
 import multiprocessing  # noqa: E402
 import resource  # noqa: E402
+import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import tomllib  # noqa: E402
@@ -52,8 +59,19 @@ from archipel.shared.scenario import (  # noqa: E402
 )
 from archipel.shared.scenario.model import AlgorithmSettings, Scenario  # noqa: E402
 
-ALGORITHMS = ("dsnsga3", "nsga3")
-COLUMNS = ("best_dist", "zero_thr", "hv", "feasible", "first_feas", "wall_s", "rss_mib")
+BASE = ("dsnsga3", "nsga3", "rvea", "grea")
+ALGORITHMS = BASE + tuple(f"{a}+ls" for a in BASE)
+COLUMNS = (
+    "best_dist",
+    "best0",
+    "ratio",
+    "zero_thr",
+    "hv",
+    "feasible",
+    "first_feas",
+    "wall_s",
+    "rss_mib",
+)
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -85,6 +103,9 @@ def with_overrides(scenario: Scenario, overrides: dict[str, Any]) -> Scenario:
 
 def run_one(job: dict[str, Any]) -> dict[str, Any]:
     """One solve in this (fresh) process; the row of figures for it."""
+    import dataclasses
+
+    from archipel.experiment.best_known import best_known_distance, zero_threat_distance
     from archipel.island.solve import solve
     from archipel.shared.moea.registry import make_algorithm
     from archipel.shared.problems.uav import UAVProblem
@@ -92,7 +113,11 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     scenario = with_overrides(load_scenario(job["scenario"]), job["overrides"])
     problem = UAVProblem(scenario)
-    algo = make_algorithm(job["algorithm"], problem, scenario.algorithm, job["population"])
+    name, plus, _ = job["algorithm"].partition("+")
+    settings = dataclasses.replace(scenario.algorithm, generations=job["generations"])
+    if plus:
+        settings = dataclasses.replace(settings, local_search="shorten")
+    algo = make_algorithm(name, problem, settings, job["population"])
     result = solve(algo, job["generations"], job["seed"])
     wall = time.perf_counter() - t0
     pop = result.state.pop
@@ -107,6 +132,8 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         "seed": job["seed"],
         "generations": result.state.gen,
         "best_dist": float(dist[feasible].min()) if feasible.any() else math.nan,
+        "best0": (best0 := zero_threat_distance(pop.F, pop.CV, names)),
+        "ratio": best0 / best_known_distance(scenario.name),
         "zero_thr": float((threat[feasible] == 0.0).mean()) if feasible.any() else math.nan,
         "hv": float(result.history[-1]["hv"]),
         "feasible": float(feasible.mean()),
@@ -120,6 +147,39 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def plot_ratios(rows: list[dict[str, Any]], algorithms: list[str], path: str) -> None:
+    """Each run's ratio to the best known plan per algorithm, the median as a bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(algorithms) + 2), 4.0))
+    for i, a in enumerate(algorithms):
+        mine = [r for r in rows if r["algorithm"] == a and not math.isnan(r["ratio"])]
+        ax.scatter([i] * len(mine), [r["ratio"] for r in mine], s=14, alpha=0.75)
+        for r in mine:
+            ax.annotate(
+                str(r["seed"]),
+                (i, r["ratio"]),
+                xytext=(4, 0),
+                fontsize=6,
+                textcoords="offset points",
+            )
+        if mine:
+            med = statistics.median(r["ratio"] for r in mine)
+            ax.plot([i - 0.3, i + 0.3], [med, med], color="black", lw=1.6)
+    ax.axhline(1.0, color="tab:green", ls="--", lw=1.0, label="best known plan")
+    ax.axhline(1.02, color="grey", ls=":", lw=0.8, label="2% over")
+    ax.set_xticks(range(len(algorithms)), algorithms)
+    ax.set_ylabel("best zero-threat distance / best known")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=" ".join(__doc__.split("\n\n")[0].split()),
@@ -127,7 +187,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--scenario", default=str(PAPER), help="scenario TOML [paper.toml]")
     ap.add_argument(
-        "--algorithms", nargs="+", choices=ALGORITHMS, default=list(ALGORITHMS), help="[both]"
+        "--algorithms",
+        nargs="+",
+        choices=ALGORITHMS,
+        default=["dsnsga3", "nsga3"],
+        help="[dsnsga3 nsga3]; NAME+ls: with local_search = shorten",
     )
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5], help="[1 2 3 4 5]")
     ap.add_argument("-g", "--generations", type=int, default=1100, help="[1100]")
@@ -145,6 +209,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="override an [algorithm] setting for every run (repeatable)",
     )
     ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    ap.add_argument("--plot", metavar="PNG", help="also draw the ratio per run and algorithm")
     return ap.parse_args(argv)
 
 
@@ -186,12 +251,22 @@ def main(argv: list[str] | None = None) -> None:
             rows.append(row)
             print(
                 f"  done {row['algorithm']:<8} seed {row['seed']}: hv {row['hv']:.4f} "
+                f"best0 {row['best0']:.1f} ratio {row['ratio']:.4f} "
                 f"({row['wall_s']:.0f} s, {time.perf_counter() - t0:.0f} s elapsed)",
                 flush=True,
             )
     rows.sort(key=lambda r: (args.algorithms.index(r["algorithm"]), r["seed"]))
 
-    digits = {"best_dist": 1, "zero_thr": 3, "hv": 4, "feasible": 3, "wall_s": 1, "rss_mib": 1}
+    digits = {
+        "best_dist": 1,
+        "best0": 1,
+        "ratio": 4,
+        "zero_thr": 3,
+        "hv": 4,
+        "feasible": 3,
+        "wall_s": 1,
+        "rss_mib": 1,
+    }
 
     def cell(col: str, v: float) -> str:
         if col == "first_feas":
@@ -220,6 +295,8 @@ def main(argv: list[str] | None = None) -> None:
         "summary stats skip nan"
     )
     print(machine.line())
+    if args.plot:
+        plot_ratios(rows, args.algorithms, args.plot)
     write_json(
         args.json,
         {

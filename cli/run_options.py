@@ -72,6 +72,14 @@ pc_rule_option = option(
     show_default="the scenario's, formula",
     help="DSNSGA-III dynamic crossover rule.",
 )
+local_search_option = option(
+    "--local-search",
+    type=click.Choice(["off", "shorten"]),
+    default=None,
+    show_default="the scenario's, off",
+    help="Path shortening of a few elites each generation, inside the N evaluations "
+    "(UAV scenarios; docs/decisions.md).",
+)
 
 
 def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -89,6 +97,7 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         generations_option,
         seed_option,
         pc_rule_option,
+        local_search_option,
         option(
             "--pc-scope",
             type=click.Choice(["local", "global"]),

@@ -53,6 +53,10 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     settings = spec.settings
     if kw["pc_rule"] is not None:
         settings = dataclasses.replace(settings, pc_rule=kw["pc_rule"])
+    if kw["local_search"] is not None:
+        settings = dataclasses.replace(settings, local_search=kw["local_search"])
+    if settings.local_search != "off" and spec.scenario is None:
+        raise InputError(f"--local-search {settings.local_search} needs a UAV scenario")
     if kw["pc_scope"] is not None:
         settings = dataclasses.replace(settings, pc_scope=kw["pc_scope"])
     n = kw["population"] if kw["population"] is not None else settings.population

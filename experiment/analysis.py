@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from archipel.experiment.best_known import best_known_distance, zero_threat_distance
 from archipel.experiment.protocol import PROPOSED, Contender, Job, Plan, paper_contender
 from archipel.experiment.runner import RunRecord, fingerprint, load_run, run_path
 from archipel.experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum
@@ -57,6 +58,8 @@ MEASURES = (
     Measure("hv_quarter", "max", "hypervolume at generation G/4"),
     Measure("front_threat", "min", "mean threat of the feasible front (m)"),
     Measure("zero_threat", "max", "zero-threat share of the feasible population"),
+    Measure("zero_threat_distance", "min", "best zero-threat feasible distance (m)"),
+    Measure("distance_ratio", "min", "zero-threat distance / best known plan's"),
 )
 BY_NAME = {m.name: m for m in MEASURES}
 
@@ -98,6 +101,8 @@ def run_measures(
     pop_ok = rec.pop_CV <= 0.0
     zero = rec.pop_F[pop_ok, k] == 0.0
     out["zero_threat"] = float(zero.mean()) if pop_ok.any() else math.nan
+    out["zero_threat_distance"] = zero_threat_distance(rec.F, rec.CV, names)
+    out["distance_ratio"] = out["zero_threat_distance"] / best_known_distance(problem.scenario.name)
     return out
 
 

@@ -24,6 +24,7 @@ from archipel.experiment.analysis import (
     table2,
 )
 from archipel.experiment.figures import all_figures
+from archipel.experiment.gap import gap_figure, gap_markdown, gap_rows, gap_summary
 from archipel.experiment.stats import Summary
 
 COMPARED = ["best_distance", "best_time", "best_threat", "best_coordination", "hv", "igd_plus"]
@@ -165,6 +166,8 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
     t1, t2 = table1(an), table2(an)
     verdicts = claims(an, comp_ablation, t2)
     figs = all_figures(an, t2, figures)
+    gap_png = gap_figure(an, figures)
+    figs["gap"] = [gap_png] if gap_png is not None else []
     names = an.objectives
     fig3_rows = sweep_table(list(an.plan.fig3_generations), an.fig3) if an.fig3 else []
     fig4_rows = sweep_table(an.fig4_populations, an.fig4) if an.fig4 else []
@@ -208,6 +211,7 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
     write_csv(tables / "fig4_population.csv", fig4_rows)
     write_csv(tables / "claims.csv", verdicts)
     write_csv(tables / "reference_front.csv", ref_rows)
+    write_csv(tables / "gap.csv", gap_rows(an))
 
     results = clean(
         {
@@ -237,6 +241,7 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
                 "converged": convergence(an.fig4_populations, an.fig4, names) if an.fig4 else None,
             },
             "timings": timings,
+            "gap": gap_summary(an),
         }
     )
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
@@ -469,6 +474,7 @@ def _markdown(
             "",
             _comparison_md(an, comp_islands),
         ]
+    s += gap_markdown(an, out, figs["gap"][0] if figs.get("gap") else None)
     s += ["", "## Timings", ""]
     s.append(_timings_md(an, timings))
     return "\n".join(s) + "\n"

@@ -71,6 +71,7 @@ def solve_to_folder(
     seed: int,
     pc_rule: str | None,
     out: Path | None,
+    local_search: str | None = None,
     scenario_path: Path | None,
     quiet: bool = True,
 ) -> tuple[SolveResult, Path, str | None]:
@@ -84,6 +85,8 @@ def solve_to_folder(
     settings = spec.settings
     if pc_rule is not None:
         settings = dataclasses.replace(settings, pc_rule=pc_rule)
+    if local_search is not None:
+        settings = dataclasses.replace(settings, local_search=local_search)
     n = population if population is not None else settings.population
     gens = generations if generations is not None else settings.generations
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it

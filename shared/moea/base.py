@@ -16,6 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from archipel.shared.moea.local_search import check_problem, with_local_search
 from archipel.shared.moea.operators import (
     binary_tournament,
     pair_mask,
@@ -70,6 +71,8 @@ class Algorithm(ABC):
         self.settings = settings or AlgorithmSettings()
         self.n = int(population or self.settings.population)
         self.ref_dirs = RefDirs(das_dennis(problem.n_obj, self.settings.partitions))
+        if self.settings.local_search != "off":
+            check_problem(problem)
 
     # -- pieces a subclass may change -------------------------------------------------
     def mutate(self, Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -149,9 +152,14 @@ class Algorithm(ABC):
     def offspring(
         self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None = None
     ) -> tuple[np.ndarray, tuple[float, float]]:
-        """Mating, crossover, mutation and repair: N new decision vectors, and (pc1, pc2)."""
+        """Mating, crossover, mutation and repair: N new decision vectors, and (pc1, pc2).
+        With a local search, its shortened elites take the place of the last children."""
         pc = self.crossover_probabilities(state, pc_means)
-        return self.children(self.select_parents(state), state, pc), pc
+        Q = self.children(self.select_parents(state), state, pc)
+        s = self.settings
+        if s.local_search != "off":
+            Q = with_local_search(Q, state.pop, self.problem, s.local_search_size, state.rng)
+        return Q, pc
 
     def children(self, parents: np.ndarray, state: State, pc: tuple[float, float]) -> np.ndarray:
         """Crossover of the (pairs, 2) parent indices, mutation and repair: N children."""

@@ -74,6 +74,8 @@ Layout (grid coordinates (x, y, z); metric point (hs*x, hs*y, z); lengths/speeds
     rvea_alpha = 2                       # > 0
     rvea_fr = 0.1                        # in (0, 1]
     grea_div = 10                        # integer >= 1
+    local_search = "off"                 # "off" | "shorten" (path shortening of elites)
+    local_search_size = 10               # integer >= 1, < population: children it replaces
 
 Beyond field checks, a scenario no path can satisfy is rejected: a UAV whose straight line to
 the target is longer than ``max_length``, or whose time window cannot be met at any allowed
@@ -591,6 +593,10 @@ def _algorithm(ck: _Checker, top: _Table) -> AlgorithmSettings:
         rvea_alpha=t.number("rvea_alpha", d.rvea_alpha, gt=0),
         rvea_fr=t.number("rvea_fr", d.rvea_fr, gt=0, le=1),
         grea_div=t.integer("grea_div", d.grea_div, ge=1),
+        local_search=t.string("local_search", d.local_search, choices=("off", "shorten")),
+        local_search_size=t.integer(
+            "local_search_size", d.local_search_size, ge=1, le=population - 1
+        ),
     )
 
 

@@ -127,6 +127,10 @@ class AlgorithmSettings:
     rvea_alpha: float = 2.0  # RVEA baseline: penalty exponent alpha
     rvea_fr: float = 0.1  # RVEA baseline: reference-vector adaptation frequency
     grea_div: int = 10  # GrEA baseline: grid divisions (4 objectives)
+    # "shorten": each generation, local_search_size of the N children are shortened copies of
+    # elites (shared/moea/local_search.py); "off": the paper's algorithms unchanged.
+    local_search: str = "off"
+    local_search_size: int = 10
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,34 @@
+"""The best known plan of the paper scenario: the yardstick of plan quality.
+
+``reference/paper-best-known-plan.json`` (three UAVs, 51 grid points each, ``archipel
+evaluate``'s input) was found by an exhaustive dynamic-programming search over a lattice of
+the decision space: y in steps of 1 grid unit, z in steps of 10 m, at most 3 grid units and
+50 m of change per segment; one UAV at a time, each keeping the safety distance from those
+planned before it, every order of the three tried. On ``scenarios/paper.toml`` it is
+feasible, has threat 0 and total distance 3482.32 (coordination 23056.3). It is for
+measuring only: nothing seeds a run with it or reads it while optimising.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+PLAN = Path(__file__).parent / "reference" / "paper-best-known-plan.json"
+#: scenario name -> total distance (m) of its best known feasible zero-threat plan
+BEST_KNOWN_DISTANCE = {"paper": 3482.32}
+
+
+def best_known_distance(scenario_name: str) -> float:
+    """The best known zero-threat feasible distance of a built-in scenario (NaN if none)."""
+    return BEST_KNOWN_DISTANCE.get(scenario_name, math.nan)
+
+
+def zero_threat_distance(F: np.ndarray, CV: np.ndarray, objective_names: tuple[str, ...]) -> float:
+    """The least total distance among feasible solutions with threat exactly 0 (NaN if none);
+    F in minimised units (distance and threat are minimised, so the same as reported)."""
+    d = F[:, objective_names.index("distance")]
+    ok = (CV <= 0.0) & (F[:, objective_names.index("threat")] == 0.0)
+    return float(d[ok].min()) if ok.any() else math.nan
