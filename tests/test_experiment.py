@@ -43,6 +43,7 @@ FIGURES = {
     "ablation_hv.png",
     "fig6_trajectories_3d.png",
     "fig7_top_view.png",
+    "gap.png",
 }
 TABLES = {
     "runs.csv",
@@ -54,6 +55,7 @@ TABLES = {
     "fig4_population.csv",
     "claims.csv",
     "reference_front.csv",
+    "gap.csv",
 }
 TINY = ["--runs", "2", "--generations", "11", "--population", "16", "--jobs", "2", "--quiet"]
 
@@ -137,6 +139,11 @@ def test_tiny_experiment_every_table_and_picture_then_resume(tmp_path):
         assert f"figures/{name}" in report
     for cid in range(1, 9):
         assert f"| C{cid} |" in report
+    gap = {r["contender"]: r for r in results["gap"]}
+    assert set(gap) == {r["contender"] for r in results["summary"]}
+    for r in gap.values():  # 11 generations of 16 cannot come near the best known plan
+        assert r["runs"] == 2 and (r["with_plan"] == 0 or r["best_ratio"] > 1.02)
+    assert "## Gap to the best known plan" in report
     summary = {(r["contender"], r["measure"]): r for r in results["summary"]}
     for label in ("dsnsga3", "nsga3", "rvea", "grea", "dsnsga3-islands2", "dsnsga3-islands4"):
         s = summary[(label, "hv")]
