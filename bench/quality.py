@@ -6,7 +6,7 @@ island 0), from the final population:
 
 * ``best_dist``: the smallest total distance (metres) among feasible solutions;
 * ``best0``: the smallest total distance among feasible solutions with threat exactly 0, and
-  ``ratio``: best0 over the best known plan's (``experiment/best_known.py``, 3482.32 on the
+  ``ratio``: best0 over the best known plan's (``experiment/best_known.py``, 3392.51 on the
   paper scenario; NaN on a scenario without one);
 * ``zero_thr``: the share of feasible solutions whose threat is exactly 0;
 * ``hv``: ``history[-1]["hv"]``, the normalised hypervolume of the feasible first front in

@@ -1,12 +1,16 @@
 """The best known plan of the paper scenario: the yardstick of plan quality.
 
 ``reference/paper-best-known-plan.json`` (three UAVs, 51 grid points each, ``archipel
-evaluate``'s input) was found by an exhaustive dynamic-programming search over a lattice of
-the decision space: y in steps of 1 grid unit, z in steps of 10 m, at most 3 grid units and
-50 m of change per segment; one UAV at a time, each keeping the safety distance from those
-planned before it, every order of the three tried. On ``scenarios/paper.toml`` it is
-feasible, has threat 0 and total distance 3482.32 (coordination 23056.3). It is for
-measuring only: nothing seeds a run with it or reads it while optimising.
+evaluate``'s input) is feasible, has threat 0 and total distance 3392.51 m (coordination
+23999.3) on ``scenarios/paper.toml``. archipel found it: DSNSGA-III with path shortening,
+seed 8, N = 100, 1100 generations, written by ``python bench/best_plan.py --seed 8
+--local-search shorten --out plan.json``. The plan it replaced, ``reference/
+paper-lattice-plan.json`` (3482.32 m, threat 0, coordination 23056.3), came from an
+exhaustive dynamic-programming search over a lattice of the decision space: y in steps of 1
+grid unit, z in steps of 10 m, at most 3 grid units and 50 m of change per segment; one UAV
+at a time, each keeping the safety distance from those planned before it, every order of the
+three tried. They are for measuring only: nothing seeds a run with them or reads them while
+optimising.
 """
 
 from __future__ import annotations
@@ -17,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 PLAN = Path(__file__).parent / "reference" / "paper-best-known-plan.json"
+LATTICE_PLAN = Path(__file__).parent / "reference" / "paper-lattice-plan.json"
+LATTICE_DISTANCE = 3482.32  # the lattice search's plan, the yardstick before PLAN
 #: scenario name -> total distance (m) of its best known feasible zero-threat plan
-BEST_KNOWN_DISTANCE = {"paper": 3482.32}
+BEST_KNOWN_DISTANCE = {"paper": 3392.51}
 
 
 def best_known_distance(scenario_name: str) -> float:

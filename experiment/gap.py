@@ -98,7 +98,7 @@ def gap_markdown(an: Analysis, out: Path, figure: Path | None) -> list[str]:
         "## Gap to the best known plan",
         "",
         f"Best zero-threat feasible distance per run over the best known plan's {best:.2f} m "
-        "(a lattice dynamic-programming search, experiment/best_known.py); 1 is as good, "
+        "(experiment/best_known.py); 1 is as good, "
         "1.02 is 2% longer. Per seed: tables/gap.csv.",
         "",
     ]

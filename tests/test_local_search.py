@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 from support.processes import ROOT, Procs, finish
 
-from archipel.experiment.best_known import PLAN, best_known_distance, zero_threat_distance
+from archipel.experiment.best_known import (
+    LATTICE_DISTANCE,
+    LATTICE_PLAN,
+    PLAN,
+    best_known_distance,
+    zero_threat_distance,
+)
 from archipel.island.identity import island_rng
 from archipel.shared.log.reader import read_log
 from archipel.shared.moea.local_search import pick_elites, shorten
@@ -39,10 +45,12 @@ def settings(problem: UAVProblem, **kw):
     return dataclasses.replace(problem.scenario.algorithm, **kw)
 
 
-def test_the_best_known_plan_is_what_the_constant_says():
-    r = evaluate_file(PAPER, PLAN)
-    assert r["feasible"] and r["objectives"]["threat"] == 0.0
-    assert abs(r["objectives"]["distance"] - best_known_distance("paper")) < 0.01
+def test_the_best_known_plans_are_what_the_constants_say():
+    for plan, distance in ((PLAN, best_known_distance("paper")), (LATTICE_PLAN, LATTICE_DISTANCE)):
+        r = evaluate_file(PAPER, plan)
+        assert r["feasible"] and r["objectives"]["threat"] == 0.0
+        assert abs(r["objectives"]["distance"] - distance) < 0.01
+    assert best_known_distance("paper") < LATTICE_DISTANCE
     assert np.isnan(best_known_distance("contested"))
 
 
