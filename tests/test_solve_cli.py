@@ -120,6 +120,7 @@ def test_dtlz_columns_and_other_seed_differs(tmp_path):
         (["--problem", "zdt1"], "unknown DTLZ problem"),
         ([], "give either a SCENARIO file or --problem NAME"),
         (["scenarios/paper.toml", "--objectives", "3"], "apply to --problem only"),
+        (["--problem", "dtlz2", "--local-search", "shorten"], "needs a UAV scenario"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message):
