@@ -72,6 +72,14 @@ pc_rule_option = option(
     show_default="the scenario's, formula",
     help="DSNSGA-III dynamic crossover rule.",
 )
+pc_means_option = option(
+    "--pc-means",
+    type=click.Choice(["normalised", "raw"]),
+    default=None,
+    show_default="the scenario's, normalised",
+    help="DSNSGA-III formula (10): average the population's objectives normalised by its "
+    "own ideal and nadir (normalised) or the reported values (raw).",
+)
 
 
 def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -89,6 +97,7 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         generations_option,
         seed_option,
         pc_rule_option,
+        pc_means_option,
         option(
             "--pc-scope",
             type=click.Choice(["local", "global"]),

@@ -11,6 +11,7 @@ from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
 from archipel.cli.options import flag, option
 from archipel.cli.run_options import (
     generations_option,
+    pc_means_option,
     pc_rule_option,
     population_option,
     problem_options,
@@ -35,6 +36,7 @@ from archipel.shared.problems.spec import build_problem
 @generations_option
 @seed_option
 @pc_rule_option
+@pc_means_option
 @option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
@@ -54,6 +56,7 @@ def solve(
     generations: int | None,
     seed: int,
     pc_rule: str | None,
+    pc_means: str | None,
     out: Path | None,
     force: bool,
     quiet: bool,
@@ -97,6 +100,7 @@ def solve(
             generations=generations,
             seed=seed,
             pc_rule=pc_rule,
+            pc_means=pc_means,
             out=out,
             scenario_path=scenario,
             quiet=quiet,

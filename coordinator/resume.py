@@ -53,6 +53,7 @@ FROM_LOG: dict[str, tuple[str, Callable[[RunConfig], Any]]] = {
     "generations": ("--generations", lambda c: c.generations),
     "seed": ("--seed", lambda c: c.seed),
     "pc_rule": ("--pc-rule", lambda c: c.settings.get("pc_rule")),
+    "pc_means": ("--pc-means", lambda c: c.settings.get("pc_means")),
     "pc_scope": ("--pc-scope", lambda c: c.pc_scope),
     "migration_interval": ("--migration-interval", lambda c: c.migration["interval"]),
     "migration_size": ("--migration-size", lambda c: c.migration["size"]),

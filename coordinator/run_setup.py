@@ -53,6 +53,8 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     settings = spec.settings
     if kw["pc_rule"] is not None:
         settings = dataclasses.replace(settings, pc_rule=kw["pc_rule"])
+    if kw.get("pc_means") is not None:
+        settings = dataclasses.replace(settings, pc_means=kw["pc_means"])
     if kw["pc_scope"] is not None:
         settings = dataclasses.replace(settings, pc_scope=kw["pc_scope"])
     n = kw["population"] if kw["population"] is not None else settings.population

@@ -295,10 +295,13 @@ class Island:
         consumed: list[list[Any]],
         paused: bool,
         pc_means: PcMeans | None = None,
+        state: State | None = None,
     ) -> None:
         """A state's statistics (:func:`~archipel.island.step.state_stats`), the batches
-        consumed, the global pc means used (if any) and the drop counters: what a
-        re-execution from the log needs."""
+        consumed, the global pc means used (if any), the population's formula (10) means
+        for the other islands (``pc_basis``) and the drop counters: what a
+        re-execution from the log needs. ``state`` gives the basis, which is sent with
+        pc_scope = global only."""
         body = {
             "island": self.id,
             **stats,
@@ -308,6 +311,8 @@ class Island:
         }
         if pc_means is not None:
             body["pc_means"] = np.array(pc_means, dtype=np.float64)
+        if state is not None and self.stats_in is not None and self.algo is not None:
+            body["pc_basis"] = np.asarray(self.algo.pc_basis(state.pop.F), dtype=np.float64)
         self._put(bus_keys.stats(self.run_name, self.id), "stats", body)
         self.last_heartbeat = time.monotonic()
 
@@ -392,12 +397,13 @@ class Island:
         self.settings["size"] = m["size"]
 
     def handle_stats(self, msg: codec.Message) -> None:
-        """Remember other islands' latest and previous means (for pc_scope = global)."""
+        """Remember other islands' latest and previous formula (10) means (for pc_scope =
+        global): their ``pc_basis``; statistics without one are not counted."""
         b = msg.body
         src = b["island"]
-        if src == self.id:
+        if src == self.id or b.get("pc_basis") is None:
             return
-        means = np.array(b["means"], dtype=np.float64)
+        means = np.array(b["pc_basis"], dtype=np.float64)
         old = self.others.get(src)
         if old is None or b["gen"] < old[0]:  # new, or restarted from a checkpoint
             self.others[src] = (b["gen"], b["population"], means, None)
@@ -424,20 +430,21 @@ class Island:
                 self.handle_stats(msg)
 
     def global_pc_means(self, state: State) -> PcMeans | None:
-        """Population-weighted means of every member island's latest statistics (own
-        included), and the same for each island's previous generation."""
+        """Population-weighted formula (10) means of every member island's latest and
+        previous statistics (own included), each island normalising its own population; an
+        island counts only once both its generations are known, so both means are taken
+        over the same islands."""
         if state.prev_means is None:
             return None
+        assert self.algo is not None
         w = float(len(state.pop))
-        cur, prev, wc, wp = w * state.means, w * state.prev_means, w, w
+        cur, prev, total = w * self.algo.pc_basis(state.pop.F), w * state.prev_means, w
         members = set(self.members)
         for src, (_, n, latest, before) in self.others.items():
-            if members and src not in members:
+            if (members and src not in members) or before is None:
                 continue
-            cur, wc = cur + n * latest, wc + n
-            if before is not None:
-                prev, wp = prev + n * before, wp + n
-        return cur / wc, prev / wp
+            cur, prev, total = cur + n * latest, prev + n * before, total + n
+        return cur / total, prev / total
 
     # -- the run -------------------------------------------------------------------------
     def setup(self) -> State:
@@ -501,7 +508,7 @@ class Island:
             state = self.algo.init(island_rng(rc.seed, self.index))
         self.token = session.liveliness().declare_token(bus_keys.alive_island(run, self.id))
         self.coordinator = TokenPresence(session, bus_keys.alive_coordinator(run))
-        self.publish_stats(state_stats(self.problem, state), [], self.paused)
+        self.publish_stats(state_stats(self.problem, state), [], self.paused, state=state)
         self.publish_front(state)
         log.debug("island %s: set up in %.2f s", self.id, time.monotonic() - t0)
         return state
@@ -531,7 +538,7 @@ class Island:
                 return state
             if self.paused:
                 if time.monotonic() - self.last_heartbeat >= HEARTBEAT_S:
-                    self.publish_stats(state_stats(self.problem, state), [], True)
+                    self.publish_stats(state_stats(self.problem, state), [], True, state=state)
                 self.stop_event.wait(PAUSED_SLEEP_S)
                 continue
             if state.gen >= limit:
@@ -603,7 +610,8 @@ class Island:
             self.dropped.update({f"immigrant_{k}": v for k, v in done.rejected.items()})
             self.refusals.note(f"island {self.id}: immigrant rows", done.rejected)
         state, g = done.state, done.state.gen
-        self.publish_stats(done.stats, [[b["src"], b["batch"]] for b in batches], False, pc_means)
+        consumed = [[b["src"], b["batch"]] for b in batches]
+        self.publish_stats(done.stats, consumed, False, pc_means, state)
         if g % self.settings["front_every"] == 0:
             self.publish_front(state)
         if g % self.settings["interval"] == 0:
@@ -675,7 +683,7 @@ class Island:
     def publish_final(self, state: State) -> None:
         """The final front, statistics and checkpoint, then a moment for them to drain."""
         self.publish_front(state)
-        self.publish_stats(state_stats(self.problem, state), [], self.paused)
+        self.publish_stats(state_stats(self.problem, state), [], self.paused, state=state)
         self.publish_checkpoint(state, "final")
         time.sleep(0.2)  # let the BLOCK publications drain before the token goes
 

@@ -73,6 +73,7 @@ def solve_to_folder(
     out: Path | None,
     scenario_path: Path | None,
     quiet: bool = True,
+    pc_means: str | None = None,
 ) -> tuple[SolveResult, Path, str | None]:
     """`archipel solve`: evolve ``spec`` with ``algorithm`` (None values: the scenario's
     settings) with a status line on stderr unless ``quiet``, and write the result folder
@@ -84,6 +85,8 @@ def solve_to_folder(
     settings = spec.settings
     if pc_rule is not None:
         settings = dataclasses.replace(settings, pc_rule=pc_rule)
+    if pc_means is not None:
+        settings = dataclasses.replace(settings, pc_means=pc_means)
     n = population if population is not None else settings.population
     gens = generations if generations is not None else settings.generations
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from archipel.shared.moea.base import Algorithm
+from archipel.shared.moea.dynamic_pc import PC_MEANS
 from archipel.shared.moea.registry import ALGORITHMS, make_algorithm
 from archipel.shared.problems.base import Problem
 from archipel.shared.problems.registry import problem_from_config
@@ -42,7 +43,8 @@ def settings_from_dict(d: Mapping[str, Any]) -> AlgorithmSettings:
     """AlgorithmSettings from its ``asdict`` form (lists back to tuples); unknown or
     ill-typed fields raise ValueError naming the field."""
     known = {f.name: f for f in dataclasses.fields(AlgorithmSettings)}
-    kwargs: dict[str, Any] = {}
+    # a configuration written before pc_means existed averaged the reported values
+    kwargs: dict[str, Any] = {} if "pc_means" in d else {"pc_means": "raw"}
     for k, v in d.items():
         if k not in known:
             raise ValueError(f"settings.{k}: unknown algorithm setting")
@@ -61,6 +63,9 @@ def settings_from_dict(d: Mapping[str, Any]) -> AlgorithmSettings:
         elif isinstance(default, str) and not isinstance(v, str):
             raise ValueError(f"settings.{k}: expected a string, got {v!r}")
         kwargs[k] = v
+    if kwargs["pc_means"] not in PC_MEANS:
+        got = kwargs["pc_means"]
+        raise ValueError(f"settings.pc_means: must be one of {PC_MEANS}, got {got!r}")
     return AlgorithmSettings(**kwargs)
 
 

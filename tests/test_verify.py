@@ -266,3 +266,39 @@ def test_islands_of_different_algorithms_in_one_run_re_execute(procs, tmp_path):
     report = verify_log(read_log(log))
     assert report.ok and all(v.generations == 20 for v in report.islands)
     assert sum(v.emigrations for v in report.islands) == 3 * 5  # every 4th generation
+
+
+def rewrite_config(src: Path, dst: Path, change: Callable[[dict[str, Any]], None]) -> None:
+    """Copy a log with ``change`` applied to the recorded run configuration's settings."""
+    lg = read_log(src, strict=True)
+    with dst.open("wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="", library="test-rewrite")
+        for name, meta in lg.metadata.items():
+            meta = dict(meta)
+            if "config" in meta:
+                cfg = json.loads(meta["config"])
+                change(cfg["settings"])
+                meta["config"] = json.dumps(cfg)
+            w.add_metadata(name, meta)
+        for a in lg.attachments:
+            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        ids = {
+            cid: w.register_channel(ch.topic, ch.message_encoding, 0, ch.metadata)
+            for cid, ch in lg.channels.items()
+        }
+        for r in lg.records():
+            w.add_message(ids[r.channel_id], r.log_time, r.data, r.publish_time, r.sequence)
+        w.finish()
+
+
+def test_a_log_without_pc_means_replays_as_raw_and_the_recorded_value_is_used(procs, tmp_path):  # noqa: F811
+    log = paper_run(procs, tmp_path / "raw", "--pc-means", "raw")
+    assert read_log(log).config["settings"]["pc_means"] == "raw"
+    old = tmp_path / "old.mcap"  # as written before the setting existed
+    rewrite_config(log, old, lambda s: s.pop("pc_means"))
+    assert verify_log(read_log(old)).ok
+    other = tmp_path / "normalised.mcap"
+    rewrite_config(log, other, lambda s: s.update(pc_means="normalised"))
+    first = verify_log(read_log(other)).first_difference
+    assert first is not None and first.what.startswith("stats.")

@@ -68,7 +68,10 @@ STATE = record(
         "NSGA-III normalisation memory (ideal may be +inf, so not finite-checked)",
     ),
     means=(Arr(F8, ("n_obj",)), "reported objective means of the population"),
-    prev_means=(Nullable(Arr(F8, ("n_obj",))), "the previous generation's means"),
+    prev_means=(
+        Nullable(Arr(F8, ("n_obj",))),
+        "the previous generation's formula (10) means (normalised or reported, per pc_means)",
+    ),
     pc1=(REAL, "crossover probability of the threat segments last used"),
     pc2=(REAL, "crossover probability of the other segments last used"),
     immigrants=(COUNT, "immigrants offered to the last survival"),
@@ -104,6 +107,11 @@ SCHEMA: dict[str, Record] = {
             Arr(F8, (2, "n_obj")),
             "with pc_scope = global: the weighted means (current, previous) the dynamic "
             "crossover of this generation used, so the log alone re-executes it",
+        ),
+        pc_basis=optional(
+            Arr(F8, ("n_obj",)),
+            "with pc_scope = global: this population's formula (10) means (normalised by "
+            "its own ideal and nadir, or reported with pc_means = raw) for the other islands",
         ),
     ),
     "front": record(

@@ -16,6 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from archipel.shared.moea.dynamic_pc import normalised_means
 from archipel.shared.moea.operators import (
     binary_tournament,
     pair_mask,
@@ -38,7 +39,7 @@ class State:
     n_eval: int
     memory: Normalisation
     means: np.ndarray  # population means of the reported objective values
-    prev_means: np.ndarray | None
+    prev_means: np.ndarray | None  # the previous population's formula (10) means (pc_basis)
     pc1: float  # the probabilities used to breed the current population
     pc2: float
     immigrants: int  # immigrants offered to the last survival
@@ -70,6 +71,13 @@ class Algorithm(ABC):
         self.settings = settings or AlgorithmSettings()
         self.n = int(population or self.settings.population)
         self.ref_dirs = RefDirs(das_dennis(problem.n_obj, self.settings.partitions))
+
+    def pc_basis(self, F: np.ndarray) -> np.ndarray:
+        """Formula (10)'s means of a population's objectives ``F``: normalised per objective
+        by the population's own ideal and nadir (``pc_means = normalised``) or reported."""
+        if self.settings.pc_means == "raw":
+            return reported_means(self.problem, F)
+        return normalised_means(F)
 
     # -- pieces a subclass may change -------------------------------------------------
     def mutate(self, Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -186,7 +194,7 @@ class Algorithm(ABC):
             n_eval=state.n_eval + evaluations,
             memory=memory,
             means=reported_means(self.problem, pop.F),
-            prev_means=state.means,
+            prev_means=self.pc_basis(state.pop.F),
             pc1=pc1,
             pc2=pc2,
             immigrants=0 if immigrants is None else len(immigrants),

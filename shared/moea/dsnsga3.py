@@ -55,9 +55,12 @@ class DSNSGA3(Algorithm):
     def crossover_probabilities(
         self, state: State, pc_means: tuple[np.ndarray, np.ndarray] | None
     ) -> tuple[float, float]:
-        """pc1, pc2 from the change of the (current, previous) objective means: this
-        population's, or ``pc_means`` when given (pc_scope = global)."""
-        means, prev = pc_means if pc_means is not None else (state.means, state.prev_means)
+        """pc1, pc2 from the change of formula (10)'s (current, previous) means: this
+        population's (``pc_basis``), or ``pc_means`` when given (pc_scope = global)."""
+        if pc_means is not None:
+            means, prev = pc_means
+        else:
+            means, prev = self.pc_basis(state.pop.F), state.prev_means
         s = self.settings
         return segment_probabilities(
             means,

@@ -5,6 +5,22 @@ from __future__ import annotations
 import numpy as np
 
 RULES = ("formula", "prose")
+#: What formula (10) averages: each objective normalised by the population's own ideal and
+#: nadir (the paper's "fitness value after normalization", default), or the reported values.
+PC_MEANS = ("normalised", "raw")
+
+
+def normalised_means(F: np.ndarray) -> np.ndarray:
+    """Mean of each (minimised) objective after normalising the population by its own ideal
+    and nadir, (f - min) / (max - min); an objective with a flat range gives 0."""
+    F = np.asarray(F, dtype=float)
+    if F.shape[0] == 0:
+        return np.zeros(F.shape[1])
+    lo, hi = F.min(axis=0), F.max(axis=0)
+    span = hi - lo
+    flat = span <= 0.0
+    mean = (F.mean(axis=0) - lo) / np.where(flat, 1.0, span)
+    return np.where(flat, 0.0, np.clip(mean, 0.0, 1.0))
 
 
 def mean_ratios(means: np.ndarray, prev_means: np.ndarray) -> np.ndarray:
@@ -51,7 +67,8 @@ def segment_probabilities(
 ) -> tuple[float, float]:
     """(pc1, pc2) for the threat and non-threat segments; base for both at generation 0.
 
-    ``means`` are the population means of the reported (positive) objective values.
+    ``means`` are formula (10)'s population means (``normalised_means`` or the reported
+    values, as ``pc_means`` chooses), ``prev_means`` the previous generation's.
     """
     if means is None or prev_means is None:
         return float(base), float(base)

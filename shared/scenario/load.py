@@ -66,6 +66,7 @@ Layout (grid coordinates (x, y, z); metric point (hs*x, hs*y, z); lengths/speeds
     pc_initial = 0.8                     # in (0, 1]
     pc_bounds = [0.1, 1.0]               # 0 < low <= high <= 1
     pc_rule = "formula"                  # "formula" | "prose"
+    pc_means = "normalised"              # "normalised" | "raw" (formula (10)'s means)
     pc_scope = "local"                   # "local" | "global"
     segment_sbx = "block"                # "block" | "variable" (DSNSGA-III's SBX on a segment)
     threat_radius_factor = 1.25          # > 0
@@ -94,6 +95,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from archipel.shared.memory import available_memory, over_memory
+from archipel.shared.moea.dynamic_pc import PC_MEANS
 from archipel.shared.scenario.footprint import uav_fields, uav_footprint
 from archipel.shared.scenario.model import (
     AlgorithmSettings,
@@ -580,6 +582,7 @@ def _algorithm(ck: _Checker, top: _Table) -> AlgorithmSettings:
         pc_initial=t.number("pc_initial", d.pc_initial, gt=0, le=1),
         pc_bounds=pc_bounds,
         pc_rule=t.string("pc_rule", d.pc_rule, choices=("formula", "prose")),
+        pc_means=t.string("pc_means", d.pc_means, choices=PC_MEANS),
         pc_scope=t.string("pc_scope", d.pc_scope, choices=("local", "global")),
         mutation_scope=t.string(
             "mutation_scope", d.mutation_scope, choices=("individual", "variable")

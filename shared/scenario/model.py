@@ -116,6 +116,9 @@ class AlgorithmSettings:
     pc_initial: float = 0.8
     pc_bounds: tuple[float, float] = (0.1, 1.0)
     pc_rule: str = "formula"  # "formula" (eqs. 11-14) or "prose"
+    # formula (10)'s means: "normalised" (each objective by the population's own ideal and
+    # nadir, as the paper writes it) or "raw" (the reported values)
+    pc_means: str = "normalised"
     pc_scope: str = "local"  # "local" or "global" (island runs)
     # How DSNSGA-III's SBX treats an opened segment: "block" draws one spread factor per
     # segment and keeps each child on its own parent's side, so a child path stays smooth;
