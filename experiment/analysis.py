@@ -18,9 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from archipel.experiment.geometry import TrackGeometry, track_geometry
 from archipel.experiment.protocol import PROPOSED, Contender, Job, Plan, paper_contender
 from archipel.experiment.runner import RunRecord, fingerprint, load_run, run_path
 from archipel.experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum
+from archipel.experiment.verdicts import Found, c6_verdict, c7_verdict, share_verdict
 from archipel.shared.moea.indicators import igd_plus, normalised_hypervolume
 from archipel.shared.moea.ranking import nondominated_mask
 from archipel.shared.problems.uav import UAVProblem
@@ -285,6 +287,7 @@ def table2(an: Analysis) -> list[dict[str, Any]]:
         *_, seed, _, x = min(cand, key=lambda c: c[:-1])
         ev = p.evaluate(x[None, :])
         pts = p.points(x[None, :])[0]
+        geo = track_geometry(pts * np.array([p.hs, p.hs, 1.0]))
         rows.append(
             {
                 "best_for": name,
@@ -292,6 +295,8 @@ def table2(an: Analysis) -> list[dict[str, Any]]:
                 "objectives": dict(zip(an.objectives, (ev.F[0] * p.signs).tolist(), strict=True)),
                 "violations": dict(zip(p.constraint_names, ev.V[0].tolist(), strict=True)),
                 "min_separation": min_separation(p, pts),
+                "track_distance": geo.min_distance,
+                "top_view_crossings": geo.crossings,
                 "paper": PAPER_TABLE2.get(name),
                 "trajectories": pts.tolist(),
             }
@@ -333,14 +338,43 @@ def convergence(xs: list[int], data: dict[str, np.ndarray], names: tuple[str, ..
 
 
 # -- claims ----------------------------------------------------------------------------------
+def time_repeats_distance(an: Analysis) -> bool:
+    """Whether time is exactly distance / speed in every DSNSGA-III protocol run's front
+    (the paper scenario: constant speed, no weather factor), so the two are one test."""
+    recs = an.runs.get(PROPOSED, [])
+    names, v = list(an.objectives), an.scenario.uavs.speed
+    if not recs or "time" not in names or "distance" not in names:
+        return False
+    d, t = names.index("distance"), names.index("time")
+    F = np.concatenate([r.F for r in recs])
+    return bool(np.allclose(F[:, t], F[:, d] / v, rtol=1e-9, atol=0.0))
+
+
+def c7_rows(an: Analysis, t2: list[dict]) -> list[Found]:
+    """C7's objectives (distance, coordination, and time unless it repeats distance): the
+    best found, the paper's, and per DSNSGA-III run the final and the generation-0 best."""
+    best = {r["best_for"]: r["objectives"] for r in t2}
+    recs = [r for r in an.runs.get(PROPOSED, []) if r.meta["islands"] == 1]
+    names = ["distance", "coordination"] + ([] if time_repeats_distance(an) else ["time"])
+    rows = []
+    for n in names:
+        if n not in best or n not in PAPER_TABLE2 or not recs:
+            continue
+        rows.append(
+            Found(
+                n,
+                float(best[n][n]),
+                float(PAPER_TABLE2[n][n]),
+                BY_NAME[f"best_{n}"].better == "min",
+                np.array([float(r.column(f"best_{n}")[-1]) for r in recs]),
+                np.array([float(r.column(f"best_{n}")[0]) for r in recs]),
+            )
+        )
+    return rows
+
+
 def _claim(cid: str, source: str, text: str, measured: str, verdict: str) -> dict[str, str]:
     return {"id": cid, "source": source, "claim": text, "measured": measured, "verdict": verdict}
-
-
-def _share_verdict(won: int, total: int) -> str:
-    if total == 0:
-        return "not judged"
-    return "held" if won == total else ("partly" if won else "not held")
 
 
 def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> list[dict[str, str]]:
@@ -373,7 +407,7 @@ def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> li
             f"DSNSGA-III's favour (rank-sum, Holm over {len(rows)}, alpha {ALPHA})"
             + (f"; not: {'; '.join(lost)}" if lost else "")
         )
-        verdict = _share_verdict(len(won), len(rows))
+        verdict = share_verdict(len(won), len(rows))
     else:
         measured, verdict = "needs DSNSGA-III and a baseline in the protocol part", "not run"
     out.append(
@@ -422,7 +456,7 @@ def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> li
             )
         measured = "; ".join(parts) + f" (Holm over {len(rows)}; the paper's GrEA cell: "
         measured += f"{PAPER_TABLE1_GREA})"
-        verdict = _share_verdict(sum(wins), len(rows))
+        verdict = share_verdict(sum(wins), len(rows))
     else:
         measured, verdict = "needs DSNSGA-III and a baseline in the protocol part", "not run"
     out.append(
@@ -479,16 +513,18 @@ def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> li
             verdict,
         )
     )
-    # C6 -- Sec. 5.3: tracks do not intersect
+    # C6 -- Sec. 5.3: tracks do not intersect, as geometry (feasibility already implies
+    # the pointwise separation)
     if t2:
-        safe = an.scenario.constraints.safe_distance
-        seps = [r["min_separation"] for r in t2]
-        feasible = all(max(r["violations"].values()) <= 0.0 for r in t2)
-        measured = (
-            f"the {len(t2)} Table 2 plans are {'all' if feasible else 'not all'} feasible; "
-            f"smallest UAV separation {min(seps):.1f} m (safety distance {safe:g} m)"
-        )
-        verdict = "held" if feasible and min(seps) >= safe else "not held"
+        plans = [
+            (
+                f"best {r['best_for']}",
+                max(r["violations"].values()) <= 0.0,
+                TrackGeometry(r["track_distance"], r["top_view_crossings"]),
+            )
+            for r in t2
+        ]
+        measured, verdict = c6_verdict(plans, an.scenario.constraints.safe_distance)
     else:
         measured, verdict = "needs the protocol part with a feasible DSNSGA-III run", "not run"
     out.append(
@@ -500,26 +536,14 @@ def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> li
             verdict,
         )
     )
-    # C7 -- Table 2 values
-    best = {r["best_for"]: r["objectives"] for r in t2}
-    if {"distance", "coordination"} <= set(best):
-        d, c = best["distance"]["distance"], best["coordination"]["coordination"]
-        pd, pc = PAPER_TABLE2["distance"]["distance"], PAPER_TABLE2["coordination"]["coordination"]
-        v = an.scenario.uavs.speed
-        same = all(abs(r["time"] - r["distance"] / v) <= 1e-9 * r["time"] for r in best.values())
-        measured = (
-            f"best distance {d:.2f} (paper {pd}), best coordination {c:.2f} (paper {pc}); "
-            f"time = distance / {v:g} in every row, as in the paper's: {'yes' if same else 'no'}"
-        )
-        verdict = "held" if d <= pd and c >= pc else "not held"
-    else:
-        measured, verdict = "needs the protocol part with a feasible DSNSGA-III run", "not run"
+    # C7 -- Table 2 values, and better than generation 0 (every contender shares the sampler)
+    measured, verdict = c7_verdict(c7_rows(an, t2), ALPHA)
     out.append(
         _claim(
             "C7",
             "Table 2",
             "Plans as good as the paper's best per objective are found (distance 5786.12,"
-            " coordination 23683.71)",
+            " coordination 23683.71), improving on the initial population",
             measured,
             verdict,
         )

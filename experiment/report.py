@@ -200,6 +200,8 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
                 **r["objectives"],
                 **{f"violation_{k}": v for k, v in r["violations"].items()},
                 "min_separation": r["min_separation"],
+                "track_distance": r["track_distance"],
+                "top_view_crossings": r["top_view_crossings"],
             }
             for r in t2
         ],
@@ -385,6 +387,8 @@ def _markdown(
                     o["time"],
                     o["threat"],
                     r["min_separation"],
+                    r["track_distance"],
+                    r["top_view_crossings"],
                     " / ".join(fmt(paper[k]) for k in ("distance", "coordination", "time"))
                     if paper
                     else "-",
@@ -400,6 +404,8 @@ def _markdown(
                     "time",
                     "threat",
                     "min separation (m)",
+                    "closest tracks (m)",
+                    "top-view crossings",
                     "paper: distance / coordination / time",
                 ],
                 rows,

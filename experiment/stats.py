@@ -1,5 +1,5 @@
-"""Statistics for comparing independent runs: Wilcoxon rank-sum, Vargha-Delaney A12,
-Cliff's delta, Holm's correction, and summaries.
+"""Statistics for comparing runs: Wilcoxon rank-sum (independent samples) and signed-rank
+(runs paired by seed), Vargha-Delaney A12, Cliff's delta, Holm's correction, and summaries.
 
 The rank-sum test is the Mann-Whitney U test with the normal approximation, the tie
 correction of the variance and a continuity correction of 0.5: the same p-value as
@@ -7,6 +7,12 @@ correction of the variance and a continuity correction of 0.5: the same p-value 
 per side the approximation is close to the exact distribution. Infinite values rank as the
 worst (or best) of all and tie with each other, so a run without a feasible solution can be
 entered as +inf (a minimised measure) or -inf (a maximised one).
+
+The signed-rank test drops zero differences (Wilcoxon's rule), ranks the absolute
+differences with ties averaged and uses the normal approximation with tie and continuity
+corrections: ``scipy.stats.wilcoxon(x, y, zero_method="wilcox", correction=True,
+method="approx")``. Two equal infinities differ by 0; one infinity gives an infinite
+difference, the largest of all.
 """
 
 from __future__ import annotations
@@ -58,6 +64,42 @@ def rank_sum(x: np.ndarray, y: np.ndarray) -> RankSum:
         return RankSum(u1, 0.0, 1.0)
     z = (max(u1, n1 * n2 - u1) - mu - 0.5) / math.sqrt(var)
     return RankSum(u1, z if u1 >= mu else -z, min(1.0, math.erfc(max(z, 0.0) / math.sqrt(2.0))))
+
+
+@dataclass(frozen=True)
+class SignedRank:
+    """W+ (the rank sum of positive differences x - y), its z score and the two-sided p;
+    n is the number of non-zero differences."""
+
+    w_plus: float
+    z: float
+    p: float
+    n: int
+
+
+def signed_rank(x: np.ndarray, y: np.ndarray) -> SignedRank:
+    """Two-sided Wilcoxon signed-rank test of the pairs (x[i], y[i])."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    y = np.asarray(y, dtype=np.float64).ravel()
+    if x.shape != y.shape or x.shape[0] == 0 or np.isnan(x).any() or np.isnan(y).any():
+        raise ValueError("signed_rank needs two equal non-empty samples without NaN")
+    same = x == y  # equal infinities included
+    with np.errstate(invalid="ignore"):
+        d = np.where(same, 0.0, x - y)
+    d = d[d != 0.0]
+    n = d.shape[0]
+    if n == 0:
+        return SignedRank(0.0, 0.0, 1.0, 0)
+    ranks, ties = average_ranks(np.abs(d))
+    w_plus = float(ranks[d > 0].sum())
+    mu = n * (n + 1) / 4.0
+    var = n * (n + 1) * (2 * n + 1) / 24.0 - float((ties**3 - ties).sum()) / 48.0
+    if var <= 0.0:
+        return SignedRank(w_plus, 0.0, 1.0, n)
+    diff = w_plus - mu
+    z = (abs(diff) - 0.5) / math.sqrt(var)
+    z = max(z, 0.0)
+    return SignedRank(w_plus, z if diff >= 0 else -z, min(1.0, math.erfc(z / math.sqrt(2.0))), n)
 
 
 def a12(x: np.ndarray, y: np.ndarray) -> float:
