@@ -12,7 +12,7 @@ import click
 
 from archipel.cli.errors import EXIT_FAILED, EXIT_INTERRUPTED, Group
 from archipel.cli.options import flag, option, scenario_argument
-from archipel.experiment.protocol import PARTS, Job, build_plan
+from archipel.experiment.protocol import PARTS, PRESETS, Job, build_plan
 from archipel.shared.errors import InputError
 from archipel.shared.scenario import ScenarioError, load_scenario
 
@@ -78,6 +78,13 @@ def experiment() -> None:
     show_default="the scenario's, 1100",
     help="Generations G of the protocol; Fig. 3 sweeps G/11..12 G/11.",
 )
+@option(
+    "--preset",
+    type=click.Choice(sorted(PRESETS)),
+    default=None,
+    help="Replace the scenario's DSNSGA-III settings: paper-literal = the mutation "
+    "probability per variable and per-variable SBX in a segment, as the paper reads.",
+)
 @flag("--quiet", help="No progress line.")
 def paper(
     scenario: Path,
@@ -87,14 +94,18 @@ def paper(
     only: tuple[str, ...],
     population: int | None,
     generations: int | None,
+    preset: str | None,
     quiet: bool,
 ) -> None:
     """Run the paper's Section 5 on SCENARIO (a built-in name or a TOML file; default: the
     built-in paper scenario) and report.
 
     Parts: protocol (DSNSGA-III, NSGA-III, RVEA, GrEA; Fig. 5, Tables 1-2, Figs. 6-7),
-    ablation (pc rule formula / prose / fixed 0.8), fig4 (population sweep), fig3
-    (generation sweep), islands (DSNSGA-III on 2 and 4 islands at equal evaluations).
+    ablation (DSNSGA-III with one component changed: pc means raw, prose rule, fixed pc
+    0.8, no segments, no segments and fixed pc, per-variable mutation, per-variable SBX,
+    no repair, paper-literal), variation (RVEA and GrEA with DSNSGA-III's variation), fig4
+    (population sweep), fig3 (generation sweep), islands (DSNSGA-III on 2 and 4 islands at
+    equal evaluations).
     Seeds are 1..runs. Each run is stored in OUT/runs/ as it finishes and skipped when the
     command runs again, so an interrupted experiment continues where it stopped. Writes
     OUT/report.md (claims held or not, with the numbers and pictures), OUT/results.json,
@@ -107,6 +118,7 @@ def paper(
       archipel experiment paper --jobs 2
       archipel experiment paper --runs 3 --population 40 --generations 110 --out results/quick
       archipel experiment paper my-scenario.toml --only ablation,fig4
+      archipel experiment paper --preset paper-literal --only protocol
     """
     from archipel.experiment.analysis import analyse
     from archipel.experiment.report import write_report
@@ -123,6 +135,7 @@ def paper(
             generations or settings.generations,
             runs or settings.runs,
             _parts(only),
+            preset,
         )
     except ValueError as exc:
         raise InputError(str(exc)) from None

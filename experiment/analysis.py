@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from archipel.experiment.geometry import TrackGeometry, track_geometry
-from archipel.experiment.protocol import PROPOSED, Contender, Job, Plan, paper_contender
+from archipel.experiment.protocol import PROPOSED, Contender, Job, Plan
 from archipel.experiment.runner import RunRecord, fingerprint, load_run, run_path
-from archipel.experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum
+from archipel.experiment.stats import Summary, a12, a12_magnitude, holm, rank_sum, signed_rank
 from archipel.experiment.verdicts import Found, c6_verdict, c7_verdict, share_verdict
 from archipel.shared.moea.indicators import igd_plus, normalised_hypervolume
 from archipel.shared.moea.ranking import nondominated_mask
@@ -40,6 +40,7 @@ PAPER_TABLE2 = {
 PAPER_FIG3 = {"distance": 900, "time": 900, "threat": 1000, "coordination": 1100}  # of 1100
 PAPER_FIG4 = {"distance": 100, "time": 100, "threat": 125, "coordination": 100}  # of N = 100
 PAPER_TABLE1_GREA = 458.32
+FIG5_OBJECTIVES = ("distance", "time", "coordination")
 
 
 @dataclass(frozen=True)
@@ -109,20 +110,35 @@ def oriented(values: np.ndarray, better: str) -> np.ndarray:
     return np.where(np.isnan(v), -np.inf, v)
 
 
-def compare(x: np.ndarray, y: np.ndarray, measure: Measure) -> dict[str, Any]:
-    """Rank-sum test of x against y, and A12 = P(a run of x is better than one of y)."""
+def compare(x: np.ndarray, y: np.ndarray, measure: Measure, paired: bool = False) -> dict[str, Any]:
+    """x against y: the signed-rank test when ``paired`` (x[i] and y[i] share a seed, so an
+    initial population), else the rank-sum test; A12 = P(a run of x is better than one of
+    y) either way."""
     ox, oy = oriented(x, measure.better), oriented(y, measure.better)
-    test = rank_sum(ox, oy)
+    p = signed_rank(ox, oy).p if paired else rank_sum(ox, oy).p
     a = a12(ox, oy)
     return {
         "measure": measure.name,
+        "test": "signed-rank" if paired else "rank-sum",
+        "pairs": len(ox) if paired else 0,
         "median_a": Summary.of(x).median,
         "median_b": Summary.of(y).median,
-        "p": test.p,
+        "p": p,
         "a12": a,
         "cliffs_delta": 2.0 * a - 1.0,
         "magnitude": a12_magnitude(a),
     }
+
+
+def paired_by_seed(
+    seeds: dict[str, np.ndarray], a: str, b: str
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Indices into a's and b's runs of the seeds both have, in seed order (None without
+    seeds, or when the two share fewer than two)."""
+    if a not in seeds or b not in seeds:
+        return None
+    common, ia, ib = np.intersect1d(seeds[a], seeds[b], return_indices=True)
+    return (ia, ib) if len(common) >= 2 else None
 
 
 def comparisons(
@@ -130,13 +146,19 @@ def comparisons(
     reference: str,
     others: list[str],
     measures: list[str],
+    seeds: dict[str, np.ndarray] | None = None,
 ) -> list[dict[str, Any]]:
-    """``reference`` against each other contender on each measure; Holm-adjusted p over the
-    whole table; ``better`` names who wins when the adjusted p is below ALPHA."""
+    """``reference`` against each other contender on each measure, paired by seed (runs of
+    one seed share the initial population) when ``seeds`` are given; Holm-adjusted p over
+    the whole table; ``better`` names who wins when the adjusted p is below ALPHA."""
     rows = []
     for other in others:
+        pairs = paired_by_seed(seeds or {}, reference, other)
         for name in measures:
-            row = compare(values[reference][name], values[other][name], BY_NAME[name])
+            x, y = values[reference][name], values[other][name]
+            if pairs is not None:
+                x, y = x[pairs[0]], y[pairs[1]]
+            row = compare(x, y, BY_NAME[name], paired=pairs is not None)
             rows.append({"a": reference, "b": other, **row})
     if rows:
         for row, p in zip(rows, holm(np.array([r["p"] for r in rows])), strict=True):
@@ -169,6 +191,8 @@ class Analysis:
     scenario: Scenario
     runs: dict[str, list[RunRecord]] = field(default_factory=dict)  # label -> runs at (N, G)
     values: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    seeds: dict[str, np.ndarray] = field(default_factory=dict)  # label -> seed of each run
+    reference_from: list[str] = field(default_factory=list)  # the run sets of the reference
     titles: dict[str, str] = field(default_factory=dict)
     reference: np.ndarray | None = None
     fig3: dict[str, np.ndarray] = field(default_factory=dict)  # measure -> (runs, points)
@@ -208,11 +232,19 @@ def analyse(out: Path, plan: Plan, scenario: Scenario) -> Analysis:
         jobs = [Job(c, plan.population // c.islands, plan.generations, s) for s in seeds]
         an.runs[c.label] = _load(out, scenario, jobs, an.missing_runs)
         an.titles[c.label] = c.title
-    an.reference = reference_front(problem, [r for rs in an.runs.values() for r in rs])
+    # one run set per algorithm family (the first contender of each: the paper's algorithm
+    # when the protocol ran), so a part with many variants of one family does not weigh more
+    families: dict[str, str] = {}
+    for c in contenders:
+        if an.runs.get(c.label):
+            families.setdefault(c.algorithm, c.label)
+    an.reference_from = list(families.values())
+    an.reference = reference_front(problem, [r for lab in an.reference_from for r in an.runs[lab]])
     for label, recs in an.runs.items():
+        an.seeds[label] = np.array([int(r.meta["seed"]) for r in recs], dtype=np.int64)
         rows = [run_measures(problem, r, an.reference) for r in recs]
         an.values[label] = {m.name: np.array([row[m.name] for row in rows]) for m in MEASURES}
-    proposed = paper_contender(PROPOSED)
+    proposed = plan.proposed
     if "fig3" in plan.parts:
         gmax = plan.fig3_generations[-1]
         recs = _load(
@@ -385,16 +417,18 @@ def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> li
     titles = an.titles
     proto = an.labels("protocol")
     baselines = [b for b in proto if b != PROPOSED]
-    # C1 -- Fig. 5
+    # C1 -- Fig. 5; time is one test with distance when it is distance / speed
     if PROPOSED in proto and baselines:
-        rows = [
-            compare(
-                an.values[PROPOSED][f"best_{n}"], an.values[b][f"best_{n}"], BY_NAME[f"best_{n}"]
-            )
-            | {"b": b, "objective": n}
-            for b in baselines
-            for n in ("distance", "time", "coordination")
-        ]
+        c1 = ("distance", "coordination") if time_repeats_distance(an) else FIG5_OBJECTIVES
+        rows = []
+        for b in baselines:
+            pairs = paired_by_seed(an.seeds, PROPOSED, b)
+            for n in c1:
+                x, y = an.values[PROPOSED][f"best_{n}"], an.values[b][f"best_{n}"]
+                if pairs is not None:
+                    x, y = x[pairs[0]], y[pairs[1]]
+                row = compare(x, y, BY_NAME[f"best_{n}"], paired=pairs is not None)
+                rows.append(row | {"b": b, "objective": n})
         ps = holm(np.array([r["p"] for r in rows]))
         won = [r for r, p in zip(rows, ps, strict=True) if p < ALPHA and r["a12"] > 0.5]
         lost = [
@@ -402,10 +436,11 @@ def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> li
             for r, p in zip(rows, ps, strict=True)
             if not (p < ALPHA and r["a12"] > 0.5)
         ]
+        once = "" if "time" in c1 else "; time = distance / speed, counted with distance"
         measured = (
             f"{len(won)}/{len(rows)} comparisons of the per-run best value significant in "
-            f"DSNSGA-III's favour (rank-sum, Holm over {len(rows)}, alpha {ALPHA})"
-            + (f"; not: {'; '.join(lost)}" if lost else "")
+            f"DSNSGA-III's favour ({rows[0]['test']} by seed, Holm over {len(rows)}, alpha "
+            f"{ALPHA}{once})" + (f"; not: {'; '.join(lost)}" if lost else "")
         )
         verdict = share_verdict(len(won), len(rows))
     else:
@@ -438,9 +473,8 @@ def claims(an: Analysis, comparisons_ablation: list[dict], t2: list[dict]) -> li
     if PROPOSED in proto and baselines:
         tested = ("best_threat", "front_threat")
         rows = [
-            compare(an.values[PROPOSED][m], an.values[b][m], BY_NAME[m]) | {"b": b}
-            for m in tested
-            for b in baselines
+            r | {"b": r["b"]}
+            for r in comparisons(an.values, PROPOSED, baselines, list(tested), an.seeds)
         ]
         ps = holm(np.array([r["p"] for r in rows]))
         wins = [p < ALPHA and r["a12"] > 0.5 for r, p in zip(rows, ps, strict=True)]

@@ -11,6 +11,8 @@ from archipel.experiment.analysis import BY_NAME, Analysis, converged_at
 from archipel.shared import plots
 from archipel.shared.plots import COLOURS, PNG_META, plt
 
+PC_CONTENDERS = ("dsnsga3", "dsnsga3-raw", "dsnsga3-prose")  # the pc figure's contenders
+
 
 def _save(fig: plt.Figure, path: Path) -> None:
     fig.savefig(path, dpi=110, metadata=PNG_META)
@@ -110,6 +112,26 @@ def hv_curves(an: Analysis, labels: list[str], path: Path) -> Path:
     return path
 
 
+def pc_curves(an: Analysis, labels: list[str], path: Path) -> Path:
+    """Median pc1 and pc2 per generation (interquartile band) of the dynamic contenders."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, k in zip(axes, ("pc1", "pc2"), strict=True):
+        for i, lab in enumerate(labels):
+            recs = an.runs[lab]
+            gens = recs[0].column("gen")
+            P = np.array([r.column(k) for r in recs])
+            q1, med, q3 = np.quantile(P, [0.25, 0.5, 0.75], axis=0)
+            ax.plot(gens, med, color=COLOURS[i % 10], lw=1.0, label=an.titles[lab])
+            ax.fill_between(gens, q1, q3, color=COLOURS[i % 10], alpha=0.15, lw=0)
+        ax.set(xlabel="generation", title=f"{k}: median over runs")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("crossover probability")
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    _save(fig, path)
+    return path
+
+
 def trajectories(an: Analysis, t2: list[dict], folder: Path) -> list[Path]:
     """Figs. 6 and 7: DSNSGA-III's best-distance and best-threat plans over the terrain."""
     plans: dict[bytes, tuple[list[str], int, np.ndarray]] = {}
@@ -158,6 +180,9 @@ def all_figures(an: Analysis, t2: list[dict], folder: Path) -> dict[str, list[Pa
     ablation = an.labels("ablation")
     if ablation:
         out["ablation"] = [hv_curves(an, ablation, folder / "ablation_hv.png")]
+        dynamic = [lab for lab in ablation if lab in PC_CONTENDERS]
+        if dynamic:
+            out["pc"] = [pc_curves(an, dynamic, folder / "pc_motion.png")]
     if t2:
         out["trajectories"] = trajectories(an, t2, folder)
     return out

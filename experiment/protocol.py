@@ -14,7 +14,7 @@ from typing import Any
 from archipel.shared.moea.registry import ALGORITHMS
 from archipel.shared.scenario.model import AlgorithmSettings
 
-PARTS = ("protocol", "ablation", "fig4", "fig3", "islands")  # the order they run in
+PARTS = ("protocol", "ablation", "variation", "fig4", "fig3", "islands")  # the run order
 PAPER_ALGORITHMS = ("dsnsga3", "nsga3", "rvea", "grea")
 PROPOSED = "dsnsga3"
 FIG3_STEPS = 12  # Fig. 3: generations G/11, 2G/11, ..., 12G/11 (100..1200 for G = 1100)
@@ -72,17 +72,41 @@ def paper_contender(algorithm: str) -> Contender:
     return Contender(algorithm, algorithm, NAMES.get(algorithm, algorithm))
 
 
+# pc1 = pc2 = clip(., 0.8, 0.8) = 0.8 in every generation: the dynamic rule switched off
+FIXED_PC = (("pc_initial", 0.8), ("pc_bounds", (0.8, 0.8)))
+#: The literal paper: the mutation probability 0.1 per variable and pymoo's per-variable SBX
+#: inside an opened segment (``--preset paper-literal``, ``scenarios/paper-literal.toml``).
+PRESETS: dict[str, tuple[tuple[str, Any], ...]] = {
+    "paper-literal": (("mutation_scope", "variable"), ("segment_sbx", "variable")),
+}
+
+
+def _variant(label: str, title: str, *overrides: tuple[str, Any]) -> Contender:
+    return Contender(f"dsnsga3-{label}", PROPOSED, f"DSNSGA-III ({title})", overrides=overrides)
+
+
+# The ablation grid: DSNSGA-III with one component changed at a time, and its core without
+# the paper's two mechanisms (segments and the dynamic probability).
 ABLATION = (
     paper_contender(PROPOSED),
-    Contender(
-        "dsnsga3-prose", PROPOSED, "DSNSGA-III (prose rule)", overrides=(("pc_rule", "prose"),)
-    ),
-    # pc1 = pc2 = clip(., 0.8, 0.8) = 0.8 in every generation: the dynamic rule switched off
-    Contender(
-        "dsnsga3-fixed",
-        PROPOSED,
-        "DSNSGA-III (fixed pc 0.8)",
-        overrides=(("pc_initial", 0.8), ("pc_bounds", (0.8, 0.8))),
+    _variant("prose", "prose rule", ("pc_rule", "prose")),
+    _variant("raw", "raw pc means", ("pc_means", "raw")),
+    _variant("fixed", "fixed pc 0.8", *FIXED_PC),
+    _variant("nosegments", "no segments", ("segments", False)),
+    _variant("core", "no segments, fixed pc 0.8", ("segments", False), *FIXED_PC),
+    _variant("varmutation", "mutation per variable", ("mutation_scope", "variable")),
+    _variant("varsbx", "per-variable SBX", ("segment_sbx", "variable")),
+    _variant("norepair", "no repair", ("repair", False)),
+    _variant("literal", "paper-literal", *PRESETS["paper-literal"]),
+)
+DS_VARIATION = (("variation", "dsnsga3"),)
+# The baselines breeding with DSNSGA-III's variation: only the survival differs from
+# DSNSGA-III (NSGA-III with it is DSNSGA-III itself, bit for bit).
+VARIATION = (
+    paper_contender(PROPOSED),
+    *(
+        Contender(f"{a}-dsvar", a, f"{NAMES[a]} + DSNSGA-III variation", 1, DS_VARIATION)
+        for a in ("rvea", "grea")
     ),
 )
 
@@ -104,10 +128,26 @@ class Plan:
     parts: tuple[str, ...]
     protocol: tuple[Contender, ...]
     missing: tuple[str, ...]  # paper algorithms not registered in ALGORITHMS
+    preset: str | None = None  # PRESETS name applied under every contender's overrides
+
+    def _preset(self, c: Contender) -> Contender:
+        """``c`` with the preset's settings under its own overrides."""
+        if self.preset is None:
+            return c
+        return replace(c, overrides=PRESETS[self.preset] + c.overrides)
+
+    @property
+    def proposed(self) -> Contender:
+        """DSNSGA-III as the sweeps run it."""
+        return self._preset(paper_contender(PROPOSED))
 
     @property
     def ablation(self) -> tuple[Contender, ...]:
         return ABLATION
+
+    @property
+    def variation(self) -> tuple[Contender, ...]:
+        return tuple(c for c in VARIATION if c.algorithm in ALGORITHMS)
 
     @property
     def islands(self) -> tuple[Contender, ...]:
@@ -127,12 +167,18 @@ class Plan:
 
     def contenders(self, part: str) -> tuple[Contender, ...]:
         """The contenders a part compares at the protocol budget (N, G)."""
-        return {"protocol": self.protocol, "ablation": self.ablation, "islands": self.islands}[part]
+        parts = {
+            "protocol": self.protocol,
+            "ablation": self.ablation,
+            "variation": self.variation,
+            "islands": self.islands,
+        }
+        return tuple(self._preset(c) for c in parts[part])
 
     def budget_contenders(self) -> tuple[Contender, ...]:
         """Every selected contender run at (N, G), each once, in report order."""
         seen: dict[str, Contender] = {}
-        for part in ("protocol", "ablation", "islands"):
+        for part in ("protocol", "ablation", "variation", "islands"):
             if part in self.parts:
                 for c in self.contenders(part):
                     seen.setdefault(c.label, c)
@@ -143,7 +189,7 @@ class Plan:
         machine's noise)."""
         seeds = range(1, self.runs + 1)
         n, g = self.population, self.generations
-        proposed = paper_contender(PROPOSED)
+        proposed = self.proposed
         if part == "fig3":
             return [Job(proposed, n, self.fig3_generations[-1], s) for s in seeds]
         if part == "fig4":
@@ -164,8 +210,23 @@ class Plan:
         return out
 
 
-def build_plan(population: int, generations: int, runs: int, parts: tuple[str, ...]) -> Plan:
-    """The plan for the selected parts; ValueError names an impossible combination."""
+def build_plan(
+    population: int,
+    generations: int,
+    runs: int,
+    parts: tuple[str, ...],
+    preset: str | None = None,
+) -> Plan:
+    """The plan for the selected parts (with a :data:`PRESETS` name, every contender runs on
+    its settings); ValueError names an impossible combination."""
+    if preset is not None and preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(sorted(PRESETS))}")
+    if preset is not None and "islands" in parts:
+        raise ValueError(
+            "the islands part runs `archipel run` on the scenario file, which a preset does not "
+            "reach: leave it out (--only) or use a scenario file with those settings "
+            "(scenarios/paper-literal.toml)"
+        )
     unknown = sorted(set(parts) - set(PARTS))
     if unknown:
         raise ValueError(f"unknown part(s) {', '.join(unknown)}; choose from {', '.join(PARTS)}")
@@ -182,5 +243,11 @@ def build_plan(population: int, generations: int, runs: int, parts: tuple[str, .
     missing = tuple(a for a in PAPER_ALGORITHMS if a not in ALGORITHMS)
     ordered = tuple(p for p in PARTS if p in parts)
     return Plan(
-        population, generations, runs, ordered, tuple(paper_contender(a) for a in present), missing
+        population,
+        generations,
+        runs,
+        ordered,
+        tuple(paper_contender(a) for a in present),
+        missing,
+        preset,
     )

@@ -22,8 +22,15 @@ from archipel.experiment.analysis import (
     sweep_table,
     table1,
     table2,
+    time_repeats_distance,
 )
 from archipel.experiment.figures import all_figures
+from archipel.experiment.mechanism import (
+    advantage_summary,
+    component_findings,
+    pc_motion,
+    variation_comparisons,
+)
 from archipel.experiment.stats import Summary
 
 COMPARED = ["best_distance", "best_time", "best_threat", "best_coordination", "hv", "igd_plus"]
@@ -127,6 +134,25 @@ def _comparison_md(an: Analysis, rows: list[dict[str, Any]]) -> str:
     return md_table(head, body)
 
 
+def _comparison_md_any(an: Analysis, rows: list[dict[str, Any]]) -> str:
+    """A comparison table whose A differs from row to row."""
+    body = [
+        [
+            r["measure"],
+            an.titles[r["a"]],
+            an.titles[r["b"]],
+            fmt(r["median_a"]),
+            fmt(r["median_b"]),
+            fmt(r["p_holm"], p=True),
+            fmt(r["a12"]),
+            {"a": an.titles[r["a"]], "b": an.titles[r["b"]], "-": "no difference"}[r["better"]],
+        ]
+        for r in rows
+    ]
+    head = ["measure", "A", "B", "median A", "median B", "p (Holm)", "A12 (A better)", "better"]
+    return md_table(head, body)
+
+
 def _contender_table(an: Analysis, labels: list[str], measures: list[str]) -> str:
     head = ["contender", "runs"] + measures
     body = [
@@ -147,21 +173,27 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
     tables.mkdir(parents=True, exist_ok=True)
     proto = an.labels("protocol")
     baselines = [b for b in proto if b != PROPOSED]
+    once = time_repeats_distance(an)  # then best_time is best_distance / speed: one test
+    compared = [m for m in COMPARED if not (once and m == "best_time")]
     comp_protocol = (
-        comparisons(an.values, PROPOSED, baselines, COMPARED) if PROPOSED in proto else []
+        comparisons(an.values, PROPOSED, baselines, compared, an.seeds) if PROPOSED in proto else []
     )
     abl = an.labels("ablation")
     comp_ablation = (
-        comparisons(an.values, PROPOSED, [x for x in abl if x != PROPOSED], ABLATION_MEASURES)
+        comparisons(
+            an.values, PROPOSED, [x for x in abl if x != PROPOSED], ABLATION_MEASURES, an.seeds
+        )
         if PROPOSED in abl
         else []
     )
+    comp_variation = variation_comparisons(an)
     isl = an.labels("islands")
     comp_islands = (
         comparisons(an.values, PROPOSED, [x for x in isl if x != PROPOSED], ISLAND_MEASURES)
         if PROPOSED in isl
         else []
     )
+    motion = {lab: pc_motion(recs) for lab, recs in an.runs.items() if pc_motion(recs)}
     t1, t2 = table1(an), table2(an)
     verdicts = claims(an, comp_ablation, t2)
     figs = all_figures(an, t2, figures)
@@ -185,6 +217,7 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
     all_comp = (
         [{"part": "protocol", **r} for r in comp_protocol]
         + [{"part": "ablation", **r} for r in comp_ablation]
+        + [{"part": "variation", **r} for r in comp_variation]
         + [{"part": "islands", **r} for r in comp_islands]
     )
     write_csv(tables / "runs.csv", run_rows)
@@ -221,6 +254,11 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
             "missing_algorithms": list(an.plan.missing),
             "missing_runs": an.missing_runs,
             "reference_front_size": int(len(Z)),
+            "reference_front_from": an.reference_from,
+            "time_counted_with_distance": once,
+            "pc_motion": motion,
+            "components": component_findings(comp_ablation),
+            "advantage": advantage_summary(comp_ablation),
             "claims": verdicts,
             "summary": _summary_rows(an, list(an.values)),
             "comparisons": all_comp,
@@ -251,6 +289,8 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
             comp_protocol,
             comp_ablation,
             comp_islands,
+            comp_variation,
+            motion,
             t1,
             t2,
             fig3_rows,
@@ -269,6 +309,8 @@ def _markdown(
     comp_protocol: list[dict],
     comp_ablation: list[dict],
     comp_islands: list[dict],
+    comp_variation: list[dict],
+    motion: dict[str, dict[str, float]],
     t1: list[dict],
     t2: list[dict],
     fig3_rows: list[dict],
@@ -328,9 +370,10 @@ def _markdown(
         if comp_protocol:
             s += [
                 "",
-                "Wilcoxon rank-sum tests, DSNSGA-III (A) against each baseline (B); A12 is "
-                "the probability that a DSNSGA-III run is better than a baseline run "
-                "(Holm over the table):",
+                "Wilcoxon signed-rank tests on runs paired by seed (a seed gives every "
+                "contender the same initial sample), DSNSGA-III (A) against each baseline "
+                "(B); A12 is the probability that a DSNSGA-III run is better than a baseline "
+                "run (Holm over the table):",
                 "",
                 _comparison_md(an, comp_protocol),
             ]
@@ -443,10 +486,12 @@ def _markdown(
             "",
             "## Hypervolume and IGD+, every contender at the protocol's budget",
             "",
-            f"Reference front for IGD+: the non-dominated union of all "
-            f"{sum(len(v) for v in an.runs.values())} runs' feasible fronts "
-            f"({0 if an.reference is None else len(an.reference)} points, "
-            "tables/reference_front.csv).",
+            "Reference front for IGD+: the non-dominated union of the feasible fronts of one "
+            "run set per algorithm family ("
+            + ", ".join(an.titles[lab] for lab in an.reference_from)
+            + f"; {0 if an.reference is None else len(an.reference)} points, "
+            "tables/reference_front.csv), so a part with many variants of one family does "
+            "not weigh more in it.",
             "",
             _img(figs["indicators"], out),
             "",
@@ -455,15 +500,70 @@ def _markdown(
     if comp_ablation:
         s += [
             "",
-            "## Ablation of the dynamic crossover probability",
+            "## Ablation grid: which component produces the advantage",
             "",
-            "formula (eqs. 11-14, the default), prose (the branches the other way round) and "
-            "a fixed pc1 = pc2 = 0.8 (pc_bounds = [0.8, 0.8]).",
+            "DSNSGA-III as configured (normalised formula (10), formula rule, segments, block "
+            "SBX, per-child mutation, repair) against itself with one component changed; "
+            "'core' drops both of the paper's mechanisms (segments and the dynamic "
+            "probability) and keeps block SBX, per-child mutation and repair. Signed-rank "
+            "tests paired by seed, Holm over the table.",
+            "",
+            "**" + advantage_summary(comp_ablation) + "**",
+            "",
+            *[f"- {line}" for line in component_findings(comp_ablation)],
             "",
         ]
         if "ablation" in figs:
             s += [_img(figs["ablation"], out), ""]
         s.append(_comparison_md(an, comp_ablation))
+    if motion:
+        s += [
+            "",
+            "## How much pc1 and pc2 move",
+            "",
+            "Per run from generation 1 on (generation 0 breeds with 0.8): the standard "
+            "deviation, the 5-95% range and the share of generations whose pc is not 0.8; "
+            "medians over runs.",
+            "",
+            md_table(
+                [
+                    "contender",
+                    "runs",
+                    "pc1 sd",
+                    "pc1 range",
+                    "pc1 moved",
+                    "pc2 sd",
+                    "pc2 range",
+                    "pc2 moved",
+                ],
+                [
+                    [an.titles[lab], int(m["runs"])]
+                    + [m[f"{k}_{w}"] for k in ("pc1", "pc2") for w in ("sd", "range", "moved")]
+                    for lab, m in motion.items()
+                ],
+            ),
+        ]
+        if "pc" in figs:
+            s += ["", _img(figs["pc"], out)]
+    if comp_variation:
+        s += [
+            "",
+            "## The baselines with DSNSGA-III's variation",
+            "",
+            "RVEA and GrEA breeding with DSNSGA-III's variation (segments, dynamic pc, block "
+            "SBX, per-child mutation, repair) against their own variation, and DSNSGA-III "
+            "against them: only the survival differs in the second comparison (NSGA-III with "
+            "this variation is DSNSGA-III, bit for bit). Signed-rank by seed, Holm over the "
+            "table.",
+            "",
+            _comparison_md_any(an, comp_variation),
+        ]
+    if time_repeats_distance(an):
+        s += [
+            "",
+            "Time is exactly distance / speed in every front here, so best_time is not tested "
+            "apart from best_distance (one test in each Holm family).",
+        ]
     if comp_islands:
         s += [
             "",

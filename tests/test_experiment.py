@@ -1,6 +1,7 @@
 """`archipel experiment paper`: the run matrix, a tiny experiment producing every table and
 picture, resuming, Ctrl-C, and the statistics on known cases."""
 
+import dataclasses
 import json
 import math
 import signal
@@ -14,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 
 from archipel.cli.main import main
-from archipel.experiment.analysis import converged_at
+from archipel.experiment.analysis import comparisons, converged_at, paired_by_seed
 from archipel.experiment.protocol import ABLATION, PARTS, Job, build_plan, paper_contender
 from archipel.experiment.runner import fingerprint, load_run, run_job, run_path
 from archipel.experiment.stats import (
@@ -41,6 +42,7 @@ FIGURES = {
     "fig3_generations.png",
     "fig4_population.png",
     "ablation_hv.png",
+    "pc_motion.png",
     "fig6_trajectories_3d.png",
     "fig7_top_view.png",
 }
@@ -65,9 +67,16 @@ def test_paper_plan_has_the_papers_budgets_and_shares_runs():
     assert plan.fig4_populations == (50, 75, 100, 125, 150)
     assert [c.label for c in plan.protocol] == ["dsnsga3", "nsga3", "rvea", "grea"]
     counts = {p: len(plan.jobs(p)) for p in PARTS}
-    assert counts == {"protocol": 80, "ablation": 60, "fig4": 100, "fig3": 20, "islands": 60}
+    assert counts == {
+        "protocol": 80,
+        "ablation": 200,
+        "variation": 60,
+        "fig4": 100,
+        "fig3": 20,
+        "islands": 60,
+    }
     jobs = plan.all_jobs()
-    assert len({j.key for _, j in jobs}) == len(jobs) == 80 + 40 + 80 + 20 + 40
+    assert len({j.key for _, j in jobs}) == len(jobs) == 80 + 180 + 40 + 80 + 20 + 40
     isl = [j for _, j in jobs if j.contender.islands > 1]
     assert {(j.contender.islands, j.population) for j in isl} == {(2, 50), (4, 25)}
     assert all(j.evaluations == 100 * 1101 for j in isl)  # equal evaluations
@@ -75,6 +84,56 @@ def test_paper_plan_has_the_papers_budgets_and_shares_runs():
         build_plan(18, 10, 2, ("islands",))
     with pytest.raises(ValueError, match="unknown part"):
         build_plan(100, 10, 2, ("fig9",))
+
+
+def test_preset_reaches_every_contender_and_refuses_island_runs():
+    plan = build_plan(16, 10, 2, ("protocol", "ablation", "fig3"), "paper-literal")
+    for c in (*plan.contenders("protocol"), *plan.contenders("ablation"), plan.proposed):
+        s = c.settings(load_scenario(PAPER).algorithm, 16, 10)
+        assert s.mutation_scope == "variable" and s.segment_sbx == "variable"
+    # a contender's own change wins over the preset's
+    grid = {c.label: c for c in plan.contenders("ablation")}
+    assert grid["dsnsga3-raw"].settings(load_scenario(PAPER).algorithm, 16, 10).pc_means == "raw"
+    with pytest.raises(ValueError, match="islands part"):
+        build_plan(16, 10, 2, ("islands",), "paper-literal")
+    with pytest.raises(ValueError, match="unknown preset"):
+        build_plan(16, 10, 2, ("protocol",), "other")
+
+
+def test_baselines_take_dsnsga3s_variation_and_nsga3_with_it_is_dsnsga3():
+    sc = load_scenario(PAPER)
+    problem = UAVProblem(sc)
+    ds_settings = dataclasses.replace(sc.algorithm, variation="dsnsga3")
+
+    def final(name, settings):
+        algo = make_algorithm(name, problem, settings, 12)
+        state = algo.init(np.random.default_rng(2))
+        for _ in range(4):
+            state = algo.step(state)
+        return algo, state.pop.X
+
+    _, ds = final("dsnsga3", sc.algorithm)
+    _, nsga3_ds = final("nsga3", ds_settings)
+    assert np.array_equal(ds, nsga3_ds)
+    _, nsga3 = final("nsga3", sc.algorithm)
+    assert not np.array_equal(ds, nsga3)
+    rvea_ds, x = final("rvea", ds_settings)
+    assert rvea_ds.repairs and not np.array_equal(x, final("rvea", sc.algorithm)[1])
+    no_seg = dataclasses.replace(sc.algorithm, segments=False)
+    assert not np.array_equal(ds, final("dsnsga3", no_seg)[1])
+
+
+def test_comparisons_pair_runs_by_seed():
+    seeds = {"a": np.array([3, 1, 2]), "b": np.array([1, 2, 4, 3])}
+    ia, ib = paired_by_seed(seeds, "a", "b")
+    assert seeds["a"][ia].tolist() == seeds["b"][ib].tolist() == [1, 2, 3]
+    base = np.arange(1.0, 11.0)
+    values = {"a": {"hv": base + 0.01}, "b": {"hv": base}}  # a better in every pair by a hair
+    both = {"a": np.arange(10), "b": np.arange(10)}
+    paired = comparisons(values, "a", ["b"], ["hv"], both)[0]
+    unpaired = comparisons(values, "a", ["b"], ["hv"])[0]
+    assert paired["test"] == "signed-rank" and paired["better"] == "a"
+    assert unpaired["test"] == "rank-sum" and unpaired["better"] == "-"
 
 
 def test_rvea_gets_the_runs_budget():

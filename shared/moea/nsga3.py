@@ -1,5 +1,7 @@
-"""NSGA-III (Deb and Jain 2014): the base loop's mating and variation, reference-direction
-survival over R = P + Q + immigrants (``survival.nsga3_survival``)."""
+"""NSGA-III (Deb and Jain 2014): the base loop's mating (binary tournament by CV) and
+variation (SBX on every pair, per-variable 0.5; polynomial mutation at 1/n; no repair), and
+reference-direction survival over R = P + Q + immigrants (``survival.nsga3_survival``).
+With ``variation = "dsnsga3"`` it breeds with DSNSGA-III's variation and is DSNSGA-III."""
 
 from __future__ import annotations
 

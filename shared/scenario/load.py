@@ -69,6 +69,8 @@ Layout (grid coordinates (x, y, z); metric point (hs*x, hs*y, z); lengths/speeds
     pc_means = "normalised"              # "normalised" | "raw" (formula (10)'s means)
     pc_scope = "local"                   # "local" | "global"
     segment_sbx = "block"                # "block" | "variable" (DSNSGA-III's SBX on a segment)
+    segments = true                      # boolean (DSNSGA-III's threat / non-threat segments)
+    variation = "own"                    # "own" | "dsnsga3" (the baselines' variation)
     threat_radius_factor = 1.25          # > 0
     repair = true                        # boolean
     runs = 20                            # integer >= 1
@@ -588,6 +590,8 @@ def _algorithm(ck: _Checker, top: _Table) -> AlgorithmSettings:
             "mutation_scope", d.mutation_scope, choices=("individual", "variable")
         ),
         segment_sbx=t.string("segment_sbx", d.segment_sbx, choices=("block", "variable")),
+        segments=t.boolean("segments", d.segments),
+        variation=t.string("variation", d.variation, choices=("own", "dsnsga3")),
         threat_radius_factor=t.number("threat_radius_factor", d.threat_radius_factor, gt=0),
         repair=t.boolean("repair", d.repair),
         runs=t.integer("runs", d.runs, ge=1),

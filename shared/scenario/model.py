@@ -124,8 +124,13 @@ class AlgorithmSettings:
     # segment and keeps each child on its own parent's side, so a child path stays smooth;
     # "variable" is pymoo's per-variable SBX (probability 0.5 per variable, random exchange).
     segment_sbx: str = "block"
+    # DSNSGA-III's threat / non-threat segments; off, each UAV's path is one segment (pc2)
+    segments: bool = True
+    # the baselines' variation: "own" (NSGA-III's SBX on every pair, mutation 1/n, no
+    # repair) or "dsnsga3" (DSNSGA-III's segmented crossover, mutation and repair)
+    variation: str = "own"
     threat_radius_factor: float = 1.25
-    repair: bool = True  # DSNSGA-III repairs; the NSGA-III baseline never does
+    repair: bool = True  # DSNSGA-III's repair (baselines: with variation = "dsnsga3" only)
     runs: int = 20  # independent runs per experiment (paper Section 5)
     rvea_alpha: float = 2.0  # RVEA baseline: penalty exponent alpha
     rvea_fr: float = 0.1  # RVEA baseline: reference-vector adaptation frequency
