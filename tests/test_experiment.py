@@ -167,16 +167,16 @@ def test_runs_do_not_depend_on_the_budget_and_fixed_pc_is_fixed(tmp_path):
 
 
 # -- a tiny experiment ---------------------------------------------------------------------
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(1200)  # 44 tiny runs, three times over; minutes on a loaded machine
 def test_tiny_experiment_every_table_and_picture_then_resume(tmp_path):
     out = tmp_path / "exp"
     res = CliRunner().invoke(
         main, ["experiment", "paper", str(PAPER), *TINY, "--out", str(out)], catch_exceptions=False
     )
     assert res.exit_code == 0, res.output
-    assert "26 runs, 0 stored, 26 to run" in res.output
+    assert "44 runs, 0 stored, 44 to run" in res.output
     runs = sorted((out / "runs").rglob("*.npz"))
-    assert len(runs) == 26
+    assert len(runs) == 44
     for name in FIGURES:
         data = (out / "figures" / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
@@ -191,6 +191,20 @@ def test_tiny_experiment_every_table_and_picture_then_resume(tmp_path):
     assert results["fig4"]["populations"] == [8, 12, 16, 20, 24]
     assert not results["missing_runs"]
     assert set(results["timings"]) == set(PARTS)
+    # one run set per algorithm family in the reference; time is distance / 200 here
+    assert results["reference_front_from"] == ["dsnsga3", "nsga3", "rvea", "grea"]
+    assert results["time_counted_with_distance"] is True
+    protocol = [r for r in results["comparisons"] if r["part"] == "protocol"]
+    assert {r["test"] for r in protocol} == {"signed-rank"}
+    assert "best_time" not in {r["measure"] for r in protocol}
+    islands = [r for r in results["comparisons"] if r["part"] == "islands"]
+    assert {r["test"] for r in islands} == {"rank-sum"}
+    variation = {(r["a"], r["b"]) for r in results["comparisons"] if r["part"] == "variation"}
+    assert ("rvea-dsvar", "rvea") in variation and ("dsnsga3", "grea-dsvar") in variation
+    assert {"dsnsga3", "dsnsga3-raw", "dsnsga3-fixed"} <= set(results["pc_motion"])
+    assert results["pc_motion"]["dsnsga3-fixed"]["pc1_moved"] == 0.0
+    assert len(results["components"]) == 9 and results["advantage"]
+    assert all(r["track_distance"] > 0 for r in results["table2"])
     report = (out / "report.md").read_text()
     for name in FIGURES:
         assert f"figures/{name}" in report
@@ -206,7 +220,7 @@ def test_tiny_experiment_every_table_and_picture_then_resume(tmp_path):
     stamps = {p: p.stat().st_mtime_ns for p in runs}
     res = CliRunner().invoke(main, ["experiment", "paper", str(PAPER), *TINY, "--out", str(out)])
     assert res.exit_code == 0, res.output
-    assert "26 runs, 26 stored, 0 to run" in res.output
+    assert "44 runs, 44 stored, 0 to run" in res.output
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps
 
     # a missing and a damaged run are run again, only those
@@ -214,7 +228,7 @@ def test_tiny_experiment_every_table_and_picture_then_resume(tmp_path):
     runs[1].write_bytes(b"not an npz")
     res = CliRunner().invoke(main, ["experiment", "paper", str(PAPER), *TINY, "--out", str(out)])
     assert res.exit_code == 0, res.output
-    assert "26 runs, 24 stored, 2 to run" in res.output
+    assert "44 runs, 42 stored, 2 to run" in res.output
     assert {p for p in runs if p.stat().st_mtime_ns != stamps[p]} == {runs[0], runs[1]}
 
 
