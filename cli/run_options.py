@@ -80,6 +80,14 @@ local_search_option = option(
     help="Path shortening of a few elites each generation, inside the N evaluations "
     "(UAV scenarios; docs/decisions.md).",
 )
+pc_means_option = option(
+    "--pc-means",
+    type=click.Choice(["normalised", "raw"]),
+    default=None,
+    show_default="the scenario's, normalised",
+    help="DSNSGA-III formula (10): average the population's objectives normalised by its "
+    "own ideal and nadir (normalised) or the reported values (raw).",
+)
 
 
 def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -98,6 +106,7 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         seed_option,
         pc_rule_option,
         local_search_option,
+        pc_means_option,
         option(
             "--pc-scope",
             type=click.Choice(["local", "global"]),

@@ -12,6 +12,7 @@ from archipel.cli.options import flag, option, quiet_option
 from archipel.cli.run_options import (
     generations_option,
     local_search_option,
+    pc_means_option,
     pc_rule_option,
     population_option,
     problem_options,
@@ -37,6 +38,7 @@ from archipel.shared.problems.spec import build_problem
 @seed_option
 @pc_rule_option
 @local_search_option
+@pc_means_option
 @option(
     "-o",
     "--out",
@@ -58,6 +60,7 @@ def solve(
     seed: int,
     pc_rule: str | None,
     local_search: str | None,
+    pc_means: str | None,
     out: Path | None,
     force: bool,
     quiet: bool,
@@ -102,6 +105,7 @@ def solve(
             seed=seed,
             pc_rule=pc_rule,
             local_search=local_search,
+            pc_means=pc_means,
             out=out,
             scenario_path=scenario,
             quiet=quiet,

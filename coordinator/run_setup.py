@@ -57,6 +57,8 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
         settings = dataclasses.replace(settings, local_search=kw["local_search"])
     if settings.local_search != "off" and spec.scenario is None:
         raise InputError(f"--local-search {settings.local_search} needs a UAV scenario")
+    if kw.get("pc_means") is not None:
+        settings = dataclasses.replace(settings, pc_means=kw["pc_means"])
     if kw["pc_scope"] is not None:
         settings = dataclasses.replace(settings, pc_scope=kw["pc_scope"])
     n = kw["population"] if kw["population"] is not None else settings.population

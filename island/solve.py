@@ -74,6 +74,7 @@ def solve_to_folder(
     local_search: str | None = None,
     scenario_path: Path | None,
     quiet: bool = True,
+    pc_means: str | None = None,
 ) -> tuple[SolveResult, Path, str | None]:
     """`archipel solve`: evolve ``spec`` with ``algorithm`` (None values: the scenario's
     settings) with a status line on stderr unless ``quiet``, and write the result folder
@@ -87,6 +88,8 @@ def solve_to_folder(
         settings = dataclasses.replace(settings, pc_rule=pc_rule)
     if local_search is not None:
         settings = dataclasses.replace(settings, local_search=local_search)
+    if pc_means is not None:
+        settings = dataclasses.replace(settings, pc_means=pc_means)
     n = population if population is not None else settings.population
     gens = generations if generations is not None else settings.generations
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
