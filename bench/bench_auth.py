@@ -32,6 +32,7 @@ from archipel.shared.bus import keys as bus_keys  # noqa: E402
 from archipel.shared.bus.auth import BusAuth, Signer, new_secret  # noqa: E402
 from archipel.shared.bus.schema import Limits  # noqa: E402
 from archipel.shared.bus.session import Inbox  # noqa: E402
+from archipel.shared.bus.stats import StatsRows  # noqa: E402
 from archipel.shared.moea.registry import make_algorithm  # noqa: E402
 from archipel.shared.problems.uav import UAVProblem  # noqa: E402
 from archipel.shared.scenario import load_scenario  # noqa: E402
@@ -69,7 +70,9 @@ def messages() -> tuple[dict[str, tuple[str, str, bytes]], Limits]:
     lim = Limits(n_var=problem.n_var, n_obj=problem.n_obj, n_con=len(problem.constraint_names))
     front = first_front(state)
     five = front.take(np.arange(min(5, len(front))))
-    stats = {"island": "0", **state_stats(problem, state), "consumed": [], "paused": False}
+    rows = StatsRows()
+    rows.add(state_stats(problem, state), [])
+    stats = rows.body("0", False, {})
     ckpt = {"island": "0", "gen": 20, "reason": "periodic", "state": state_to_body(state)}
     bodies = {
         "stats": (bus_keys.stats(RUN, "0"), "stats", stats),

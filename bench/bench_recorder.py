@@ -44,14 +44,16 @@ MARK = 0xC0FFEE11  # the envelope seq of the template; patched per message (uniq
 def small_payload(seq: int) -> bytes:
     """A realistic stats message (~300 bytes)."""
     from archipel.shared.bus.codec import encode
+    from archipel.shared.bus.stats import StatsRows
 
-    body = {
-        "island": "3", "gen": 100 + seq, "evaluations": 10_000 + 100 * seq,
+    rows = StatsRows()
+    rows.add({
+        "gen": 100 + seq, "evaluations": 10_000 + 100 * seq,
         "means": np.array([12.5, 0.031, 4.2, 310.0]), "pc1": 0.83, "pc2": 0.61,
         "feasible_share": 0.97, "front_size": 41, "hv": 0.4312, "population": 100,
-        "immigrants": 5, "consumed": [["2", 17]], "paused": False,
-        "dropped": {"queue_full": 0},
-    }  # fmt: skip
+        "immigrants": 5,
+    }, [["2", 17]])  # fmt: skip
+    body = rows.body("3", False, {"queue_full": 0})
     return encode("stats", "3", seq, body)
 
 

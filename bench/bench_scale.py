@@ -156,8 +156,8 @@ def log_rates(path: Path) -> dict[str, Any]:
                 stopped = r.log_time
         elif kind == "stats":
             b = codec.decode(r.data).body
-            gen = (b["island"], b["gen"])
-            if b["gen"] >= 1:
+            gen = (b["island"], int(b["gen"][-1]))
+            if gen[1] >= 1:
                 first_gen.setdefault(b["island"], r.log_time)
             last_stats = r.log_time
         records.append((r.log_time, kind, len(r.data), gen))
@@ -265,7 +265,9 @@ def sim_worker(a: argparse.Namespace) -> None:
     run, k_isl = a.run, a.islands
     ids = [str(i) for i in range(k_isl)]
     tokens = [s.liveliness().declare_token(bus_keys.alive_island(run, i)) for i in ids]
+    from archipel.island.process import STATS_FLUSH_S
     from archipel.shared.bus.session import BusWriter
+    from archipel.shared.bus.stats import StatsRows
 
     writers = [BusWriter(s, i, validate=False) for i in ids]
     time.sleep(1.0)  # let the coordinator see the tokens and publish its topology
@@ -282,6 +284,15 @@ def sim_worker(a: argparse.Namespace) -> None:
         sent[kind] += 1
         nbytes[kind] += len(codec.encode(kind, w.sender, 0, body, validate=False))
 
+    buffers = [StatsRows() for _ in ids]  # the islands' statistics rows, sent as islands do
+    flushed = np.zeros(k_isl)
+
+    def flush(i: int) -> None:
+        if len(buffers[i]):
+            body = buffers[i].body(ids[i], False, {})
+            put(writers[i], bus_keys.stats(run, ids[i]), "stats", body)
+        flushed[i] = time.time()
+
     done = np.full(k_isl, -1)
     phase = np.arange(k_isl) / k_isl
     t0 = time.time()
@@ -289,14 +300,15 @@ def sim_worker(a: argparse.Namespace) -> None:
         due = np.floor((now - t0) * a.rate + phase).astype(int)
         for i in np.flatnonzero(due > done):
             w, isl = writers[i], ids[i]
+            rows_i = buffers[i]
             for gen in range(done[i] + 1, due[i] + 1):
-                put(w, bus_keys.stats(run, isl), "stats", {
-                    "island": isl, "gen": gen, "evaluations": rows * (gen + 1),
-                    "means": np.full(N_OBJ, 0.5), "pc1": 0.8, "pc2": 0.8,
-                    "feasible_share": 1.0, "front_size": rows, "hv": 0.4, "population": rows,
-                    "immigrants": 0, "consumed": [], "paused": False, "dropped": {},
-                })  # fmt: skip
+                rows_i.add({
+                    "gen": gen, "evaluations": rows * (gen + 1), "means": np.full(N_OBJ, 0.5),
+                    "pc1": 0.8, "pc2": 0.8, "feasible_share": 1.0, "front_size": rows,
+                    "hv": 0.4, "population": rows, "immigrants": 0,
+                }, [])  # fmt: skip
                 if gen % CADENCE["front_every"] == 0:
+                    flush(i)
                     body = {"island": isl, "gen": gen, **block(rows)}
                     put(w, bus_keys.front(run, isl), "front", body)
                 if gen % CADENCE["interval"] == 0 and k_isl > 1:
@@ -304,8 +316,11 @@ def sim_worker(a: argparse.Namespace) -> None:
                     body = {"src": isl, "dst": dst, "batch": gen, "gen": gen, **block(5)}
                     put(w, bus_keys.migrants(run, isl, dst), "migrants", body)
                 if gen % CADENCE["checkpoint_every"] == 0 and gen:
+                    flush(i)
                     body = {"island": isl, "gen": gen, "reason": "periodic", "state": ckpt_state}
                     put(w, bus_keys.checkpoint(run, isl), "checkpoint", body)
+            if now - flushed[i] >= STATS_FLUSH_S:
+                flush(i)
             done[i] = due[i]
         time.sleep(0.005)
     t1 = time.time()

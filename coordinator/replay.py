@@ -77,7 +77,7 @@ class LogReplay:
         s, b = self.state, msg.body
         if msg.kind == "stats":
             if s.on_stats(now, b):
-                s.archive_at_gen[b["gen"]] = self.snap.at
+                s.archive_at_gen[int(b["gen"][-1])] = self.snap.at
         elif msg.kind == "front":
             s.on_front(b)
             r = self.snap

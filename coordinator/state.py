@@ -37,6 +37,7 @@ __all__ = ["STARTED_NOTE", "Arrivals", "Output", "RunState"]
 
 log = logging.getLogger("archipel.coordinator")
 
+SAMPLES_MAX = 4096  # archive samples and per-generation archive sizes kept (then thinned)
 HV_MIN_S = 0.1  # recompute the merged hypervolume at most this often
 MERGE_MIN_S = 0.05  # merge island fronts into the archive at most this often
 RECONCILE_S = 2.0  # re-send pause/resume to an island whose stats disagree, at most this often
@@ -46,6 +47,9 @@ RESPAWN_JOIN_S = 30.0  # a respawned island that has not joined by then has fail
 STARTED_NOTE = "started with"  # the note event that marks the start (resume looks for it)
 
 Output = tuple[str, dict[str, Any]]  # (message kind, body) for the coordinator to publish
+# the history columns after gen, evaluations and the means, in order (then consumed, time_s)
+_COLS = ("pc1", "pc2", "feasible_share", "front_size", "hv", "immigrants", "population")
+_LAST = ("gen", "evaluations", *_COLS)  # what the latest statistics keep, as numbers
 
 
 @dataclass
@@ -108,6 +112,8 @@ class RunState:
         self.events: list[dict[str, Any]] = []
         self.archive_history: list[dict[str, Any]] = []
         self.archive_at_gen: dict[int, tuple[int, float]] = {}
+        names = tuple(f"mean_{n}" for n in p.objective_names)
+        self._history_keys = ("gen", "evaluations", *names, *_COLS, "consumed", "time_s")
         self.t0 = now
         self.started = not options.expected
         self.started_at: float | None = self.t0 if self.started else None
@@ -466,38 +472,42 @@ class RunState:
                 rec.state = "finished"
 
     def on_stats(self, now: float, b: dict[str, Any]) -> bool:
-        """An island's statistics; True if they added a row to its history."""
+        """An island's statistics (one or more generations, column-wise); True if they
+        added rows to its history. Heartbeats and repeats of a generation add none."""
         rec = self.record(b["island"])
-        gen = b["gen"]
+        gens = b["gen"]
+        n = len(gens)
+        last = {k: b[k][-1].item() for k in _LAST}
+        last.update(paused=b["paused"], dropped=b.get("dropped") or {})
         prev_gen = rec.last["gen"] if rec.last else -1
-        rec.last = b
-        rec.rates.append((now, b["evaluations"]))
-        if gen < prev_gen:  # restarted from a checkpoint: history goes back with it
-            rec.history.drop_from(gen)
+        rec.last = last
+        rec.rates.append((now, last["evaluations"]))
+        first = int(gens[0])
+        if first < prev_gen:  # restarted from a checkpoint: history goes back with it
+            rec.history.drop_from(first)
             rec.rates.clear()
-        if gen == prev_gen and rec.history:
-            return False  # a heartbeat or the final repeat
+        new = np.flatnonzero(gens > rec.history.last_gen()) if len(rec.history) else np.arange(n)
+        if not new.size:
+            return False
+        counts = b["consumed_n"]
+        ends = np.cumsum(counts)
         consumed = b["consumed"]
-        if consumed:
-            src, batch = consumed[-1]
-            rec.batches_in += len(consumed)
-            rec.last_consumed = {"src": src, "batch": batch, "gen": gen}
-        names = self.problem.objective_names
-        row: dict[str, Any] = {"gen": gen, "evaluations": b["evaluations"]}
-        row.update({f"mean_{n}": float(m) for n, m in zip(names, b["means"], strict=True)})
-        row.update(
-            pc1=b["pc1"],
-            pc2=b["pc2"],
-            feasible_share=b["feasible_share"],
-            front_size=b["front_size"],
-            hv=b["hv"],
-            immigrants=b["immigrants"],
-            population=b["population"],
-            consumed=" ".join(f"{s}:{k}" for s, k in consumed),
-            time_s=round(now - self.t0, 4),
+        text = [""] * n
+        for i in np.flatnonzero(counts).tolist():
+            text[i] = " ".join(f"{s}:{k}" for s, k in consumed[ends[i] - counts[i] : ends[i]])
+        used = new[counts[new] > 0]
+        if used.size:
+            i = int(used[-1])
+            src, batch = consumed[ends[i] - 1]
+            rec.batches_in += int(counts[new].sum())
+            rec.last_consumed = {"src": src, "batch": batch, "gen": int(gens[i])}
+        t = np.round(now - self.t0 - b["age"][new], 4)
+        cols = [gens[new], b["evaluations"][new], b["means"][new], *(b[k][new] for k in _COLS), t]
+        rec.history.extend(
+            self._history_keys, np.column_stack(cols), [text[i] for i in new.tolist()]
         )
-        rec.history.append(row)
-        self.archive_at_gen[gen] = (len(self.archive), self.hv())
+        self.archive_at_gen[int(gens[new[-1]])] = (len(self.archive), self.hv())
+        _thin(self.archive_at_gen)
         return True
 
     def on_front(self, b: dict[str, Any]) -> None:
@@ -602,6 +612,9 @@ class RunState:
                 ),
             }
         )
+        if len(self.archive_history) > SAMPLES_MAX:  # every second sample, the last kept
+            last = self.archive_history[-1]
+            self.archive_history = self.archive_history[:-1:2] + [last]
 
     def finalise(self, now: float) -> None:
         """Merge every front still held and sample the final archive."""
@@ -807,3 +820,13 @@ class RunState:
         if rows:  # the last row shows the final archive (final fronts arrive after stats)
             rows[-1].update(front_size=len(self.archive), hv=self.hv(force=True))
         return rows
+
+
+def _thin(by_gen: dict[int, tuple[int, float]]) -> None:
+    """Keep every second generation of ``by_gen`` (and its latest) once it holds more than
+    SAMPLES_MAX: the merged history carries a value forward to generations without one."""
+    if len(by_gen) <= SAMPLES_MAX:
+        return
+    gens = list(by_gen)
+    for g in gens[1:-1:2]:
+        del by_gen[g]

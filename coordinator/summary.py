@@ -136,9 +136,9 @@ def summarise(
             islands.add(isl)
             h = island_hv[isl]
             h["t"].append(ts(r.log_time))
-            h["hv"].append(float(body["hv"]))
-            h["gen"].append(int(body["gen"]))
-            best_hv[isl] = float(body["hv"])
+            h["hv"].append(float(body["hv"][-1]))
+            h["gen"].append(int(body["gen"][-1]))
+            best_hv[isl] = float(body["hv"][-1])
             stats_merged["t"].append(ts(r.log_time))
             stats_merged["hv"].append(max(best_hv.values()))
         elif msg.kind == "migrants":

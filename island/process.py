@@ -50,6 +50,7 @@ from archipel.shared.bus.session import (
     open_session,
     query,
 )
+from archipel.shared.bus.stats import StatsRows
 from archipel.shared.moea.base import State
 from archipel.shared.moea.population import Population
 from archipel.shared.ratelog import RefusalLog
@@ -75,6 +76,8 @@ EXIT_NO_CHECKPOINT = 4  # resume asked for, but the coordinator holds no checkpo
 EXIT_ORPHANED = 5  # the coordinator was gone for the orphan timeout: checkpoint, then exit
 ORPHAN_TIMEOUT_S = 300.0  # how long an island evolves on without its coordinator
 HEARTBEAT_S = 1.0  # stats heartbeat while paused
+STATS_FLUSH_S = 0.25  # statistics rows are sent together at most this often (and before a
+# front or checkpoint): a receiver decodes one message per island and quarter second
 PAUSED_SLEEP_S = 0.02
 MAX_PENDING = 256  # migrant batches held for the next generation (a paused island keeps some)
 SYNC_WAIT_S = 0.001  # poll period while waiting at a sync epoch barrier
@@ -166,6 +169,8 @@ class Island:
         self.others: dict[str, tuple[int, int, np.ndarray, np.ndarray | None]] = {}
         self.batch = 0
         self.last_heartbeat = 0.0
+        self.stats_rows = StatsRows()  # statistics rows not sent yet
+        self.stats_sent_at = -1e9
 
     # -- bus plumbing --------------------------------------------------------------------
     def open(self) -> None:
@@ -297,27 +302,34 @@ class Island:
         pc_means: PcMeans | None = None,
     ) -> None:
         """A state's statistics (:func:`~archipel.island.step.state_stats`), the batches
-        consumed, the global pc means used (if any) and the drop counters: what a
-        re-execution from the log needs."""
-        body = {
-            "island": self.id,
-            **stats,
-            "consumed": consumed,
-            "paused": paused,
-            "dropped": self.drops(),
-        }
-        if pc_means is not None:
-            body["pc_means"] = np.array(pc_means, dtype=np.float64)
+        consumed and the global pc means used (if any): what a re-execution from the log
+        needs. Rows are gathered and sent together (:meth:`flush_stats`) once STATS_FLUSH_S
+        has passed since the last send; a paused island's row (a heartbeat) goes at once."""
+        if paused:
+            self.flush_stats()
+        self.stats_rows.add(stats, consumed, pc_means)
+        if paused or time.monotonic() - self.stats_sent_at >= STATS_FLUSH_S:
+            self.flush_stats(paused)
+
+    def flush_stats(self, paused: bool = False) -> None:
+        """Send the statistics rows held, with the drop counters, as one stats message
+        (before any front or checkpoint, so the log holds a generation's statistics
+        before the messages of that generation)."""
+        if not len(self.stats_rows):
+            return
+        body = self.stats_rows.body(self.id, paused, self.drops())
         self._put(bus_keys.stats(self.run_name, self.id), "stats", body)
-        self.last_heartbeat = time.monotonic()
+        self.stats_sent_at = self.last_heartbeat = time.monotonic()
 
     def publish_front(self, state: State) -> None:
         """The first constrained front of the population, for the coordinator's archive."""
+        self.flush_stats()
         body = {"island": self.id, "gen": state.gen, **_arrays(first_front(state))}
         self._put(bus_keys.front(self.run_name, self.id), "front", body)
 
     def publish_checkpoint(self, state: State, reason: str) -> None:
         """The full algorithm state; the coordinator keeps the latest to resume from."""
+        self.flush_stats()
         body = {
             "island": self.id,
             "gen": state.gen,
@@ -397,12 +409,15 @@ class Island:
         src = b["island"]
         if src == self.id:
             return
-        means = np.array(b["means"], dtype=np.float64)
+        gen, pop = int(b["gen"][-1]), int(b["population"][-1])
+        means = np.array(b["means"][-1], dtype=np.float64)
         old = self.others.get(src)
-        if old is None or b["gen"] < old[0]:  # new, or restarted from a checkpoint
-            self.others[src] = (b["gen"], b["population"], means, None)
-        elif b["gen"] > old[0]:
-            self.others[src] = (b["gen"], b["population"], means, old[2])
+        if old is None or gen < old[0]:  # new, or restarted from a checkpoint
+            before = np.array(b["means"][-2]) if len(b["gen"]) > 1 else None
+            self.others[src] = (gen, pop, means, before)
+        elif gen > old[0]:
+            before = np.array(b["means"][-2]) if len(b["gen"]) > 1 else old[2]
+            self.others[src] = (gen, pop, means, before)
 
     def poll(self) -> None:
         """Drain every inbox: control first, then topology, migrants, other islands' stats."""
@@ -530,6 +545,7 @@ class Island:
             if self.stop_reason is not None:
                 return state
             if self.paused:
+                self.flush_stats()  # the rows of the generations before the pause
                 if time.monotonic() - self.last_heartbeat >= HEARTBEAT_S:
                     self.publish_stats(state_stats(self.problem, state), [], True)
                 self.stop_event.wait(PAUSED_SLEEP_S)
@@ -538,6 +554,7 @@ class Island:
                 self.stop_reason = f"generation limit {limit}"
                 return state
             if self.sync and not self.epoch_ready(state):
+                self.flush_stats()
                 self.stop_event.wait(SYNC_WAIT_S)
                 continue
             state = self.generation(state)
@@ -676,6 +693,7 @@ class Island:
         """The final front, statistics and checkpoint, then a moment for them to drain."""
         self.publish_front(state)
         self.publish_stats(state_stats(self.problem, state), [], self.paused)
+        self.flush_stats(self.paused)
         self.publish_checkpoint(state, "final")
         time.sleep(0.2)  # let the BLOCK publications drain before the token goes
 

@@ -26,6 +26,7 @@ from archipel.island.checkpoint import state_from_body, state_to_body
 from archipel.island.identity import EMIGRATION, island_index, island_rng
 from archipel.island.step import BLOCK, STATS_FIELDS, emigrants, first_front, state_stats, step
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.stats import rows_of
 from archipel.shared.log.reader import Log
 from archipel.shared.moea.base import State
 from archipel.shared.runconfig import RunConfig
@@ -196,7 +197,11 @@ def _collect(log: Log, islands: Iterable[str] | None) -> _Recorded:
             continue
         b = m.body
         rec.position[id(b)] = pos
-        if m.kind in ("stats", "checkpoint", "front"):
+        if m.kind == "stats":  # one event per generation of the message
+            for row in rows_of(b):
+                rec.position[id(row)] = pos
+                rec.events[b["island"]].append(("stats", row))
+        elif m.kind in ("checkpoint", "front"):
             rec.events[b["island"]].append((m.kind, b))
         elif m.kind == "migrants":
             rec.batches[(b["dst"], b["src"], b["batch"])] = b

@@ -200,9 +200,8 @@ GARBAGE = textwrap.dedent(
     def enc(kind, body):
         return codec.encode(kind, "intruder", 0, body, validate=False)
     def stats(means):
-        return {"island": "0", "gen": 1, "evaluations": 1, "means": means, "pc1": 0.8,
-                "pc2": 0.8, "feasible_share": 1.0, "front_size": 1, "hv": 0.1,
-                "population": 40, "immigrants": 0, "consumed": [], "paused": False}
+        body = stats_body("0", 1, len(means), population=40, hv=0.1)
+        return {**body, "means": means[None]}
     front = lambda **kw: {"island": "0", "gen": 1, **block(3, **kw)}
     mig = lambda src, dst, **kw: {"src": src, "dst": dst, "batch": 0, "gen": 1, **block(3, **kw)}
     wrong_version = msgpack.packb({"v": 99, "kind": "front", "sender": "x", "seq": 0, "t": 0,

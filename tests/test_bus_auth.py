@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import stat
 
-import numpy as np
 import pytest
 from support.fake_zenoh import FakeSample
+from support.stats import stats_body
 
 from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.state import RunState
@@ -92,11 +92,7 @@ def test_replay_guard_wants_an_increasing_seq_per_key_sender_and_incarnation():
 
 
 def _stats(island: str, gen: int) -> dict:
-    return {
-        "island": island, "gen": gen, "evaluations": gen, "means": np.zeros(2), "pc1": 0.8,
-        "pc2": 0.8, "feasible_share": 1.0, "front_size": 1, "hv": 0.0, "population": 10,
-        "immigrants": 0, "consumed": [], "paused": False,
-    }  # fmt: skip
+    return stats_body(island, gen, 2, evaluations=gen)
 
 
 def test_an_inbox_with_auth_drops_unsigned_wrongly_signed_misattributed_and_replayed():

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import zenoh
 from support.fake_zenoh import FakeSample
+from support.stats import stats_body
 
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import encode
@@ -159,14 +160,10 @@ def test_inbox_drain_respects_max_items():
     inbox = Inbox()
     key = keys.stats(RUN, "1")
     for i in range(3):
-        body = {
-            "island": "1", "gen": i, "evaluations": 10 * i, "means": np.zeros(2), "pc1": 0.8,
-            "pc2": 0.8, "feasible_share": 1.0, "front_size": 1, "hv": 0.0, "population": 10,
-            "immigrants": 0, "consumed": [], "paused": False,
-        }  # fmt: skip
+        body = stats_body("1", i, 2)
         inbox.callback(FakeSample(key, encode("stats", "1", i, body)))
     assert [m.seq for m in inbox.drain(max_items=2)] == [0, 1]
-    assert [m.body["gen"] for m in inbox.drain()] == [2]
+    assert [m.body["gen"].tolist() for m in inbox.drain()] == [[2]]
 
 
 def test_writer_checks_keys_before_touching_zenoh():

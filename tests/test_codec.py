@@ -64,16 +64,18 @@ def sample_bodies() -> dict[str, dict[str, Any]]:
     return {
         "stats": {
             "island": "3",
-            "gen": 12,
-            "evaluations": 1300,
-            "means": np.array([1.5, -2.0, 3.25]),
-            "pc1": 0.8,
-            "pc2": 0.75,
-            "feasible_share": 0.5,
-            "front_size": 17,
-            "hv": 0.42,
-            "population": 100,
-            "immigrants": 5,
+            "gen": np.array([12, 13]),
+            "evaluations": np.array([1300, 1400]),
+            "means": np.array([[1.5, -2.0, 3.25], [1.25, -2.0, 3.0]]),
+            "pc1": np.array([0.8, 0.81]),
+            "pc2": np.array([0.75, 0.7]),
+            "feasible_share": np.array([0.5, 1.0]),
+            "front_size": np.array([17, 18]),
+            "hv": np.array([0.42, 0.43]),
+            "population": np.array([100, 100]),
+            "immigrants": np.array([5, 0]),
+            "age": np.array([0.01, 0.0]),
+            "consumed_n": np.array([2, 0]),
             "consumed": [["1", 4], ["2", 0]],
             "paused": False,
         },
@@ -137,7 +139,7 @@ def test_every_kind_has_a_sample():
 def test_round_trip_every_kind(kind):
     payload = encode(kind, "coordinator", 11, SAMPLES[kind], t=123456789)
     msg = decode(payload, expect=kind, limits=limits_for(kind))
-    assert (msg.v, msg.kind, msg.sender, msg.seq, msg.t) == (1, kind, "coordinator", 11, 123456789)
+    assert (msg.v, msg.kind, msg.sender, msg.seq, msg.t) == (SCHEMA_VERSION, kind, "coordinator", 11, 123456789)
     assert_same(SAMPLES[kind], msg.body)
     assert decode(payload, expect={kind, "stats"}).kind == kind  # a set works too
 
@@ -188,14 +190,18 @@ def test_big_ints_round_trip(n):
 
 
 def test_numpy_scalars_become_python_values():
-    body = {**SAMPLES["stats"], "gen": np.int64(3), "hv": np.float64(0.25), "paused": np.bool_(1)}
-    b = decode(encode("stats", "3", 0, body)).body
-    assert (type(b["gen"]), type(b["hv"]), type(b["paused"])) == (int, float, bool)
+    body = {**SAMPLES["migrants"], "batch": np.int64(3), "gen": np.uint8(4)}
+    b = decode(encode("migrants", "3", 0, body)).body
+    assert (type(b["batch"]), type(b["gen"])) == (int, int) and b["gen"] == 4
+    body = {**SAMPLES["stats"], "paused": np.bool_(1)}
+    assert type(decode(encode("stats", "3", 0, body)).body["paused"]) is bool
 
 
 def test_int_accepted_where_a_float_is_due():
-    b = decode(encode("stats", "3", 0, {**SAMPLES["stats"], "feasible_share": 1})).body
-    assert b["feasible_share"] == 1.0 and type(b["feasible_share"]) is float
+    ck = SAMPLES["checkpoint"]
+    body = {**ck, "state": {**ck["state"], "pc1": 1}}
+    b = decode(encode("checkpoint", "0", 0, body)).body
+    assert b["state"]["pc1"] == 1.0 and type(b["state"]["pc1"]) is float
 
 
 def test_optional_fields_may_be_absent_or_nil():
@@ -327,7 +333,7 @@ CASES: list[tuple[str, bytes, dict]] = [
     ("not_map", _pack([1, 2, 3]), {}),
     ("not_map", _pack(None), {}),
     ("version", _pack({k: v for k, v in _wire().items() if k != "v"}), {}),
-    ("version", _pack(_wire(v=2)), {}),
+    ("version", _pack(_wire(v=1)), {}),  # the previous version
     ("version", _pack(_wire(v="1")), {}),
     ("version", _pack(_wire(v=True)), {}),
     ("envelope", _pack(_wire(extra=1)), {}),
@@ -349,15 +355,20 @@ CASES: list[tuple[str, bytes, dict]] = [
     ("field", _with("body.batch", -1), {}),
     ("field", _with("body.src", "a b"), {}),
     ("field", _with("body.X", [[1.0] * N_VAR] * 4), {}),
-    ("field", _with("body.feasible_share", 1.5, "stats"), {}),
+    ("field", _with("body.feasible_share", codec._to_wire(np.array([0.5, 1.5]), "s"), "stats"),
+     {}),
+    ("field", _with("body.front_size", codec._to_wire(np.array([1, -1]), "s"), "stats"), {}),
     ("field", _with("body.consumed", [["1"]], "stats"), {}),
+    ("field", _with("body.consumed_n", codec._to_wire(np.array([1, 0]), "n"), "stats"), {}),
+    ("field", _with("body.gen", codec._to_wire(np.array([13, 12]), "g"), "stats"), {}),
+    ("dimension", _with("body.hv", codec._to_wire(np.array([0.4]), "h"), "stats"), {}),
     ("field", _with("body.command", "explode", "control"), {}),
     ("field", _with("body.args", {"a": [1]}, "control"), {}),
     ("field", _with("body.config", {"a": b"bytes"}, "config"), {}),
     ("field", _with("body.config", {"a": GOOD_F}, "config"), {}),
     ("field", _with("body.status", {"a": msgpack.Timestamp(1)}, "status"), {}),
     ("field", _with("body.pid", msgpack.ExtType(2, str(2**70).encode()), "join"), {}),
-    ("field", _with("body.pc1", msgpack.ExtType(2, b"1" + b"0" * 400), "stats"),
+    ("field", _with("body.pid", msgpack.ExtType(2, b"1" + b"0" * 400), "join"),
      {"limits": Limits(max_bigint_digits=500)}),
     ("array", _with("body.X", msgpack.ExtType(codec.EXT_ARRAY, b"<f8")), {}),
     ("array", _with("body.X", _ext(b"<f8", (4, N_VAR), b"\0" * 8 * 4 * N_VAR, reserved=1)), {}),
@@ -381,8 +392,9 @@ CASES: list[tuple[str, bytes, dict]] = [
     ("dimension", encode("stats", "1", 0, SAMPLES["stats"]), {"limits": Limits(n_obj=4)}),
     ("not_finite", _with("body.F", codec._to_wire(F_NAN, "F")), {}),
     ("not_finite", _with("body.CV", codec._to_wire(np.array([0, np.inf, 0, 0.0]), "C")), {}),
-    ("not_finite", _with("body.hv", float("nan"), "stats"), {}),
-    ("not_finite", _with("body.pc1", float("-inf"), "stats"), {}),
+    ("not_finite", _with("body.hv", codec._to_wire(np.array([0.4, np.nan]), "h"), "stats"), {}),
+    ("not_finite", _with("body.pc1", codec._to_wire(np.array([-np.inf, 0.8]), "p"), "stats"),
+     {}),
     ("string_too_long", _with("body.reason", "x" * 5000, "events"), {}),
     ("string_too_long", encode("events", "c", 0, SAMPLES["events"]), {"limits": Limits(max_str=5)}),
     ("string_too_long", _with("body.details", {"k" * 5000: 1}, "events"), {}),

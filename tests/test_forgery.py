@@ -46,9 +46,7 @@ OUTSIDER = textwrap.dedent(
              "immigrants": 0, "rng": {"bit_generator": "PCG64",
                                       "state": {"state": 1, "inc": 1},
                                       "has_uint32": 0, "uinteger": 0}}
-    stats = {"island": "0", "gen": 0, "evaluations": 0, "means": np.full(n_obj, -100.0),
-             "pc1": 0.8, "pc2": 0.8, "feasible_share": 1.0, "front_size": 1, "hv": 1.0,
-             "population": 40, "immigrants": 0, "consumed": [], "paused": False}
+    stats = stats_body("0", 0, n_obj, means=np.full(n_obj, -100.0), hv=1.0, population=40)
     forged = [  # (key, kind, sender, body)
         (keys.migrants(run, "999", "0"), "migrants", "999",
          {"src": "999", "dst": "0", "batch": 0, "gen": 1, **block(k)}),

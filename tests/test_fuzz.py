@@ -76,6 +76,7 @@ from archipel.shared.bus.schema import (
     Type,
 )
 from archipel.shared.bus.session import Inbox, free_tcp_port, local_endpoint
+from archipel.shared.bus.stats import StatsRows
 from archipel.shared.log.reader import LogError, read_log
 from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.dtlz import make_dtlz
@@ -440,6 +441,17 @@ def test_an_unknown_key_is_named_on_one_line(tmp_path, key):
 
 # == bus messages ============================================================================
 @functools.cache
+def _stats_body(s: Any, population: int, pc_means: np.ndarray) -> dict[str, Any]:
+    """A one-row stats body of the generation statistics ``s``."""
+    rows = StatsRows()
+    row = {"gen": s.gen, "evaluations": s.evaluations, "means": np.asarray(s.means),
+           "pc1": s.pc1, "pc2": s.pc2, "feasible_share": s.feasible_share,
+           "front_size": s.front_size, "hv": s.hv, "population": population,
+           "immigrants": s.immigrants}  # fmt: skip
+    rows.add(row, [["2", 0], ["1", 3]], (pc_means[0], pc_means[1]))
+    return rows.body("0", False, {"version": 1})
+
+
 def realistic() -> tuple[dict[str, bytes], dict[str, Limits]]:
     """One payload per kind, built as the island and the coordinator build them, on the paper
     scenario's UAV problem (DSNSGA-III, N = 20, after 3 generations); the Limits a receiver
@@ -469,14 +481,7 @@ def realistic() -> tuple[dict[str, bytes], dict[str, Limits]]:
     island_row = {"id": "0", "alive": True, "state": "running", "gen": 3, "hv": s.hv,
                   "pid": 4242, "dropped": {"not_msgpack": 2}, "last_migration": None}  # fmt: skip
     bodies: dict[str, dict[str, Any]] = {
-        "stats": {
-            "island": "0", "gen": s.gen, "evaluations": s.evaluations,
-            "means": np.asarray(s.means, dtype=np.float64), "pc1": s.pc1, "pc2": s.pc2,
-            "feasible_share": s.feasible_share, "front_size": s.front_size, "hv": s.hv,
-            "population": len(state.pop), "immigrants": s.immigrants,
-            "consumed": [["2", 0], ["1", 3]], "paused": False, "dropped": {"version": 1},
-            "pc_means": np.stack([state.means, state.means]),
-        },  # fmt: skip
+        "stats": _stats_body(s, len(state.pop), np.stack([state.means, state.means])),
         "front": {"island": "0", "gen": state.gen, **arrays(front)},
         "migrants": {"src": "0", "dst": "1", "batch": 3, "gen": state.gen, **arrays(emigrants)},
         "checkpoint": {
@@ -1032,7 +1037,11 @@ def dtlz_payloads() -> dict[str, bytes]:
         elif kind == "checkpoint":
             body = {**body, "state": state_to_body(state)}
         elif kind == "stats":
-            body = {**body, "means": state.means, "pc_means": np.stack([state.means] * 2)}
+            body = {
+                **body,
+                "means": state.means[None],
+                "pc_means": np.stack([state.means] * 2)[None],
+            }
         out[kind] = encode(kind, obj["sender"], 0, body, validate=False)
     return out
 

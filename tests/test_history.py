@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -54,3 +55,23 @@ def test_rows_must_keep_the_first_rows_keys_and_empty_history_has_empty_columns(
     h.append(row(0))
     with pytest.raises(ValueError, match="differ"):
         h.append({"gen": 1, "hv": 0.1})
+
+
+def test_a_full_history_keeps_every_second_generation_and_the_latest_row():
+    h = History(capacity=8)
+    for g in range(20):
+        h.append(row(g))
+    gens = [r["gen"] for r in h]
+    assert len(h) <= 8 and h.appended == 20 and gens[-1] == 19
+    assert gens[:-1] == list(range(0, 19, h.stride)) and h.stride == 4
+
+
+def test_memory_stays_bounded_however_long_the_run():
+    h = History(capacity=64)
+    for start in range(0, 100_000, 1000):  # blocks of a thousand generations
+        block = np.array([[g, 100 * g, 0.5] for g in range(start, start + 1000)], dtype=float)
+        h.extend(("gen", "evaluations", "hv"), block, [""] * 1000)
+    assert len(h) <= 64 and h[-1]["gen"] == 99_999 and h.appended == 100_000
+    assert h._data.shape[0] == 64  # the buffer never grew past the capacity
+    gens = h.column("gen")
+    assert (np.diff(gens) > 0).all() and gens[0] == 0

@@ -391,7 +391,7 @@ def test_json_mirror_reads_back_as_json(logfile, tmp_path):
         assert att.data.decode() == SCENARIO
     stats0 = seen[keys.stats(RUN, "0")]
     m, first = stats0[0]
-    assert first["kind"] == "stats" and first["body"]["means"] == [0.5] * N_OBJ
+    assert first["kind"] == "stats" and first["body"]["means"] == [[0.5] * N_OBJ]
     assert m.sequence == 0 and m.publish_time > T_SRC
     _, front = seen[keys.coordinator_front(RUN)][-1]
     assert np.array_equal(np.array(front["body"]["F"]), expect["fronts"][-1]["F"])

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
+from support.stats import stats_body
 
 from archipel.coordinator.summary import summarise
 from archipel.shared.bus import keys
@@ -50,11 +51,7 @@ CONFIG = {"problem": {"kind": "builtin", "name": "dtlz2", "n_obj": N_OBJ, "n_var
 
 # -- children --------------------------------------------------------------------------------
 def _stats(island: str, gen: int) -> dict[str, Any]:
-    return {
-        "island": island, "gen": gen, "evaluations": 10 * gen, "means": np.zeros(N_OBJ),
-        "pc1": 0.8, "pc2": 0.8, "feasible_share": 1.0, "front_size": 3, "hv": gen / 100,
-        "population": 8, "immigrants": 0, "consumed": [], "paused": False,
-    }  # fmt: skip
+    return stats_body(island, gen, N_OBJ, front_size=3, hv=gen / 100, population=8)
 
 
 def _rows(k: int, seed: int) -> dict[str, np.ndarray]:
@@ -349,7 +346,7 @@ def test_sigkill_mid_run_leaves_a_salvageable_file(children, tmp_path):
     assert lg.stopped_at is not None and lg.stopped_at <= path.stat().st_size
     stats = [r for r in lg.records() if r.kind == "stats"]
     assert all(r.message is not None for r in stats)  # what is kept decodes
-    gens = [r.message.body["gen"] for r in stats]
+    gens = [int(g) for r in stats for g in r.message.body["gen"]]
     assert gens == list(range(len(gens)))  # a gap-free prefix of the stream
     with pytest.raises(LogError, match=r"^killed\.mcap: "):
         read_log(path, strict=True)

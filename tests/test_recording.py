@@ -32,6 +32,7 @@ from archipel.coordinator.replay import ReplayStatus
 from archipel.coordinator.republish import rename
 from archipel.coordinator.state import RunState
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
+from archipel.shared.bus.stats import rows_of
 from archipel.shared.log.reader import Log, read_log
 from archipel.shared.runconfig import RunConfig
 
@@ -102,11 +103,13 @@ def test_run_records_every_message_it_sent(paper_run):
     assert rec["messages"] == lg.message_count and rec["channels"] == len(lg.channels)
 
     stats: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    messages: Counter[str] = Counter()
     pairs: Counter[tuple[str, str]] = Counter()
     for r in lg.records():
         assert r.message is not None or r.liveliness is not None, r.error
         if r.kind == "stats":
-            stats[r.message.body["island"]].append(r.message.body)
+            stats[r.message.body["island"]].extend(rows_of(r.message.body))
+            messages[r.message.body["island"]] += 1
         elif r.kind == "migrants":
             pairs[r.message.body["src"], r.message.body["dst"]] += 1
     assert sorted(stats) == ["0", "1"]
@@ -121,6 +124,8 @@ def test_run_records_every_message_it_sent(paper_run):
         assert all(got[g] == 1 for g in range(1, GENERATIONS)), got
         assert got[GENERATIONS] == 2  # the generation and the final statistics
         assert len(bodies) == len(history) + (got[0] - 1) + 1
+        # the rows travel together: far fewer messages than generations
+        assert messages[island] * 5 < len(bodies), messages
         assert [b["gen"] for b in bodies] == sorted(b["gen"] for b in bodies)
     interval = summary["migration"]["interval"]
     assert pairs == {("0", "1"): GENERATIONS // interval, ("1", "0"): GENERATIONS // interval}
@@ -187,7 +192,7 @@ def test_sigkill_of_the_run_leaves_a_log_that_replay_salvages(procs, tmp_path): 
     assert "INCOMPLETE (salvaged)" in r.stdout
     lg = read_log(path)
     assert lg.salvaged and f"kept {lg.message_count} messages" in warning[0]
-    gens = [r.message.body["gen"] for r in lg.records() if r.kind == "stats"]
+    gens = [int(r.message.body["gen"][-1]) for r in lg.records() if r.kind == "stats"]
     assert max(gens) >= 10  # the flushed chunks hold the run's first generations
     strict = cli("replay", str(path), "--strict", "--no-plots")
     assert strict.returncode == 2 and strict.stderr.startswith("error: bus.mcap: ")

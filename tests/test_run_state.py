@@ -15,6 +15,7 @@ from archipel.coordinator.summary import run_status
 from archipel.coordinator.termination import TerminationRules
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.stats import StatsRows
 from archipel.shared.log.reader import Record, jsonable
 from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.runconfig import RunConfig
@@ -54,22 +55,24 @@ def make_state(**opts: Any) -> RunState:
 
 
 def stats(island: str, gen: int, *, paused: bool = False) -> dict[str, Any]:
-    """A stats body of ``island`` at ``gen``."""
-    return {
-        "island": island,
-        "gen": gen,
-        "evaluations": 8 * (gen + 1),
-        "means": np.full(3, 0.5 + gen / 100),
-        "pc1": 0.9,
-        "pc2": 0.8,
-        "feasible_share": 1.0,
-        "front_size": 4,
-        "hv": 0.1 + gen / 100,
-        "population": 8,
-        "immigrants": 0,
-        "consumed": [],
-        "paused": paused,
-    }
+    """A one-row stats body of ``island`` at ``gen``."""
+    rows = StatsRows()
+    rows.add(
+        {
+            "gen": gen,
+            "evaluations": 8 * (gen + 1),
+            "means": np.full(3, 0.5 + gen / 100),
+            "pc1": 0.9,
+            "pc2": 0.8,
+            "feasible_share": 1.0,
+            "front_size": 4,
+            "hv": 0.1 + gen / 100,
+            "population": 8,
+            "immigrants": 0,
+        },
+        [],
+    )
+    return rows.body(island, paused)
 
 
 def sphere(rng: np.random.Generator, rows: int, n_obj: int = 3) -> dict[str, np.ndarray]:

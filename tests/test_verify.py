@@ -21,6 +21,7 @@ from support.processes import ROOT, Procs, archipel, finish
 
 from archipel.island.verify import Difference, _compare, _Mismatch, verify_log
 from archipel.shared.bus import codec
+from archipel.shared.bus.stats import rows_of
 from archipel.shared.log.reader import Record, read_log
 
 PAPER = str(ROOT / "scenarios" / "paper.toml")
@@ -110,8 +111,8 @@ def consumed_batches(log_path: Path) -> list[tuple[str, int, str, int]]:
     out = []
     for r in read_log(log_path).records():
         if r.message is not None and r.message.kind == "stats":
-            b = r.message.body
-            out += [(b["island"], b["gen"], s, k) for s, k in b["consumed"]]
+            for row in rows_of(r.message.body):
+                out += [(row["island"], row["gen"], s, k) for s, k in row["consumed"]]
     return out
 
 
@@ -159,9 +160,14 @@ def test_verify_names_an_altered_statistic_and_an_altered_checkpoint(async_log, 
 
     def edit_stats(r: Record) -> bytes | None:
         m = r.message
-        if m is None or m.kind != "stats" or (m.body["island"], m.body["gen"]) != ("1", 17):
+        if m is None or m.kind != "stats" or m.body["island"] != "1" or 17 not in m.body["gen"]:
             return None
-        return reencode(r, lambda b: b.update(hv=b["hv"] + 1e-12))
+        at = int(np.flatnonzero(m.body["gen"] == 17)[0])
+
+        def nudge(b: dict[str, Any]) -> None:
+            b["hv"][at] += 1e-12
+
+        return reencode(r, nudge)
 
     rewrite(async_log, bad, edit_stats)
     first = verify_log(read_log(bad)).first_difference

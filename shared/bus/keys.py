@@ -95,8 +95,8 @@ KEYS: tuple[KeySpec, ...] = (
     ),
     KeySpec(
         "stats", "island/{island}/stats", "put", "island", ("stats",), "drop",
-        "per generation: gen, evaluations, objective means, pc1/pc2, front size, HV, "
-        "immigrant batches consumed",
+        "every generation's gen, evaluations, objective means, pc1/pc2, front size, HV, "
+        "immigrant batches consumed; the rows of up to a quarter second per message",
     ),
     KeySpec(
         "front", "island/{island}/front", "put", "island", ("front",), "block",

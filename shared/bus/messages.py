@@ -7,6 +7,10 @@ Adding, removing or retyping a field is a :data:`SCHEMA_VERSION` change.
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from archipel.shared.bus.schema import (
     Arr,
     Bool,
@@ -27,13 +31,14 @@ from archipel.shared.bus.schema import (
 
 __all__ = ["CONTROL_COMMANDS", "EVENTS", "SCHEMA", "SCHEMA_VERSION", "STATE"]
 
-SCHEMA_VERSION = 1  # the `v` of every envelope
+SCHEMA_VERSION = 2  # the `v` of every envelope
 
 ID = Str(name=True)
 COUNT = Int(0)
 REAL = Float()
 SHARE = Float(min=0.0, max=1.0)
 F8 = "<f8"
+I8 = "<i8"
 
 
 def _block(rows: str, what: str) -> dict[str, Field]:
@@ -44,6 +49,18 @@ def _block(rows: str, what: str) -> dict[str, Field]:
         "V": Field(Arr(F8, (rows, "n_con")), "per-constraint violations"),
         "CV": Field(Arr(F8, (rows,)), "total constraint violation"),
     }
+
+
+def _stats_rule(body: dict[str, Any]) -> str | None:
+    """What is inconsistent across the rows of a stats body (None: nothing)."""
+    gen = body["gen"]
+    if gen.size == 0:
+        return "no rows"
+    if gen.size > 1 and (np.diff(gen) < 0).any():
+        return "gen decreases"
+    if int(body["consumed_n"].sum()) != len(body["consumed"]):
+        return "consumed_n does not sum to the length of consumed"
+    return None
 
 
 CONTROL_COMMANDS = ("pause", "resume", "stop", "set", "checkpoint")
@@ -77,23 +94,32 @@ STATE = record(
 
 SCHEMA: dict[str, Record] = {
     "stats": record(
-        "An island's report after each generation (island/<id>/stats).",
+        "An island's reports of one or more consecutive generations (island/<id>/stats), "
+        "column-wise: row i of every `g`-row array is one generation.",
+        rule=_stats_rule,
+        rule_doc="At least one row; `gen` does not decrease; `consumed_n` sums to the length "
+        "of `consumed`.",
         island=(ID, "island id"),
-        gen=(COUNT, "generation just completed"),
-        evaluations=(COUNT, "evaluations so far"),
-        means=(Arr(F8, ("n_obj",)), "population means of the reported objectives"),
-        pc1=(REAL, "crossover probability of the threat segments"),
-        pc2=(REAL, "crossover probability of the other segments"),
-        feasible_share=(SHARE, "share of feasible individuals"),
-        front_size=(COUNT, "size of the first front"),
-        hv=(REAL, "normalised hypervolume of the feasible first front"),
-        population=(COUNT, "population size"),
-        immigrants=(COUNT, "immigrants offered to this generation's survival"),
+        gen=(Arr(I8, ("g",), min=0), "generation just completed, per row"),
+        evaluations=(Arr(I8, ("g",), min=0), "evaluations so far"),
+        means=(Arr(F8, ("g", "n_obj")), "population means of the reported objectives"),
+        pc1=(Arr(F8, ("g",)), "crossover probability of the threat segments"),
+        pc2=(Arr(F8, ("g",)), "crossover probability of the other segments"),
+        feasible_share=(Arr(F8, ("g",), min=0.0, max=1.0), "share of feasible individuals"),
+        front_size=(Arr(I8, ("g",), min=0), "size of the first front"),
+        hv=(Arr(F8, ("g",)), "normalised hypervolume of the feasible first front"),
+        population=(Arr(I8, ("g",), min=0), "population size"),
+        immigrants=(Arr(I8, ("g",), min=0), "immigrants offered to this generation's survival"),
+        age=(
+            Arr(F8, ("g",), min=0.0),
+            "seconds between each row's generation and the message's send time",
+        ),
+        consumed_n=(Arr(I8, ("g",), min=0), "immigrant batches each row's generation consumed"),
         consumed=(
             ListOf(Tup((ID, COUNT))),
-            "immigrant batches consumed this generation, [src, batch], in the order used",
+            "the consumed batches of all rows, row after row, [src, batch], in the order used",
         ),
-        paused=(Bool(), "the island is paused"),
+        paused=(Bool(), "the island is paused (a paused island's rows are heartbeats)"),
         dropped=optional(
             MapOf(COUNT),
             "what this island dropped so far, by reason: bus messages; migrant batches from "
@@ -101,9 +127,10 @@ SCHEMA: dict[str, Record] = {
             "re-evaluation refuted (immigrant_<reason>)",
         ),
         pc_means=optional(
-            Arr(F8, (2, "n_obj")),
+            Arr(F8, ("g", 2, "n_obj"), finite=False),
             "with pc_scope = global: the weighted means (current, previous) the dynamic "
-            "crossover of this generation used, so the log alone re-executes it",
+            "crossover of each row's generation used, so the log alone re-executes it; a row "
+            "of NaN: the island's own means",
         ),
     ),
     "front": record(

@@ -151,6 +151,8 @@ def protocol_markdown() -> str:
             "|---|---|---|---|",
             *_field_rows(rec),
         ]
+        if rec.rule_doc:
+            out += ["", rec.rule_doc]
     out += [
         "",
         "## Limits (receiver defaults)",

@@ -10,6 +10,7 @@ built from them is :mod:`archipel.shared.bus.messages`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -256,11 +257,13 @@ class Str(Type):
 class Arr(Type):
     """A numpy array of one dtype; ``shape`` entries are ints, problem dimensions named in
     Limits (``n_var``, ``n_obj``, ``n_con``) or row symbols (``k``, ``N``) that must agree
-    across the fields of one message."""
+    across the fields of one message; ``min`` and ``max`` bound every element."""
 
     dtype: str
     shape: tuple[int | str, ...]
     finite: bool = True
+    min: float | None = None
+    max: float | None = None
 
     def check(self, v: Any, ctx: _Ctx, path: Path, depth: int) -> np.ndarray:
         if not isinstance(v, np.ndarray):
@@ -297,11 +300,21 @@ class Arr(Type):
                 )
         if self.finite and v.dtype.kind == "f" and v.size and not np.isfinite(v).all():
             raise DecodeError("not_finite", f"{path_text(path)}: NaN or inf")
+        if v.size and (
+            (self.min is not None and v.min() < self.min)
+            or (self.max is not None and v.max() > self.max)
+        ):
+            raise DecodeError("field", f"{path_text(path)}: outside [{self.min}, {self.max}]")
         return v
 
     def describe(self) -> str:
         s = f"{self.dtype}[{', '.join(str(d) for d in self.shape)}]"
-        return s + (" finite" if self.finite and self.dtype == "<f8" else "")
+        s += " finite" if self.finite and self.dtype == "<f8" else ""
+        if self.min is not None and self.max is not None:
+            s += f" in [{self.min}, {self.max}]"
+        elif self.min is not None:
+            s += f" >= {self.min}"
+        return s
 
 
 @dataclass(frozen=True)
@@ -437,10 +450,13 @@ class Field:
 @dataclass(frozen=True)
 class Record(Type):
     """A map with a fixed set of named fields; unknown fields are rejected (adding one is
-    a schema version change)."""
+    a schema version change). ``rule``, if any, checks what spans fields (it returns what is
+    wrong, or None) and ``rule_doc`` says it for the protocol document."""
 
     fields: dict[str, Field]
     doc: str = ""
+    rule: Callable[[dict[str, Any]], str | None] | None = None
+    rule_doc: str = ""
 
     def check(self, v: Any, ctx: _Ctx, path: Path, depth: int) -> dict[str, Any]:
         if type(v) is not dict:
@@ -456,15 +472,25 @@ class Record(Type):
                 out[name] = f.type.check(v[name], ctx, (path, name), depth + 1)
             elif f.required:
                 raise DecodeError("field", f"{path_text(path)}: missing field {name!r}")
+        wrong = self.rule(out) if self.rule is not None else None
+        if wrong is not None:
+            raise DecodeError("field", f"{path_text(path)}: {wrong}")
         return out
 
     def describe(self) -> str:
         return "map, fields below"
 
 
-def record(doc: str, **fields_: Field | tuple) -> Record:
-    """Record from ``name=(type, doc[, required])`` pairs."""
-    return Record({k: f if isinstance(f, Field) else Field(*f) for k, f in fields_.items()}, doc)
+def record(
+    doc: str,
+    *,
+    rule: Callable[[dict[str, Any]], str | None] | None = None,
+    rule_doc: str = "",
+    **fields_: Field | tuple,
+) -> Record:
+    """Record from ``name=(type, doc[, required])`` pairs, with an optional cross-field rule."""
+    fields = {k: f if isinstance(f, Field) else Field(*f) for k, f in fields_.items()}
+    return Record(fields, doc, rule, rule_doc)
 
 
 def optional(t: Type, doc: str) -> Field:

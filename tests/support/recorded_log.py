@@ -13,6 +13,7 @@ import zenoh
 
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import encode
+from archipel.shared.bus.stats import StatsRows
 from archipel.shared.log.recorder import Recorder
 from support.fake_zenoh import FakeSample, FakeSession, FakeTimestamp
 
@@ -25,12 +26,14 @@ T_SRC = 1_700_000_000_000_000_000  # fake source timestamps start here
 
 # -- message bodies ----------------------------------------------------------------------------
 def stats_body(island: str, gen: int, hv: float) -> dict[str, Any]:
-    """A valid stats body of ``island`` at ``gen``."""
-    return {
-        "island": island, "gen": gen, "evaluations": 10 * gen, "means": np.full(N_OBJ, 0.5),
+    """A valid one-row stats body of ``island`` at ``gen``."""
+    rows = StatsRows()
+    rows.add({
+        "gen": gen, "evaluations": 10 * gen, "means": np.full(N_OBJ, 0.5),
         "pc1": 0.8, "pc2": 0.7, "feasible_share": 1.0, "front_size": 4, "hv": hv,
-        "population": 12, "immigrants": 0, "consumed": [], "paused": False,
-    }  # fmt: skip
+        "population": 12, "immigrants": 0,
+    }, [])  # fmt: skip
+    return rows.body(island, False)
 
 
 def rows(k: int, seed: int, cv: np.ndarray | None = None) -> dict[str, np.ndarray]:
