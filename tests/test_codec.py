@@ -139,7 +139,8 @@ def test_every_kind_has_a_sample():
 def test_round_trip_every_kind(kind):
     payload = encode(kind, "coordinator", 11, SAMPLES[kind], t=123456789)
     msg = decode(payload, expect=kind, limits=limits_for(kind))
-    assert (msg.v, msg.kind, msg.sender, msg.seq, msg.t) == (SCHEMA_VERSION, kind, "coordinator", 11, 123456789)
+    envelope = (msg.v, msg.kind, msg.sender, msg.seq, msg.t)
+    assert envelope == (SCHEMA_VERSION, kind, "coordinator", 11, 123456789)
     assert_same(SAMPLES[kind], msg.body)
     assert decode(payload, expect={kind, "stats"}).kind == kind  # a set works too
 
