@@ -362,7 +362,7 @@ def measure_sim(a: argparse.Namespace, work: Path) -> list[dict[str, Any]]:
             archipel("coordinator", "--problem", "dtlz2", "--objectives", str(N_OBJ),
                      "--variables", str(n_var), "--population", str(rows), "--generations",
                      "10000000", "--listen", e, "--run", run, "--out", str(work / run),
-                     "--quiet", *([] if record else ["--no-record"])),
+                     "--quiet", "--insecure", *([] if record else ["--no-record"])),
             work / f"{run}-coordinator.log",
         )  # fmt: skip
         sim = None
