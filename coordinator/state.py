@@ -501,7 +501,9 @@ class RunState:
             src, batch = consumed[ends[i] - 1]
             rec.batches_in += int(counts[new].sum())
             rec.last_consumed = {"src": src, "batch": batch, "gen": int(gens[i])}
+        # when each row was made: the receive time less its age, never before the row before
         t = np.round(now - self.t0 - b["age"][new], 4)
+        t = np.maximum.accumulate(np.maximum(t, rec.history[-1]["time_s"] if rec.history else t[0]))
         cols = [gens[new], b["evaluations"][new], b["means"][new], *(b[k][new] for k in _COLS), t]
         rec.history.extend(
             self._history_keys, np.column_stack(cols), [text[i] for i in new.tolist()]
