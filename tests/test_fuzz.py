@@ -440,7 +440,6 @@ def test_an_unknown_key_is_named_on_one_line(tmp_path, key):
 
 
 # == bus messages ============================================================================
-@functools.cache
 def _stats_body(s: Any, population: int, pc_means: np.ndarray) -> dict[str, Any]:
     """A one-row stats body of the generation statistics ``s``."""
     rows = StatsRows()
@@ -452,6 +451,7 @@ def _stats_body(s: Any, population: int, pc_means: np.ndarray) -> dict[str, Any]
     return rows.body("0", False, {"version": 1})
 
 
+@functools.cache
 def realistic() -> tuple[dict[str, bytes], dict[str, Limits]]:
     """One payload per kind, built as the island and the coordinator build them, on the paper
     scenario's UAV problem (DSNSGA-III, N = 20, after 3 generations); the Limits a receiver
