@@ -1140,10 +1140,10 @@ FLOODER = textwrap.dedent(
 def test_a_flooded_run_completes_with_every_drop_counted(procs, tmp_path):  # noqa: F811
     """3000 payloads no receiver may accept, on every key of a running run (and as queries on
     its queryables): the run still reaches its generation limit on every island with every
-    generation in its history, nothing fails, and the drops are counted in the status and
-    in summary.json: by the coordinator exactly once for each payload that reached its
-    process (its own recorder is the witness), by each island at most once per payload sent
-    to a key it listens to."""
+    generation in its history (on the stride a long run's bounded history keeps), nothing
+    fails, and the drops are counted in the status and in summary.json: by the coordinator
+    exactly once for each payload that reached its process (its own recorder is the
+    witness), by each island at most once per payload sent to a key it listens to."""
     gens = 12_000  # >= 20 s here (<= 600 generations/s); the flood takes 1-6 s
     e, out = local_endpoint(free_tcp_port()), tmp_path / "out"
     args = run_args(e, FLOOD_RUN, out, *DTLZ, "--islands", "2", "--population", "20")
@@ -1209,8 +1209,10 @@ def test_a_flooded_run_completes_with_every_drop_counted(procs, tmp_path):  # no
         isl = summary["islands"][i]
         assert isl["generations"] == gens and isl["state"] == "finished", isl
         assert LOSS * want <= sum(isl["dropped"].values()) <= want, (i, isl["dropped"], want)
-        history = json.loads((out / "islands" / i / "history.json").read_text())
-        assert [r["gen"] for r in history] == list(range(gens + 1))
+        history = [r["gen"] for r in json.loads((out / "islands" / i / "history.json").read_text())]
+        stride = history[1] - history[0]  # a long run's history keeps every stride-th row
+        want = list(range(0, gens + 1, stride))
+        assert stride in (1, 2, 4, 8) and history == want + ([gens] if want[-1] != gens else [])
     events = json.loads((out / "events.json").read_text())
     assert not [x for x in events if x["event"] in ("failed", "respawned")]
     assert [x["event"] for x in events].count("left") == 2
