@@ -187,6 +187,7 @@ GARBAGE = textwrap.dedent(
     from archipel.shared.bus import codec, keys
     from archipel.shared.bus.auth import BusAuth
     from archipel.shared.bus.session import close_session, make_config, open_session
+    from archipel.shared.bus.stats import StatsRows
     endpoint, run = sys.argv[1], sys.argv[2]
     auth = BusAuth(run, bytes.fromhex(os.environ["ARCHIPEL_SECRET"]))  # a member with bugs
     s = open_session(make_config("peer", connect=[endpoint]))
@@ -199,9 +200,13 @@ GARBAGE = textwrap.dedent(
         return {"X": np.random.rand(k, n_var), "F": F, "V": np.zeros((k, 0)), "CV": np.zeros(k)}
     def enc(kind, body):
         return codec.encode(kind, "intruder", 0, body, validate=False)
-    def stats(means):
-        body = stats_body("0", 1, len(means), population=40, hv=0.1)
-        return {**body, "means": means[None]}
+    def stats(means):  # one valid row (archipel.shared.bus.stats), then the bad means
+        rows = StatsRows()
+        row = {"gen": 1, "evaluations": 40, "means": np.zeros(n_obj), "pc1": 0.8, "pc2": 0.8,
+               "feasible_share": 1.0, "front_size": 1, "hv": 0.1, "population": 40,
+               "immigrants": 0}
+        rows.add(row, [])
+        return {**rows.body("0", False), "means": means[None]}
     front = lambda **kw: {"island": "0", "gen": 1, **block(3, **kw)}
     mig = lambda src, dst, **kw: {"src": src, "dst": dst, "batch": 0, "gen": 1, **block(3, **kw)}
     wrong_version = msgpack.packb({"v": 99, "kind": "front", "sender": "x", "seq": 0, "t": 0,

@@ -30,6 +30,7 @@ OUTSIDER = textwrap.dedent(
     from archipel.shared.bus import codec, keys
     from archipel.shared.bus.auth import BusAuth
     from archipel.shared.bus.session import MSGPACK, make_config, open_session
+    from archipel.shared.bus.stats import StatsRows
     endpoint, run = sys.argv[1], sys.argv[2]
     wrong = BusAuth(run, secrets.token_bytes(32))  # a secret of its own
     s = open_session(make_config("peer", connect=[endpoint]))
@@ -46,7 +47,11 @@ OUTSIDER = textwrap.dedent(
              "immigrants": 0, "rng": {"bit_generator": "PCG64",
                                       "state": {"state": 1, "inc": 1},
                                       "has_uint32": 0, "uinteger": 0}}
-    stats = stats_body("0", 0, n_obj, means=np.full(n_obj, -100.0), hv=1.0, population=40)
+    rows = StatsRows()  # one row of generation 0 that would wipe island 0's history
+    rows.add({"gen": 0, "evaluations": 0, "means": np.full(n_obj, -100.0), "pc1": 0.8,
+              "pc2": 0.8, "feasible_share": 1.0, "front_size": 1, "hv": 1.0, "population": 40,
+              "immigrants": 0}, [])
+    stats = rows.body("0", False)
     forged = [  # (key, kind, sender, body)
         (keys.migrants(run, "999", "0"), "migrants", "999",
          {"src": "999", "dst": "0", "batch": 0, "gen": 1, **block(k)}),
