@@ -21,7 +21,7 @@ from archipel.cli.options import (
     verbose_option,
     zenoh_config_option,
 )
-from archipel.coordinator.client import RunClient
+from archipel.coordinator.client import NoAnswer, RunClient
 from archipel.coordinator.watch import RunWatch
 from archipel.island.launcher import Launcher
 from archipel.island.process import ORPHAN_TIMEOUT_S
@@ -133,15 +133,7 @@ def island(
         with RunClient(endpoints, run_name, mode, timeout, secret=secret) as cl:
             cl.config()  # a coordinator is there, and serves this run
             if not quiet:
-                st = cl.status()
-                click.echo(
-                    f"run {run_name!r}: the coordinator answered on {', '.join(endpoints)} "
-                    f"({st.get('state')}, {st.get('algorithm')} on {st.get('problem')}, "
-                    f"{st.get('generations')} generations, {len(st.get('islands', []))} of "
-                    f"{st.get('expected')} islands joined); starting {count} island"
-                    f"{'s' if count > 1 else ''}",
-                    err=True,
-                )
+                click.echo(_answered(cl, run_name, endpoints, count, timeout), err=True)
             if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
                     f"error: cannot resume island {island_id}: it is running (its liveliness "
@@ -200,6 +192,24 @@ def island(
     )
     if bad:
         sys.exit(max(bad) if all(c > 0 for c in bad) else 1)
+
+
+def _answered(cl: RunClient, run: str, endpoints: list[str], count: int, timeout: float) -> str:
+    """The start line: the run and what its coordinator's status says (access control may
+    keep an island's credentials from reading it: then the line says so, within 3 s)."""
+    try:
+        st = cl.status(timeout=min(timeout, 3.0))
+        about = (
+            f"{st.get('state')}, {st.get('algorithm')} on {st.get('problem')}, "
+            f"{st.get('generations')} generations, {len(st.get('islands', []))} of "
+            f"{st.get('expected')} islands joined"
+        )
+    except NoAnswer:
+        about = "its status is not readable with these credentials"
+    return (
+        f"run {run!r}: the coordinator answered on {', '.join(endpoints)} ({about}); "
+        f"starting {count} island{'s' if count > 1 else ''}"
+    )
 
 
 def _one(

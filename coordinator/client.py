@@ -90,11 +90,13 @@ class RunClient:
         key: str,
         expect: str | tuple[str, ...],
         request: Callable[[], bytes] | None = None,
+        timeout: float | None = None,
     ):
-        """The replies to a query on ``key``; ``request`` makes each attempt's payload (a
-        new seq each, so a retry is not taken for a replay)."""
+        """The replies to a query on ``key`` within ``timeout`` (else the client's);
+        ``request`` makes each attempt's payload (a new seq each, so a retry is not taken
+        for a replay)."""
         assert self.session is not None
-        deadline = time.monotonic() + self.timeout
+        deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
         while True:
             left = deadline - time.monotonic()
             try:
@@ -129,9 +131,10 @@ class RunClient:
             return f"the endpoint is up, but no coordinator serves run {self.run!r} there"
         return "nothing is reachable there: is the endpoint right, is the run up?"
 
-    def status(self) -> dict[str, Any]:
-        """The coordinator's status map."""
-        return self._ask(bus_keys.coordinator_status(self.run), "status")[0].body["status"]
+    def status(self, timeout: float | None = None) -> dict[str, Any]:
+        """The coordinator's status map (waiting ``timeout`` s, else the client's)."""
+        key = bus_keys.coordinator_status(self.run)
+        return self._ask(key, "status", timeout=timeout)[0].body["status"]
 
     def config(self) -> dict[str, Any]:
         """The run configuration map."""
