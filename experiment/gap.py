@@ -12,6 +12,7 @@ import numpy as np
 from archipel.experiment.analysis import Analysis
 from archipel.experiment.best_known import best_known_distance
 from archipel.experiment.stats import Summary
+from archipel.experiment.tables import fmt, md_table
 from archipel.shared.plots import COLOURS, PNG_META, plt
 
 
@@ -91,7 +92,6 @@ def gap_markdown(an: Analysis, out: Path, figure: Path | None) -> list[str]:
     best = best_known_distance(an.scenario.name)
     if math.isnan(best) or not an.values:
         return []
-    from archipel.experiment.report import fmt, md_table  # report imports this module
 
     s = [
         "",

@@ -33,29 +33,11 @@ from archipel.experiment.mechanism import (
     variation_comparisons,
 )
 from archipel.experiment.stats import Summary
+from archipel.experiment.tables import fmt, md_table
 
 COMPARED = ["best_distance", "best_time", "best_threat", "best_coordination", "hv", "igd_plus"]
 ABLATION_MEASURES = ["hv", "hv_quarter", "igd_plus", "best_distance", "best_threat"]
 ISLAND_MEASURES = ["hv", "igd_plus", "best_distance", "best_threat", "best_coordination"]
-
-
-def fmt(x: Any, p: bool = False) -> str:
-    """A number for a table: p-values with 2 significant digits, large values with one
-    decimal, others with 4 significant digits; NaN and inf as words."""
-    if x is None:
-        return "-"
-    if isinstance(x, str):
-        return x
-    if isinstance(x, bool | int | np.integer):
-        return str(int(x))
-    x = float(x)
-    if math.isnan(x):
-        return "nan"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    if p:
-        return f"{x:.2g}"
-    return f"{x:.1f}" if abs(x) >= 1000 else f"{x:.4g}"
 
 
 def clean(obj: Any) -> Any:
@@ -71,12 +53,6 @@ def clean(obj: Any) -> Any:
     if isinstance(obj, float | np.floating):
         return float(obj) if math.isfinite(obj) else None
     return obj
-
-
-def md_table(header: list[str], rows: list[list[Any]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(fmt(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines)
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
