@@ -132,8 +132,6 @@ def island(
     try:
         with RunClient(endpoints, run_name, mode, timeout, secret=secret) as cl:
             cl.config()  # a coordinator is there, and serves this run
-            if not quiet:
-                click.echo(_answered(cl, run_name, endpoints, count, timeout), err=True)
             if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
                     f"error: cannot resume island {island_id}: it is running (its liveliness "
@@ -148,6 +146,8 @@ def island(
                     f"{', '.join(endpoints)} (its liveliness token is on the bus); give "
                     "another --id, or none for a new one"
                 )
+            if not quiet:  # after the refusals: a refused island starts nothing
+                click.echo(_answered(cl, run_name, endpoints, count, timeout), err=True)
         log.debug("the coordinator answered in %.2f s", time.monotonic() - t0)
     except ValueError as e:
         raise InputError(str(e)) from None
