@@ -13,6 +13,7 @@ from archipel.cli.errors import Group
 COMMANDS: dict[str, str] = {
     "solve": "archipel.cli.solve:solve",
     "evaluate": "archipel.cli.evaluate:evaluate",
+    "plans": "archipel.cli.plans:plans",
     "run": "archipel.cli.run:run",
     "coordinator": "archipel.cli.coordinator:coordinator",
     "island": "archipel.cli.island:island",

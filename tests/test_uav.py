@@ -798,7 +798,7 @@ def test_cli_bad_json_and_shapes(tmp_path):
         tmp_path, {"trajectories": pt}
     )
     assert 'missing key "trajectories"' in _bad(tmp_path, {})
-    assert "unknown key 'trajectory' (allowed: trajectories, speeds)" in _bad(
+    assert "unknown key 'trajectory' (allowed: trajectories, speeds; best.json's" in _bad(
         tmp_path, {"trajectory": t}
     )
     assert "unknown key 'speed'" in _bad(tmp_path, {"trajectories": t, "speed": []})
