@@ -13,6 +13,7 @@ import click
 
 from archipel.cli.errors import EXIT_BAD_INPUT, Group
 from archipel.cli.options import (
+    check_endpoints,
     flag,
     insecure_option,
     mode_option,
@@ -157,9 +158,7 @@ class Ctl:
             raise InputError(f"missing option --connect ENDPOINT {usage}")
         if not self.given_run:
             raise InputError(f"missing option --run NAME {usage}")
-        for e in self.connect:
-            if "/" not in e:
-                raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
+        check_endpoints(self.connect)
         secret, _ = resolve_secret(
             self.secret_file, self.insecure, tls=not steer or uses_tls(self.connect)
         )

@@ -12,6 +12,8 @@ import click
 
 from archipel.cli.errors import Command
 from archipel.cli.options import (
+    check_endpoints,
+    connect_option,
     flag,
     insecure_option,
     mode_option,
@@ -35,13 +37,10 @@ log = logging.getLogger("archipel.island")
 
 
 @click.command(cls=Command, short_help="Island processes for a run coordinated elsewhere.")
-@option(
-    "--connect",
-    metavar="ENDPOINT",
-    required=True,
-    multiple=True,
-    help="The coordinator's endpoint (peer mode) or a zenoh router's (client mode); "
+@connect_option(
+    "The coordinator's endpoint (peer mode) or a zenoh router's (client mode); "
     "repeat it to give a client routers to fall back on.",
+    required=True,
 )
 @option("--run", "run_name", metavar="NAME", required=True, help="The run to join.")
 @option(
@@ -119,9 +118,7 @@ def island(
     """
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
     logging.basicConfig(level=level, format="%(name)s: %(levelname)s %(message)s")
-    for e in connect:
-        if "/" not in e:
-            raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
+    check_endpoints(connect)
     endpoints = list(connect)
     if island_id is not None and count != 1:
         raise InputError("--id names one island; it cannot be used with --count > 1")

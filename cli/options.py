@@ -11,6 +11,7 @@ from typing import Any
 import click
 
 from archipel.shared.bus.session import ZENOH_CONFIG_ENV
+from archipel.shared.errors import InputError
 
 Decorator = Callable[[Callable[..., Any]], Callable[..., Any]]
 
@@ -42,6 +43,18 @@ verbose_option = option("--verbose", "-v", count=True, help="Log more (-v info, 
 def quiet_option(help: str = "No progress lines.") -> Decorator:  # noqa: A002 - click's name
     """``--quiet``/``-q``, the same short option on every command that has it."""
     return flag("--quiet", "-q", help=help)
+
+
+def connect_option(help: str, required: bool = False) -> Decorator:  # noqa: A002 - click's name
+    """``--connect ENDPOINT``, repeatable, with the command's own help (what it connects to)."""
+    return option("--connect", metavar="ENDPOINT", multiple=True, required=required, help=help)
+
+
+def check_endpoints(connect: tuple[str, ...] | list[str]) -> None:
+    """InputError naming the first --connect endpoint that is not of the form tcp/HOST:PORT."""
+    for e in connect:
+        if "/" not in e:
+            raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
 
 
 mode_option = option(

@@ -12,7 +12,15 @@ from typing import TYPE_CHECKING
 import click
 
 from archipel.cli.errors import Command
-from archipel.cli.options import flag, mode_option, option, secret_file_option, zenoh_config_option
+from archipel.cli.options import (
+    check_endpoints,
+    connect_option,
+    flag,
+    mode_option,
+    option,
+    secret_file_option,
+    zenoh_config_option,
+)
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.auth import load_secret, resolve_secret
 from archipel.shared.bus.session import uses_tls
@@ -38,12 +46,7 @@ def log_path(source: Path) -> Path:
 
 @click.command(cls=Command, short_help="A live web view of a run, or of its recorded log.")
 @click.argument("source", required=False, type=click.Path(path_type=Path))
-@option(
-    "--connect",
-    metavar="ENDPOINT",
-    multiple=True,
-    help="View the live run of --run on this endpoint (the coordinator's or a router's).",
-)
+@connect_option("View the live run of --run on this endpoint (the coordinator's or a router's).")
 @option("--run", "run_name", metavar="NAME", help="With --connect: the run's name.")
 @option("--host", default="127.0.0.1", help="Address to serve the page on.")
 @option("--port", type=click.IntRange(0, 65535), default=8765, help="Port (0: any free one).")
@@ -110,9 +113,7 @@ def view(
     if source is None:
         if not connect or not run_name:
             raise InputError("give SOURCE (a run folder or bus.mcap), or --connect and --run")
-        for e in connect:
-            if "/" not in e:
-                raise InputError(f"--connect: {e!r} is not of the form tcp/HOST:PORT")
+        check_endpoints(connect)
         bus_keys.check_name(run_name, "run name")
     if control and source is not None:
         raise InputError("--control: a recorded run cannot be steered")
