@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from support.proc_scan import live_processes
 
 from archipel.shared.bus.session import free_tcp_port
 from archipel.shared.log.reader import read_log
@@ -46,23 +47,6 @@ pytestmark = [
 ]
 
 
-def _live_processes() -> dict[int, tuple[str, str]]:
-    """pid -> (comm, command line) of every process that is not a zombie."""
-    found = {}
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
-            comm = (proc / "comm").read_text().strip()
-            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:  # gone meanwhile
-            continue
-        if state != "Z":
-            found[int(proc.name)] = (comm, cmdline)
-    return found
-
-
 def _leftover(before: set[int], comms: tuple[str, ...], mark: str, wait: float = 15) -> set[int]:
     """Processes not in ``before`` whose name starts with one of ``comms`` or whose command
     line holds ``mark``, after waiting up to ``wait`` seconds for them to end."""
@@ -70,8 +54,8 @@ def _leftover(before: set[int], comms: tuple[str, ...], mark: str, wait: float =
     while True:
         found = {
             pid
-            for pid, (comm, cmdline) in _live_processes().items()
-            if pid not in before and (comm.startswith(comms) or mark in cmdline)
+            for pid, p in live_processes().items()
+            if pid not in before and (p.comm.startswith(comms) or mark in p.cmdline)
         }
         if not found or time.monotonic() > deadline:
             return found
@@ -120,7 +104,7 @@ class Cluster:
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[Cluster]:
-    before = set(_live_processes())
+    before = set(live_processes())
     c = Cluster()
     try:
         c.up()
@@ -132,7 +116,7 @@ def cluster() -> Iterator[Cluster]:
 
 
 def test_batch_script_runs_router_coordinator_and_islands(cluster: Cluster, tmp_path: Path):
-    before = set(_live_processes())
+    before = set(live_processes())
     run = f"slurm-test-{os.getpid()}"
     out = tmp_path / "result"
     job_log = tmp_path / "job.out"

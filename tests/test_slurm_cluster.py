@@ -26,6 +26,7 @@ from pathlib import Path
 
 import pytest
 from support.cluster import unavailable
+from support.proc_scan import live_processes
 
 from archipel.shared.log.reader import read_log
 
@@ -50,24 +51,6 @@ pytestmark = [
 ]
 
 
-def _processes() -> dict[int, tuple[str, str]]:
-    """pid -> (network namespace, name and command line) of every non-zombie process."""
-    found = {}
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
-            comm = (proc / "comm").read_text().strip()
-            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            net = os.readlink(proc / "ns" / "net")
-        except OSError:  # gone meanwhile
-            continue
-        if state != "Z":
-            found[int(proc.name)] = (net, f"{comm} {cmdline}")
-    return found
-
-
 def _leftover(
     nets: set[str], mark: str, keep: tuple[str, ...] = (), wait: float = 15
 ) -> dict[int, str]:
@@ -78,8 +61,9 @@ def _leftover(
     while True:
         found = {
             pid: cmd
-            for pid, (net, cmd) in _processes().items()
-            if (net in nets or mark in cmd) and not cmd.startswith(keep)
+            for pid, p in live_processes().items()
+            for cmd in (f"{p.comm} {p.cmdline}",)
+            if (p.net in nets or mark in cmd) and not cmd.startswith(keep)
         }
         if not found or time.monotonic() > deadline:
             return found
