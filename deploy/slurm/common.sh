@@ -1,7 +1,15 @@
 # shellcheck shell=bash
-# What single-node.sh and multi-node.sh share: installing Debian's slurm-wlm and munge,
-# and starting and stopping daemons by their pid files. Sourced; the caller defines
-# say, die and $dir (where the apt log goes).
+# What single-node.sh and multi-node.sh share: messages, claiming the cluster's directory,
+# installing Debian's slurm-wlm and munge, the slurm.conf lines of a cluster without
+# systemd or cgroups, and starting and stopping daemons by their pid files. Sourced; the
+# caller sets $script (its name in messages), $dir (the cluster's directory, where the apt
+# log goes) and $marker, and defines down.
+
+say() { echo "$script: $*"; }
+die() {
+    echo "$script: $*" >&2
+    exit 1
+}
 
 now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
@@ -43,6 +51,49 @@ install_packages() {
         die "apt-get install failed (exit $rc)"
     fi
     say "installed slurm-wlm and munge in $(since "$t0") s"
+}
+
+# Make $dir the cluster's (refused when it holds anything else), bring it down again if up
+# fails from here on (the caller clears the EXIT trap once up), and install the packages.
+claim_dir() {
+    if [ -d "$dir" ] && [ ! -e "$marker" ] && [ -n "$(ls -A "$dir")" ]; then
+        die "$dir is not empty (down would remove it)"
+    fi
+    trap down EXIT # a failed start leaves nothing behind
+    mkdir -p "$dir"
+    chmod 755 "$dir"
+    touch "$marker"
+    install_packages
+}
+
+# The slurm.conf lines both clusters share: root, munge's socket under $dir, the state
+# folder, and no systemd and no cgroup delegation (processes tracked through /proc).
+common_conf() {
+    cat <<EOF
+SlurmUser=root
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket=$dir/munge/munge.socket
+StateSaveLocation=$dir/state
+# no systemd and no cgroup delegation here: track processes through /proc, bind nothing
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+MpiDefault=none
+MailProg=/bin/true
+ReturnToService=2
+EOF
+}
+
+# The end of down: munged stopped last (the slurm daemons use it until they end), then
+# $dir removed.
+stop_munged_and_remove_dir() {
+    stop_daemons "$dir/munge/munged.pid"
+    rm -rf "$dir"
+    say "cluster down, $dir removed"
 }
 
 # munged with its own key, socket, pid, log and seed files under $1.

@@ -53,11 +53,7 @@ ctl=$prefix-h1
 netns=(bash "$(dirname "$0")/../netns/cluster.sh")
 export SLURM_CONF=$conf
 
-say() { echo "multi-node: $*"; }
-die() {
-    echo "multi-node: $*" >&2
-    exit 1
-}
+script=multi-node
 # shellcheck source=deploy/slurm/common.sh
 . "$(dirname "$0")/common.sh"
 
@@ -85,28 +81,14 @@ write_conf() {
 # written by deploy/slurm/multi-node.sh
 ClusterName=$prefix
 SlurmctldHost=$ctl($subnet.1)
-SlurmUser=root
-AuthType=auth/munge
-CredType=cred/munge
-AuthInfo=socket=$dir/munge/munge.socket
-StateSaveLocation=$dir/state
+$(common_conf)
 SlurmdSpoolDir=$dir/spool/%n
 SlurmctldPidFile=$dir/run/slurmctld.pid
 SlurmdPidFile=$dir/run/slurmd-%n.pid
 SlurmctldLogFile=$dir/log/slurmctld.log
 SlurmdLogFile=$dir/log/slurmd-%n.log
-# no systemd and no cgroup delegation here: track processes through /proc, bind nothing
-ProctrackType=proctrack/linuxproc
-TaskPlugin=task/none
-JobAcctGatherType=jobacct_gather/none
-AccountingStorageType=accounting_storage/none
-SelectType=select/cons_tres
-SelectTypeParameters=CR_Core
 # the nodes share this machine's cores: take each node's CPUs from here, not from slurmd
 SlurmdParameters=config_overrides
-MpiDefault=none
-MailProg=/bin/true
-ReturnToService=2
 EOF
         for ((i = 2; i <= nodes + 1; i++)); do
             echo "NodeName=$prefix-h$i NodeAddr=$subnet.$i CPUs=$cpus RealMemory=$mem State=UNKNOWN"
@@ -136,14 +118,7 @@ idle_nodes() {
 up() {
     [ "$(id -u)" -eq 0 ] || die "needs root"
     [ -z "$(hosts)" ] || die "hosts $prefix-h* exist already (run: $0 down --prefix $prefix)"
-    if [ -d "$dir" ] && [ ! -e "$marker" ] && [ -n "$(ls -A "$dir")" ]; then
-        die "$dir is not empty (down would remove it)"
-    fi
-    trap down EXIT # a failed start leaves nothing behind
-    mkdir -p "$dir"
-    chmod 755 "$dir"
-    touch "$marker"
-    install_packages
+    claim_dir
     local t0 i
     t0=$(now)
     "${netns[@]}" up $((nodes + 1)) --prefix "$prefix" --subnet "$subnet" >/dev/null
@@ -177,11 +152,9 @@ down() {
         cancel_jobs ip netns exec "$ctl"
     fi
     stop_daemons "$dir"/run/slurmd-*.pid "$dir/run/slurmctld.pid"
-    stop_daemons "$dir/munge/munged.pid" # last: the slurm daemons use it until they end
     "${netns[@]}" down --prefix "$prefix" # kills whatever still runs on the hosts
     rm -rf /etc/netns/"$prefix"-h*
-    rm -rf "$dir"
-    say "cluster down, $dir removed"
+    stop_munged_and_remove_dir
 }
 
 case $action in

@@ -33,11 +33,7 @@ marker=$dir/.archipel-single-node
 conf=$dir/slurm.conf
 export SLURM_CONF=$conf
 
-say() { echo "single-node: $*"; }
-die() {
-    echo "single-node: $*" >&2
-    exit 1
-}
+script=single-node
 # shellcheck source=deploy/slurm/common.sh
 . "$(dirname "$0")/common.sh"
 
@@ -52,26 +48,12 @@ write_conf() {
 # written by deploy/slurm/single-node.sh
 ClusterName=archipel
 SlurmctldHost=$host
-SlurmUser=root
-AuthType=auth/munge
-CredType=cred/munge
-AuthInfo=socket=$dir/munge/munge.socket
-StateSaveLocation=$dir/state
+$(common_conf)
 SlurmdSpoolDir=$dir/spool
 SlurmctldPidFile=$dir/slurmctld.pid
 SlurmdPidFile=$dir/slurmd.pid
 SlurmctldLogFile=$dir/log/slurmctld.log
 SlurmdLogFile=$dir/log/slurmd.log
-# no systemd and no cgroup delegation here: track processes through /proc, bind nothing
-ProctrackType=proctrack/linuxproc
-TaskPlugin=task/none
-JobAcctGatherType=jobacct_gather/none
-AccountingStorageType=accounting_storage/none
-SelectType=select/cons_tres
-SelectTypeParameters=CR_Core
-MpiDefault=none
-MailProg=/bin/true
-ReturnToService=2
 $node State=UNKNOWN
 PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF
@@ -82,14 +64,7 @@ up() {
     if alive "$dir/slurmctld.pid" || alive "$dir/slurmd.pid" || alive "$dir/munge/munged.pid"; then
         die "a cluster is already up in $dir (run: $0 down --dir $dir)"
     fi
-    if [ -d "$dir" ] && [ ! -e "$marker" ] && [ -n "$(ls -A "$dir")" ]; then
-        die "$dir is not empty (down would remove it)"
-    fi
-    trap down EXIT # a failed start leaves nothing behind
-    mkdir -p "$dir"
-    chmod 755 "$dir"
-    touch "$marker"
-    install_packages
+    claim_dir
     local t0
     t0=$(now)
     mkdir -p "$dir/state" "$dir/spool" "$dir/log"
@@ -116,9 +91,7 @@ down() {
         cancel_jobs
     fi
     stop_daemons "$dir/slurmd.pid" "$dir/slurmctld.pid"
-    stop_daemons "$dir/munge/munged.pid" # last: the slurm daemons use it until they end
-    rm -rf "$dir"
-    say "cluster down, $dir removed"
+    stop_munged_and_remove_dir
 }
 
 case $action in
