@@ -16,9 +16,9 @@ HELP = """Write the trajectories of front members of RUN_DIR to --out as JSON.
 
 RUN_DIR is a result folder of `archipel solve`, `run` or `coordinator` on a UAV scenario
 (its front.csv; the scenario is the file its summary.json names, or --scenario). Rows are
-those of front.csv, from 0 (the line after the header). Every member is re-evaluated first:
-when the scenario no longer gives front.csv's objectives (to 1e-9 relative) nothing is
-written.
+those of front.csv, from 0 (the line after the header). The whole front is re-evaluated
+first: when the scenario no longer gives front.csv's objectives (to 1e-9 relative) nothing
+is written.
 
 Choose the members with one of --rows, --all (the default) or --best.
 

@@ -11,8 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from support.processes import finish
+from support.runs import run_args
 
 from archipel.cli.main import main
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.scenario import dump_toml, load_scenario, scenario_to_dict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -210,3 +213,16 @@ def test_evaluate_refuses_a_plans_file_edited_in_one_place_only(runs, tmp_path):
     assert "format: \"archipel-plans/9\" is not 'archipel-plans/1'" in _error(
         "evaluate", "contested", path
     )
+
+
+def test_an_island_run_s_merged_front_evaluates_back(procs, tmp_path):
+    """An `archipel run` of 2 island processes over zenoh: its merged front (re-evaluated by
+    the coordinator) comes back through plans and evaluate."""
+    e, out = local_endpoint(free_tcp_port()), tmp_path / "run"
+    args = run_args(e, "plans", out, "paper", "--islands", "2", "--population", "12")
+    p = procs.start([*args, "--generations", "8", "--no-record"], "run")
+    assert finish(procs, p) == 0, procs.output(p)
+    F, _ = front_csv(out)
+    path, doc = plans(tmp_path, out, "--all")
+    assert doc["front_size"] == len(F) > 0
+    np.testing.assert_allclose(objectives(evaluated("paper", path)), F, rtol=REL, atol=0)
