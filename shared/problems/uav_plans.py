@@ -62,13 +62,6 @@ class _Checker:
             f"{self.source}: {where}: {problem}" if where else f"{self.source}: {problem}"
         )
 
-    def numbers(self, value: Any, where: str, count: int, what: str) -> np.ndarray:
-        if not isinstance(value, list):
-            raise self.fail(where, f"expected a list of {count} {what}, got {_show(value)}")
-        if len(value) != count:
-            raise self.fail(where, f"expected {count} {what}, got {len(value)}")
-        return np.asarray(value, dtype=object)
-
     def trajectory_set(self, obj: Any, where: str) -> tuple[np.ndarray, np.ndarray | None]:
         """The points (q, n+1, 3) and speeds (q, n) or None of one trajectory object."""
         at = (lambda s: f"{where}.{s}") if where else (lambda s: s)
