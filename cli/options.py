@@ -1,8 +1,10 @@
-"""Click options shared by several commands (the bus session, the scenario argument) and the
+"""Click options shared by several commands (the bus session, the scenario argument, a user
+problem's arguments) and the
 option class that shows every default one way. Light: `archipel ctl` imports it."""
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -100,3 +102,29 @@ def scenario_argument(**kw: Any) -> Decorator:
     """The SCENARIO argument: a built-in name (``archipel scenarios``) or a TOML file."""
     metavar = "SCENARIO" if kw.get("required", True) else "[SCENARIO]"
     return click.argument("scenario", metavar=metavar, callback=_scenario, **kw)
+
+
+def _problem_args(ctx: click.Context, param: click.Parameter, values: tuple[str, ...]) -> dict:
+    """KEY=VALUE pairs into a dict, each value parsed as JSON when it parses, else a string."""
+    args: dict[str, Any] = {}
+    for text in values:
+        key, sep, value = text.partition("=")
+        if not sep or not key.strip():
+            raise click.BadParameter(f"{text!r} is not KEY=VALUE", ctx, param)
+        try:
+            args[key.strip()] = json.loads(value)
+        except ValueError:
+            args[key.strip()] = value
+    return args
+
+
+problem_arg_option = option(
+    "--problem-arg",
+    "problem_args",
+    metavar="KEY=VALUE",
+    multiple=True,
+    callback=_problem_args,
+    show_default="none",
+    help="An argument of --problem MODULE:ATTR's class or factory (repeatable); VALUE is "
+    'read as JSON when it parses (3, 0.5, true, [1,2], "text"), else as a string.',
+)

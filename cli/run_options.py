@@ -9,22 +9,26 @@ from typing import Any
 
 import click
 
-from archipel.cli.options import flag, option, quiet_option, scenario_argument
+from archipel.cli.options import flag, option, problem_arg_option, quiet_option, scenario_argument
 from archipel.coordinator.commands import SET_RANGES
 from archipel.coordinator.topology import KINDS
 from archipel.shared.moea.registry import ALGORITHMS
 
 
 def problem_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    """SCENARIO or a built-in --problem with --objectives and --variables."""
+    """SCENARIO, a built-in --problem with --objectives and --variables, or a problem of the
+    user's own, --problem MODULE:ATTR with --problem-arg."""
     opts = [
         scenario_argument(required=False),
         option(
             "--problem",
             "problem_name",
-            metavar="NAME",
-            help="A built-in problem instead of a scenario: dtlz1, dtlz2, dtlz3, dtlz4.",
+            metavar="NAME|MODULE:ATTR",
+            help="A problem instead of a scenario: a built-in one (dtlz1, dtlz2, dtlz3, "
+            "dtlz4) or your own, MODULE:ATTR (an instance, class or factory in an importable "
+            "module; docs/problems.md).",
         ),
+        problem_arg_option,
         option(
             "--objectives",
             type=click.IntRange(2, 30),
@@ -97,7 +101,8 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         option(
             "--algorithm",
             metavar="NAME[,NAME...]",
-            default="dsnsga3",
+            default=None,
+            show_default="dsnsga3; nsga3 for --problem MODULE:ATTR",
             help=f"One of {', '.join(sorted(ALGORITHMS))}; a comma-separated list gives the "
             "islands different algorithms (island i runs the (i mod k)-th).",
         ),

@@ -22,7 +22,7 @@ from archipel.island.solve import default_out, solve_to_folder
 from archipel.shared.disk_need import results_need
 from archipel.shared.moea.registry import ALGORITHMS
 from archipel.shared.out_folder import claim
-from archipel.shared.problems.spec import build_problem
+from archipel.shared.problems.spec import build_problem, default_algorithm
 
 
 @click.command(cls=Command, short_help="Optimise on one island, without a bus.")
@@ -30,7 +30,8 @@ from archipel.shared.problems.spec import build_problem
 @option(
     "--algorithm",
     type=click.Choice(sorted(ALGORITHMS)),
-    default="dsnsga3",
+    default=None,
+    show_default="dsnsga3; nsga3 for --problem MODULE:ATTR",
     help="The optimiser.",
 )
 @population_option
@@ -52,9 +53,10 @@ from archipel.shared.problems.spec import build_problem
 def solve(
     scenario: Path | None,
     problem_name: str | None,
+    problem_args: dict,
     objectives: int | None,
     variables: int | None,
-    algorithm: str,
+    algorithm: str | None,
     population: int | None,
     generations: int | None,
     seed: int,
@@ -86,8 +88,10 @@ def solve(
       archipel solve paper --generations 200 --out results/paper
       archipel solve my-scenario.toml --algorithm nsga3 --seed 7
       archipel solve --problem dtlz2 --objectives 3 --population 92
+      archipel solve --problem mymodule:MyProblem --problem-arg size=10
     """
-    spec = build_problem(scenario, problem_name, objectives, variables)
+    spec = build_problem(scenario, problem_name, objectives, variables, problem_args)
+    algorithm = algorithm or default_algorithm(spec)
     out = out or default_out(spec, algorithm, seed)
     p = spec.problem
     need = results_need(

@@ -19,8 +19,19 @@ from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.termination import TerminationRules
 from archipel.shared.errors import InputError
 from archipel.shared.problems.capacity import check_bus, check_memory
-from archipel.shared.problems.registry import builtin_problem_config, scenario_problem_config
-from archipel.shared.problems.spec import ProblemSpec, build_problem
+from archipel.shared.problems.checked import hv_box_source
+from archipel.shared.problems.registry import (
+    builtin_problem_config,
+    scenario_problem_config,
+    with_hv_box,
+)
+from archipel.shared.problems.spec import (
+    ProblemSpec,
+    build_problem,
+    check_algorithms,
+    default_algorithm,
+)
+from archipel.shared.problems.user import python_problem_config
 from archipel.shared.runconfig import RunConfig
 
 __all__ = ["RunSetup", "build_run", "coordinator_options", "log_summary", "run_summary"]
@@ -49,7 +60,11 @@ def _run_name(text: str) -> str:
 def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None) -> RunSetup:
     """Validate the shared options (InputError on bad input) into a :class:`RunSetup`."""
     scenario = kw["scenario"]
-    spec = build_problem(scenario, kw["problem_name"], kw["objectives"], kw["variables"])
+    spec = build_problem(
+        scenario, kw["problem_name"], kw["objectives"], kw["variables"], kw.get("problem_args")
+    )
+    algorithms = kw["algorithm"] or default_algorithm(spec)
+    check_algorithms(spec, algorithms)
     settings = spec.settings
     if kw["pc_rule"] is not None:
         settings = dataclasses.replace(settings, pc_rule=kw["pc_rule"])
@@ -68,6 +83,9 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
     if spec.scenario is not None:
         problem_cfg = scenario_problem_config(spec.scenario)
+    elif spec.ref is not None:
+        problem_cfg = python_problem_config(spec.ref, spec.args)
+        problem_cfg = with_hv_box(problem_cfg, spec.problem, n, kw["seed"])
     else:
         problem_cfg = builtin_problem_config(
             kw["problem_name"].strip().lower(), spec.problem.n_obj, kw["variables"]
@@ -75,7 +93,7 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     try:
         config = RunConfig(
             problem=problem_cfg,
-            algorithm=",".join(a.strip().lower() for a in kw["algorithm"].split(",")),
+            algorithm=",".join(a.strip().lower() for a in algorithms.split(",")),
             settings=dataclasses.asdict(settings),
             population=n,
             generations=gens,
@@ -104,7 +122,7 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     name = kw["run_name"] or default_name or _run_name(f"{spec.label}-s{kw['seed']}")
     if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", name):
         raise InputError(f"--run: {name!r} must match [A-Za-z0-9_.-]+ (at most 64 characters)")
-    algo = kw["algorithm"].replace(",", "+")
+    algo = algorithms.replace(",", "+")
     out = kw["out"] or Path("results") / f"run-{spec.label}-{algo}-i{islands}-s{kw['seed']}"
     archive_size = kw["archive_size"] or max(200, n * max(islands, 1))
     title = f"{algo}, {islands} islands on {spec.label}, seed {kw['seed']}"
@@ -177,5 +195,6 @@ def run_summary(command: str, setup: RunSetup, coord: Coordinator, islands: int)
             "(F - ideal) / (reference - ideal); reference point 1 in each objective",
             "ideal": ideal.tolist(),
             "reference": ref.tolist(),
+            "source": hv_box_source(setup.spec.problem),
         },
     }

@@ -17,7 +17,8 @@ from archipel.shared.fallback import write_or_fall_back
 from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.capacity import check_memory
-from archipel.shared.problems.spec import ProblemSpec
+from archipel.shared.problems.checked import fix_hv_box, hv_box_source
+from archipel.shared.problems.spec import ProblemSpec, check_algorithms
 
 
 @dataclass
@@ -94,6 +95,8 @@ def solve_to_folder(
     gens = generations if generations is not None else settings.generations
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
     check_memory(spec, n, from_option=population is not None)
+    check_algorithms(spec, algorithm)
+    fix_hv_box(spec.problem, n, seed)  # a user problem without a box: from generation 0
     try:
         algo = make_algorithm(algorithm, spec.problem, settings, n)
     except ValueError as exc:
@@ -121,6 +124,7 @@ def solve_to_folder(
             "(F - ideal) / (reference - ideal); reference point 1 in each objective",
             "ideal": ideal.tolist(),
             "reference": ref.tolist(),
+            "source": hv_box_source(spec.problem),
         },
     }
     written = write_or_fall_back(

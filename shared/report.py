@@ -12,6 +12,7 @@ from archipel.shared import plots, results
 from archipel.shared.moea.population import Population
 from archipel.shared.moea.ranking import constrained_nondominated
 from archipel.shared.problems.base import Problem
+from archipel.shared.problems.checked import hv_box_note
 from archipel.shared.scenario.model import Scenario
 
 
@@ -71,7 +72,10 @@ def write_result_folder(
     derived = results.derived_objectives(problem)
     if derived:
         summary["derived_objectives"] = derived
-    text += [results.senses(problem), "", "best solution for each objective:"]
+    text.append(results.senses(problem))
+    if (note := hv_box_note(problem)) is not None:
+        text.append(note)
+    text += ["", "best solution for each objective:"]
     text.append(results.table(best, names, derived))
     results.write_summary(out, summary, "\n".join(text))
     if history:

@@ -40,10 +40,17 @@ def front_records(problem: Problem, pop: Population) -> list[dict[str, Any]]:
     return out
 
 
+def variable_names(problem: Problem) -> list[str]:
+    """The decision variables' names: the problem's (a user's may name them), else x0.."""
+    names = getattr(problem, "variable_names", None)
+    return list(names) if names is not None else [f"x{j}" for j in range(problem.n_var)]
+
+
 def write_front(out: Path, problem: Problem, pop: Population) -> None:
-    """front.csv and front.json: objectives by name, then cv, feasible, x0..x{D-1}."""
+    """front.csv and front.json: objectives by name, then cv, feasible, the variables by
+    name (x0..x{D-1} unless the problem names them)."""
     names = list(problem.objective_names)
-    header = names + ["cv", "feasible"] + [f"x{j}" for j in range(problem.n_var)]
+    header = names + ["cv", "feasible"] + variable_names(problem)
     reported = pop.F * problem.signs
     with replacing(out / "front.csv") as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
@@ -58,6 +65,7 @@ def write_front(out: Path, problem: Problem, pop: Population) -> None:
         {
             "objectives": names,
             "constraints": list(problem.constraint_names),
+            "variables": variable_names(problem),
             "solutions": front_records(problem, pop),
         },
         out / "front.json",

@@ -115,9 +115,10 @@ class Algorithm(ABC):
         return 1.0, 1.0
 
     def repair(self, X: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The problem's repair, if this algorithm repairs, the settings allow it and the
-        problem has one; else X unchanged."""
-        if self.repairs and self.settings.repair and hasattr(self.problem, "repair"):
+        """The problem's repair, if this algorithm repairs (or the problem, a user's, asks for
+        its repair always), the settings allow it and the problem has one; else X unchanged."""
+        wanted = self.repairs or getattr(self.problem, "repair_always", False)
+        if wanted and self.settings.repair and hasattr(self.problem, "repair"):
             return self.problem.repair(X, rng)
         return X
 

@@ -1,7 +1,8 @@
 """Problems by description: the part of a run configuration that names the problem.
 
 A run configuration travels over the bus, so the problem is described by plain data (the
-scenario's TOML layout, or a built-in name) and rebuilt identically in every process.
+scenario's TOML layout, a built-in name, or a user's ``MODULE:ATTR`` with its arguments and
+fingerprint) and rebuilt identically in every process.
 """
 
 from __future__ import annotations
@@ -36,4 +37,23 @@ def problem_from_config(cfg: dict[str, Any]) -> tuple[Problem, Scenario | None]:
         return UAVProblem(sc), sc
     if kind == "builtin":
         return make_dtlz(str(cfg.get("name")), int(cfg.get("n_obj", 4)), cfg.get("n_var")), None
-    raise ValueError(f"problem.kind: must be 'scenario' or 'builtin', got {kind!r}")
+    if kind == "python":
+        from archipel.shared.problems.user import python_problem_from_config
+
+        return python_problem_from_config(cfg), None
+    raise ValueError(f"problem.kind: must be 'scenario', 'builtin' or 'python', got {kind!r}")
+
+
+def with_hv_box(
+    cfg: dict[str, Any], problem: Problem, population: int, seed: int
+) -> dict[str, Any]:
+    """``cfg`` with the hypervolume box fixed for the run when the problem gives none: taken
+    from a generation 0 drawn with the run seed (so every island applies the same box)."""
+    from archipel.shared.problems.checked import CheckedProblem, fix_hv_box
+
+    if not isinstance(problem, CheckedProblem) or problem.hv_source not in (None, "generation 0"):
+        return cfg
+    fix_hv_box(problem, population, seed)
+    ideal, ref = problem.hv_box()
+    box = {"ideal": ideal.tolist(), "reference": ref.tolist(), "source": "generation 0"}
+    return {**cfg, "hv_box": box}
