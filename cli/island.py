@@ -7,6 +7,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -131,7 +132,8 @@ def island(
     t0 = time.monotonic()
     try:
         with RunClient(endpoints, run_name, mode, timeout, secret=secret) as cl:
-            cl.config()  # a coordinator is there, and serves this run
+            config = cl.config()  # a coordinator is there, and serves this run
+            _check_user_problem(config, run_name, island_id)
             if resume and island_id is not None and cl.island_running(island_id):
                 click.echo(
                     f"error: cannot resume island {island_id}: it is running (its liveliness "
@@ -192,6 +194,22 @@ def island(
     )
     if bad:
         sys.exit(max(bad) if all(c > 0 for c in bad) else 1)
+
+
+def _check_user_problem(config: dict[str, Any], run: str, island_id: str | None) -> None:
+    """InputError, before anything starts, when the run's problem is a user's whose module is
+    not importable here or differs from the coordinator's."""
+    from archipel.shared.problems.checked import ProblemError
+    from archipel.shared.problems.registry import problem_from_config
+
+    problem = config.get("problem") if isinstance(config, dict) else None
+    if not isinstance(problem, dict) or problem.get("kind") != "python":
+        return
+    try:
+        problem_from_config(dict(problem))
+    except ProblemError as e:
+        who = f"island {island_id}" if island_id is not None else "this island"
+        raise InputError(f"{who} cannot join run {run!r}: {e}") from None
 
 
 def _answered(cl: RunClient, run: str, endpoints: list[str], count: int, timeout: float) -> str:

@@ -193,8 +193,10 @@ def check_options(chain: LogChain, kw: Mapping[str, Any], given: set[str]) -> No
     """ValueError if a command-line option that defines the run contradicts the log."""
     name = chain.logs[-1].path.name
     where = f"the run configuration comes from the log ({name})"
-    if given & {"problem_name", "objectives", "variables"}:
-        raise ValueError(f"{where}: leave out --problem, --objectives and --variables")
+    if given & {"problem_name", "problem_args", "objectives", "variables"}:
+        raise ValueError(
+            f"{where}: leave out --problem, --problem-arg, --objectives and --variables"
+        )
     if "scenario" in given and kw["scenario"] is not None:
         try:
             text = Path(kw["scenario"]).read_text()

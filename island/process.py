@@ -53,6 +53,7 @@ from archipel.shared.bus.session import (
 from archipel.shared.bus.stats import StatsRows
 from archipel.shared.moea.base import State
 from archipel.shared.moea.population import Population
+from archipel.shared.problems.checked import ProblemError
 from archipel.shared.ratelog import RefusalLog
 from archipel.shared.runconfig import RunConfig
 
@@ -483,6 +484,10 @@ class Island:
         log.debug("island %s: configuration in %.2f s", self.id, time.monotonic() - t0)
         try:
             built = rc.build(island_index(self.id))
+        except ProblemError as e:  # a user problem this host cannot rebuild, or a bad one
+            raise IslandError(
+                f"island {self.id} cannot join run {self.run_name!r}: {e}", EXIT_BAD_CONFIG
+            ) from None
         except (ValueError, TypeError) as e:
             raise IslandError(f"bad problem in the run configuration: {e}", EXIT_BAD_CONFIG) from e
         self.config = rc
@@ -737,6 +742,8 @@ class Island:
             state = self.evolve(state)
             self.finish(state)
             return IslandResult(self.id, state.gen, state.n_eval, self.stop_reason or "done")
+        except ProblemError as e:  # a user problem's evaluate, sample or repair failed
+            raise IslandError(f"island {self.id} stopped: {e}", EXIT_BAD_CONFIG) from None
         finally:
             self.close()
 
@@ -821,6 +828,7 @@ def island_main(
         )
         log.info("island %s: %s at generation %d", res.island, res.reason, res.gen)
     except IslandError as e:
-        who = f"island {island_id}" if island_id else "island"
-        print(f"error: {who}: {e}", file=sys.stderr)
+        who = f"island {island_id}: " if island_id else "island: "
+        who = "" if str(e).startswith("island ") else who  # the message names it already
+        print(f"error: {who}{e}", file=sys.stderr)
         sys.exit(e.exit_code)
