@@ -116,7 +116,8 @@ def coordinator(
     **kw: Any,
 ) -> None:
     """Coordinate run --run NAME on SCENARIO (a built-in name or a TOML file; or a built-in
-    --problem) for islands started elsewhere (`archipel island --connect ENDPOINT --run NAME`).
+    --problem, or your own --problem MODULE:ATTR, importable on every island host) for
+    islands started elsewhere (`archipel island --connect ENDPOINT --run NAME`).
 
     Serves the run configuration, hands out island ids, assigns the topology over the
     islands present, merges their fronts, takes `archipel ctl` commands and stops on the

@@ -88,8 +88,8 @@ def run(
     verbose: int,
     **kw: Any,
 ) -> None:
-    """Optimise SCENARIO (a built-in name or a TOML file; or a built-in --problem) on N
-    island processes of this machine.
+    """Optimise SCENARIO (a built-in name or a TOML file; or a built-in --problem, or your
+    own --problem MODULE:ATTR, docs/problems.md) on N island processes of this machine.
 
     A coordinator (this process) listens on loopback (zenoh peer mode, no multicast
     scouting) and starts N island processes with `spawn`. Each island evolves its own
@@ -115,6 +115,7 @@ def run(
       archipel run paper --islands 4 --generations 500 --out results/paper4
       archipel run contested --islands 2 --migration-mode sync --seed 3
       archipel run --problem dtlz2 --objectives 3 --islands 3 --no-record
+      archipel run --problem mymodule:MyProblem --problem-arg size=10 --islands 4
     """
     logging.basicConfig(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)],

@@ -67,8 +67,8 @@ def solve(
     force: bool,
     quiet: bool,
 ) -> None:
-    """Optimise SCENARIO (a built-in name or a TOML file) or a built-in --problem on one
-    island, without a bus.
+    """Optimise SCENARIO (a built-in name or a TOML file), a built-in --problem or your own
+    --problem MODULE:ATTR (docs/problems.md) on one island, without a bus.
 
     Writes to --out: front.csv/json (the final first front: objectives, cv, feasible,
     x0..), best.json (the best solution for each objective, with trajectories),
