@@ -12,8 +12,10 @@ import click
 
 from archipel.cli.errors import EXIT_FAILED, EXIT_INTERRUPTED, Group
 from archipel.cli.options import option, quiet_option, scenario_argument
+from archipel.cli.run_options import generations_option, population_option, problem_options
 from archipel.experiment.protocol import PARTS, PRESETS, Job, build_plan
 from archipel.shared.errors import InputError
+from archipel.shared.moea.registry import ALGORITHMS
 from archipel.shared.scenario import ScenarioError, load_scenario
 
 
@@ -196,3 +198,82 @@ def _merge_timings(path: Path, new: dict[str, Any]) -> dict[str, Any]:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(old, indent=2) + "\n")
     return old
+
+
+@experiment.command()
+@problem_options
+@option(
+    "--algorithms",
+    metavar="NAME[,NAME...]",
+    default=None,
+    show_default="dsnsga3,nsga3,rvea,grea; nsga3,rvea,grea without a scenario",
+    help=f"The algorithms to compare, of {', '.join(sorted(ALGORITHMS))}.",
+)
+@option(
+    "--runs",
+    type=click.IntRange(1, 10_000),
+    default=5,
+    help="Runs per algorithm (seeds 1..runs).",
+)
+@population_option
+@generations_option
+@option(
+    "-o",
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    show_default="results/compare-<problem>",
+    help="Folder: runs.csv (one row per run), results.json, report.md.",
+)
+@quiet_option("No line per run.")
+def compare(
+    scenario: Path | None,
+    problem_name: str | None,
+    problem_args: dict,
+    objectives: int | None,
+    variables: int | None,
+    algorithms: str | None,
+    runs: int,
+    population: int | None,
+    generations: int | None,
+    out: Path | None,
+    quiet: bool,
+) -> None:
+    """Compare algorithms on SCENARIO, a built-in --problem or your own --problem
+    MODULE:ATTR (docs/problems.md): each runs on one island with seeds 1..--runs, and the
+    final normalised hypervolumes (one box for every run) are compared.
+
+    Writes OUT/runs.csv, OUT/results.json (per algorithm: mean, sd, median, min, max, and
+    against the best by median the rank-sum p and A12) and OUT/report.md. The same
+    command gives the same files.
+
+    Exit codes: 0 done, 2 bad input.
+
+    \b
+    Examples:
+      archipel experiment compare --problem mymodule:MyProblem --runs 10
+      archipel experiment compare --problem dtlz2 --objectives 3 --algorithms nsga3,rvea
+    """
+    from archipel.experiment.compare import compare as run_compare
+    from archipel.shared.problems.spec import build_problem
+
+    spec = build_problem(scenario, problem_name, objectives, variables, problem_args)
+    default = "dsnsga3,nsga3,rvea,grea" if spec.scenario is not None else "nsga3,rvea,grea"
+    names = [a.strip().lower() for a in (algorithms or default).split(",") if a.strip()]
+    unknown = [a for a in names if a not in ALGORITHMS]
+    if unknown or not names:
+        raise InputError(f"--algorithms: {unknown or names!r} not of {sorted(ALGORITHMS)}")
+    n = population or spec.settings.population
+    gens = generations if generations is not None else spec.settings.generations
+    out = out or Path("results") / f"compare-{spec.label}"
+
+    def said(row: dict[str, Any]) -> None:
+        if not quiet:
+            click.echo(f"{row['algorithm']} seed {row['seed']}: hv {row['hv']:.6f}", err=True)
+
+    results = run_compare(spec, names, runs, n, gens, out, said)
+    for a, s in results["hypervolume"].items():
+        click.echo(f"{a:<8} hv mean {s['mean']:.6f} sd {s['sd']:.6f} median {s['median']:.6f}")
+    if results["hypervolume_box"]["note"]:
+        click.echo(results["hypervolume_box"]["note"])
+    click.echo(f"best by median: {results['best_by_median']}; report: {out / 'report.md'}")

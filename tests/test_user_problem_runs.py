@@ -168,3 +168,28 @@ def test_a_killed_coordinator_of_a_user_problem_resumes(procs, tmp_path, on_path
         (v["event"], v["island"], v["reason"]) for v in events(out)
     ]
     assert header(out / "front.csv")[:3] == ["cost", "weight", "range"]
+
+
+@pytest.mark.timeout(300)
+def test_experiment_compare_runs_each_algorithm_on_every_seed_reproducibly(tmp_path, on_path):
+    args = ["experiment", "compare", "--problem", REF, "--problem-arg", "n_var=4"]
+    args += ["--algorithms", "nsga3,rvea", "--runs", "3", "--generations", "8"]
+    args += ["--population", "16", "--quiet"]
+    r = archipel(*args, "--out", str(tmp_path / "a"), timeout=300)
+    assert r.returncode == 0, r.stderr
+    runs = list(csv.DictReader((tmp_path / "a" / "runs.csv").open()))
+    assert [(x["algorithm"], x["seed"]) for x in runs] == [
+        (a, s) for a in ("nsga3", "rvea") for s in ("1", "2", "3")
+    ]
+    assert all(0 < float(x["hv"]) <= 1 for x in runs)
+    res = json.loads((tmp_path / "a" / "results.json").read_text())
+    hv = [float(x["hv"]) for x in runs if x["algorithm"] == "nsga3"]
+    assert res["hypervolume"]["nsga3"]["mean"] == pytest.approx(sum(hv) / 3)
+    assert res["hypervolume_box"]["source"] == "generation 0"
+    assert "hypervolume box taken from generation 0" in r.stdout
+    r2 = archipel(*args, "--out", str(tmp_path / "b"), timeout=300)
+    assert r2.returncode == 0, r2.stderr
+    for f in ("runs.csv", "results.json", "report.md"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+    r = archipel("experiment", "compare", "--problem", REF, "--algorithms", "nsga3,dsnsga3")
+    assert r.returncode == 2 and "--algorithm dsnsga3 needs a problem" in r.stderr
