@@ -47,6 +47,17 @@ def _problem_info(config: Mapping[str, Any] | None) -> dict[str, Any] | None:
         return None
 
 
+def _recorded_box(config: Mapping[str, Any] | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """The hypervolume box a run configuration carries (a user problem's, from generation
+    0), or None."""
+    problem = (config or {}).get("problem")
+    box = problem.get("hv_box") if isinstance(problem, Mapping) else None
+    try:
+        return np.asarray(box["ideal"], float), np.asarray(box["reference"], float)
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 def _feasible(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     return F[np.asarray(CV).reshape(-1) <= 0] if len(F) else F
 
@@ -178,6 +189,8 @@ def summarise(
         ideal, reference = (np.asarray(v, float).reshape(-1) for v in hv_box)
     elif info is not None:
         ideal, reference, box_source = info["ideal"], info["reference"], "config"
+    elif (box := _recorded_box(lg.config)) is not None:  # a user problem not importable here
+        ideal, reference, box_source = box[0], box[1], "config"
     elif lo is not None:
         span = np.where(hi > lo, hi - lo, 1.0)
         ideal, reference, box_source = lo, hi + 0.1 * span, "log"

@@ -102,6 +102,9 @@ def test_solve_run_and_replay_verify_a_user_problem(procs, tmp_path, on_path, mo
     r = archipel("replay", "--verify", str(out / "bus.mcap"))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert f"problem module '{MODULE}' is not importable here" in r.stderr
+    r = archipel("replay", str(out / "bus.mcap"), "--out", str(tmp_path / "replayed"))
+    assert r.returncode == 0, r.stderr  # reading needs no module: the box is in the log
+    assert "(box from config)" in r.stdout, r.stdout
 
 
 @pytest.mark.timeout(300)
