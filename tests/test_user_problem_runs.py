@@ -196,3 +196,39 @@ def test_experiment_compare_runs_each_algorithm_on_every_seed_reproducibly(tmp_p
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     r = archipel("experiment", "compare", "--problem", REF, "--algorithms", "nsga3,dsnsga3")
     assert r.returncode == 2 and "--algorithm dsnsga3 needs a problem" in r.stderr
+
+
+CHILD_REFUSES = """
+import multiprocessing
+import numpy as np
+
+if multiprocessing.parent_process() is not None:  # a spawned island cannot load it
+    raise ImportError("not in a child process")
+
+
+class P:
+    n_var, n_obj, xl, xu = 4, 2, 0.0, 1.0
+
+    def evaluate(self, X):
+        return np.stack([X.sum(1), (1 - X).sum(1)], 1)
+"""
+
+
+@pytest.mark.timeout(300)
+def test_spawned_islands_that_cannot_rebuild_the_problem_end_the_run_cleanly(
+    procs, tmp_path, monkeypatch
+):
+    (tmp_path / "child_refuses.py").write_text(CHILD_REFUSES)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    out = tmp_path / "out"
+    args = ["run", "--problem", "child_refuses:P", "--islands", "2", "--generations", "20"]
+    p = procs.start([*args, "--out", str(out), "--quiet"], "run")
+    assert finish(procs, p) == 1, procs.output(p)
+    lines = procs.err(p).strip().splitlines()
+    assert "Traceback" not in procs.output(p)
+    refusals = sorted(ln for ln in lines if "cannot join" in ln)
+    assert refusals == [
+        f"error: island {i} cannot join run 'P-s1': problem module 'child_refuses' is not "
+        "importable here (not in a child process); install it or put it on PYTHONPATH"
+        for i in (0, 1)
+    ], lines
