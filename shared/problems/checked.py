@@ -66,7 +66,8 @@ def is_internal(obj: Any) -> bool:
 
 def as_problem(obj: Any, name: str | None = None) -> Problem:
     """``obj`` (an object following the user protocol) as an internal Problem; internal
-    problems pass through unchanged. ProblemError when an attribute is missing or bad."""
+    problems pass through unchanged. ``name`` names it when ``obj`` has no ``name``.
+    ProblemError when an attribute is missing or bad."""
     if is_internal(obj):
         return obj
     return CheckedProblem(obj, name)
@@ -160,7 +161,7 @@ class CheckedProblem(Problem):
 
     def _given_box(self, obj: Any) -> tuple[np.ndarray, np.ndarray] | None:
         if callable(getattr(obj, "hv_box", None)):
-            return obj.hv_box()
+            return self._call("hv_box", obj.hv_box)
         ideal, ref = getattr(obj, "hv_ideal", None), getattr(obj, "hv_reference", None)
         if ideal is None and ref is None:
             return None
