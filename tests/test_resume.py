@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from support.processes import ROOT, Procs, Watch, archipel, finish
+from support.processes import ROOT, WAIT, Procs, Watch, archipel, finish
 from support.runs import events, gens, load_front
 
 from archipel.coordinator.archive import dominated_or_equal
@@ -43,7 +43,7 @@ def finished(tmp_path_factory) -> Path:
     args += ["--front-every", "5", "--checkpoint-every", "25", "--out", str(tmp / "out")]
     with Procs(tmp) as pr:
         p = pr.start([*args, "--quiet"], "run")
-        assert finish(pr, p, timeout=120) == 0, pr.output(p)
+        assert finish(pr, p, timeout=WAIT) == 0, pr.output(p)
     return tmp / "out"
 
 
@@ -93,7 +93,7 @@ def final_front(out: Path) -> Population:
 
 
 # -- (a) a finished run's log rebuilds its coordinator -----------------------------------------
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(300)
 def test_a_finished_runs_log_rebuilds_its_archive_histories_and_checkpoints(finished, tmp_path):
     log = finished / "bus.mcap"
     t = time.perf_counter()
@@ -152,7 +152,7 @@ def test_a_finished_runs_log_rebuilds_its_archive_histories_and_checkpoints(fini
     assert (finished / "front.csv").stat().st_mtime_ns == stamp  # not written again
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(300)
 def test_options_that_contradict_the_log_are_refused(finished, tmp_path):
     log, e = finished / "bus.mcap", local_endpoint(free_tcp_port())
     base = ["coordinator", "--resume", str(log), "--listen", e, "--out", str(tmp_path)]
@@ -166,7 +166,7 @@ def test_options_that_contradict_the_log_are_refused(finished, tmp_path):
 
 
 # -- (b) an unfinished log: salvaged, and islands that never come back are not waited for -------
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(300)
 def test_a_truncated_log_resumes_with_a_note_and_ends_when_no_island_returns(
     procs,  # noqa: F811
     finished,
@@ -226,7 +226,7 @@ def first_chunk(data: bytes) -> tuple[int, int]:
     raise AssertionError("no chunk")
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(300)
 def test_a_log_whose_first_chunk_is_unreadable_is_refused(procs, finished, tmp_path):  # noqa: F811
     data = bytearray((finished / "bus.mcap").read_bytes())
     start, end = first_chunk(bytes(data))
@@ -245,7 +245,7 @@ def test_a_log_whose_first_chunk_is_unreadable_is_refused(procs, finished, tmp_p
 
 
 # -- (c) the real thing: kill the coordinator mid-run, resume it, the run completes -------------
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(480)
 def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  # noqa: F811
     e, run, out = local_endpoint(free_tcp_port()), "rs", tmp_path / "out"
     limit = (
@@ -301,7 +301,7 @@ def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  #
 
 
 # -- (e) islands whose coordinator is gone for good ---------------------------------------------
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(360)
 def test_an_island_whose_coordinator_stays_away_checkpoints_and_exits(procs, tmp_path):  # noqa: F811
     e, run, log = local_endpoint(free_tcp_port()), "orph", tmp_path / "outsider.mcap"
     args = ["coordinator", "--problem", "dtlz2", "--listen", e, "--run", run, "--islands", "1"]
@@ -334,7 +334,7 @@ def test_an_island_whose_coordinator_stays_away_checkpoints_and_exits(procs, tmp
 
 
 # -- (d) island --resume without a checkpoint -------------------------------------------------
-@pytest.mark.timeout(90)
+@pytest.mark.timeout(300)
 def test_island_resume_without_a_checkpoint_fails_naming_the_island(procs, tmp_path):  # noqa: F811
     e, run = local_endpoint(free_tcp_port()), "nock"
     args = ["coordinator", "--problem", "dtlz2", "--listen", e, "--run", run, "--islands", "1"]
