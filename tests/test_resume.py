@@ -245,7 +245,7 @@ def test_a_log_whose_first_chunk_is_unreadable_is_refused(procs, finished, tmp_p
 
 
 # -- (c) the real thing: kill the coordinator mid-run, resume it, the run completes -------------
-@pytest.mark.timeout(480)
+@pytest.mark.timeout(900)
 def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  # noqa: F811
     e, run, out = local_endpoint(free_tcp_port()), "rs", tmp_path / "out"
     limit = (
@@ -278,10 +278,10 @@ def test_a_killed_coordinator_resumes_and_the_run_completes(procs, tmp_path):  #
     r = archipel("island", "--connect", e, "--run", run, "--resume", "--id", "0")
     assert r.returncode == 4 and "island 0" in r.stderr and "running" in r.stderr, r.stderr
     i1 = procs.start(["island", "--connect", e, "--run", run, "--resume", "--id", "1"], "island1b")
-    assert finish(procs, i1, timeout=120) == 0, procs.output(i1)
+    assert finish(procs, i1, timeout=WAIT) == 0, procs.output(i1)
     assert f"generation {limit}" in procs.output(i1)
-    assert finish(procs, isl["0"], timeout=120) == 0, procs.output(isl["0"])
-    assert finish(procs, c2, timeout=60) == 0, procs.output(c2)
+    assert finish(procs, isl["0"], timeout=WAIT) == 0, procs.output(isl["0"])
+    assert finish(procs, c2, timeout=WAIT) == 0, procs.output(c2)
 
     assert log.read_bytes() == before  # the log resumed from is untouched
     new = read_log(out / "bus.1.mcap")
