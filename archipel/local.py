@@ -23,6 +23,7 @@ from archipel.shared.bus.session import free_tcp_port, local_endpoint, zenoh_err
 from archipel.shared.errors import ArchipelError, InputError
 from archipel.shared.fallback import write_or_fall_back
 from archipel.shared.interrupts import Interrupts
+from archipel.shared.moea.population import Population
 
 
 @dataclass
@@ -30,7 +31,7 @@ class RunOutcome:
     """What a finished local run left: its summary (as written to the run folder), why it
     stopped, whether it was interrupted, the island processes' exit codes, where the results
     are (a fallback folder when writing to the run folder failed, ``write_error`` saying
-    why)."""
+    why), the merged archive and the merged per-generation history."""
 
     summary: dict[str, Any]
     stop_reason: str | None
@@ -39,6 +40,8 @@ class RunOutcome:
     elapsed_s: float
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     write_error: str | None = None
+    archive: Population | None = None
+    history: list[dict[str, Any]] = field(default_factory=list)
 
 
 def run_local(
@@ -134,6 +137,8 @@ def run_local(
         elapsed_s=coord.now_s(),
         exit_codes=dict(codes),
         write_error=written.error,
+        archive=coord.archive.population,
+        history=coord.merged_history(),
     )
 
 

@@ -32,7 +32,7 @@ from archipel.shared.problems.spec import (
     default_algorithm,
 )
 from archipel.shared.problems.user import python_problem_config
-from archipel.shared.runconfig import RunConfig
+from archipel.shared.runconfig import RunConfig, settings_from_dict
 
 __all__ = ["RunSetup", "build_run", "coordinator_options", "log_summary", "run_summary"]
 
@@ -66,6 +66,11 @@ def build_run(islands: int, kw: dict[str, Any], default_name: str | None = None)
     algorithms = kw["algorithm"] or default_algorithm(spec)
     check_algorithms(spec, algorithms)
     settings = spec.settings
+    if kw.get("settings"):  # algorithm settings by name (the Python API's parameters)
+        try:
+            settings = settings_from_dict({**dataclasses.asdict(settings), **kw["settings"]})
+        except ValueError as e:
+            raise InputError(str(e)) from None
     if kw["pc_rule"] is not None:
         settings = dataclasses.replace(settings, pc_rule=kw["pc_rule"])
     if kw["local_search"] is not None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,12 +13,13 @@ from archipel.island.evolve import GenerationStats, evolve, generation_stats
 from archipel.island.identity import island_rng
 from archipel.island.progress import Progress
 from archipel.shared.errors import InputError
-from archipel.shared.fallback import write_or_fall_back
+from archipel.shared.fallback import Written, write_or_fall_back
 from archipel.shared.moea.base import Algorithm, State
 from archipel.shared.moea.registry import make_algorithm
 from archipel.shared.problems.capacity import check_memory
 from archipel.shared.problems.checked import fix_hv_box, hv_box_source
 from archipel.shared.problems.spec import ProblemSpec, check_algorithms
+from archipel.shared.runconfig import settings_from_dict
 
 
 @dataclass
@@ -63,34 +64,29 @@ def default_out(spec: ProblemSpec, algorithm: str, seed: int) -> Path:
     return Path("results") / f"solve-{spec.label}-{algorithm}-s{seed}"
 
 
-def solve_to_folder(
+def solve_spec(
     spec: ProblemSpec,
     algorithm: str,
     *,
     population: int | None,
     generations: int | None,
     seed: int,
-    pc_rule: str | None,
-    out: Path | None,
-    local_search: str | None = None,
-    scenario_path: Path | None,
+    overrides: Mapping[str, Any] | None = None,
+    scenario_path: Path | None = None,
     quiet: bool = True,
-    pc_means: str | None = None,
-) -> tuple[SolveResult, Path, str | None]:
-    """`archipel solve`: evolve ``spec`` with ``algorithm`` (None values: the scenario's
-    settings) with a status line on stderr unless ``quiet``, and write the result folder
-    (``out``, default :func:`default_out`; a fallback folder when writing there fails);
-    returns the result, the folder written and why ``out`` failed (None when it did not).
+    progress: Callable[[GenerationStats, float], None] | None = None,
+) -> tuple[SolveResult, dict[str, Any]]:
+    """Evolve ``spec`` with ``algorithm`` (None values: the scenario's settings; ``overrides``
+    replace algorithm settings by name) with a status line on stderr unless ``quiet`` and
+    ``progress`` called after every generation; returns the result and its summary.
     InputError on settings the algorithm refuses."""
-    from archipel.shared.report import write_result_folder  # matplotlib: only when writing
-
     settings = spec.settings
-    if pc_rule is not None:
-        settings = dataclasses.replace(settings, pc_rule=pc_rule)
-    if local_search is not None:
-        settings = dataclasses.replace(settings, local_search=local_search)
-    if pc_means is not None:
-        settings = dataclasses.replace(settings, pc_means=pc_means)
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if given:
+        try:
+            settings = settings_from_dict({**dataclasses.asdict(settings), **given})
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
     n = population if population is not None else settings.population
     gens = generations if generations is not None else settings.generations
     settings = dataclasses.replace(settings, generations=gens)  # RVEA's schedule reads it
@@ -101,10 +97,17 @@ def solve_to_folder(
         algo = make_algorithm(algorithm, spec.problem, settings, n)
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    out = out or default_out(spec, algorithm, seed)
-    progress = Progress(gens, spec.problem.objective_names, quiet)
-    result = solve(algo, gens, seed, progress)
-    progress.close()
+    line = Progress(gens, spec.problem.objective_names, quiet)
+
+    def on_generation(stats: GenerationStats, elapsed: float) -> None:
+        line(stats, elapsed)
+        if progress is not None:
+            progress(stats, elapsed)
+
+    try:
+        result = solve(algo, gens, seed, on_generation)
+    finally:
+        line.close()
     ideal, ref = spec.problem.hv_box()
     summary = {
         "command": "solve",
@@ -127,16 +130,50 @@ def solve_to_folder(
             "source": hv_box_source(spec.problem),
         },
     }
-    written = write_or_fall_back(
+    return result, summary
+
+
+def write_solve_folder(
+    out: Path, spec: ProblemSpec, result: SolveResult, summary: dict[str, Any]
+) -> Written:
+    """The result folder of a solve in ``out`` (a fallback folder when writing there fails)."""
+    from archipel.shared.report import write_result_folder  # matplotlib: only when writing
+
+    title = f"{summary['algorithm']} on {spec.label}, seed {summary['seed']}"
+    return write_or_fall_back(
         out,
         lambda d: write_result_folder(
-            d,
-            spec.problem,
-            result.state.pop,
-            result.history,
-            summary,
-            spec.scenario,
-            title=f"{algorithm} on {spec.label}, seed {seed}",
+            d, spec.problem, result.state.pop, result.history, summary, spec.scenario, title=title
         ),
     )
+
+
+def solve_to_folder(
+    spec: ProblemSpec,
+    algorithm: str,
+    *,
+    population: int | None,
+    generations: int | None,
+    seed: int,
+    pc_rule: str | None,
+    out: Path | None,
+    local_search: str | None = None,
+    scenario_path: Path | None,
+    quiet: bool = True,
+    pc_means: str | None = None,
+) -> tuple[SolveResult, Path, str | None]:
+    """`archipel solve`: :func:`solve_spec`, then the result folder (``out``, default
+    :func:`default_out`); returns the result, the folder written and why ``out`` failed
+    (None when it did not)."""
+    result, summary = solve_spec(
+        spec,
+        algorithm,
+        population=population,
+        generations=generations,
+        seed=seed,
+        overrides={"pc_rule": pc_rule, "local_search": local_search, "pc_means": pc_means},
+        scenario_path=scenario_path,
+        quiet=quiet,
+    )
+    written = write_solve_folder(out or default_out(spec, algorithm, seed), spec, result, summary)
     return result, written.out, written.error
