@@ -17,6 +17,7 @@ import dataclasses
 import sys
 import tempfile
 from collections.abc import Callable
+from math import comb
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -57,6 +58,17 @@ def _parameters(params: dict[str, Any]) -> dict[str, Any]:
                 f"unknown parameter {k!r}; the algorithm parameters are {', '.join(PARAMETERS)}"
             )
     return dict(params)
+
+
+def _partitions(n_obj: int, population: int, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` with NSGA-III's Das-Dennis ``partitions`` when not given: the largest set
+    of at most ``population`` directions (p = 6, 84 directions, for 4 objectives and 100)."""
+    if "partitions" in params:
+        return params
+    p = 1
+    while comb(p + n_obj, n_obj - 1) <= population:
+        p += 1
+    return {**params, "partitions": p}
 
 
 def _check_structure(spec: ProblemSpec, algorithms: str) -> None:
@@ -104,7 +116,9 @@ def solve(
     """Optimise ``problem`` on one island in this process (`archipel solve`'s engine):
     ``algorithm`` by name (nsga3, dsnsga3, rvea, grea), ``params`` its settings by name
     (e.g. ``eta_c=20``, ``partitions=12``); ``callback(row)`` after every generation with
-    that generation's history row and ``time_s``. The same seed gives the same result."""
+    that generation's history row and ``time_s``. The same seed gives the same result.
+    Without ``partitions`` NSGA-III's directions are the largest Das-Dennis set of at most
+    ``population`` (the command line's default is 6)."""
     from archipel.island.solve import solve_spec, write_solve_folder
 
     algorithm = _algorithms(algorithm)
@@ -123,7 +137,7 @@ def solve(
         population=population,
         generations=generations,
         seed=seed,
-        overrides=_parameters(params),
+        overrides=_partitions(spec.problem.n_obj, population, _parameters(params)),
         quiet=quiet,
         progress=progress if callback is not None else None,
     )
@@ -252,6 +266,7 @@ def run(
     else:
         caller = sys._getframe(1).f_globals.get("__name__")
         ref, args = _reference(problem, caller)
+    given = _parameters(params)
     check_cores(islands, ignore=False)
     tmp = tempfile.TemporaryDirectory(prefix="archipel-run-") if out is None else None
     folder = Path(tmp.name) / "run" if tmp is not None else Path(out)
@@ -269,7 +284,7 @@ def run(
         "local_search": None,
         "pc_means": None,
         "pc_scope": pc_scope,
-        "settings": _parameters(params),
+        "settings": _partitions(_spec(problem, problem_args).problem.n_obj, population, given),
         "migration_interval": migration_interval,
         "migration_size": migration_size,
         "topology": topology,

@@ -9,11 +9,13 @@ pymoo is optional: it is imported only by :func:`from_pymoo`, which says so when
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from math import comb
 from typing import Any
 
 import numpy as np
 
 from archipel.shared.errors import InputError
+from archipel.shared.moea.refpoints import das_dennis
 
 __all__ = ["EQ_TOLERANCE", "FunctionProblem", "PymooProblem", "from_function", "from_pymoo"]
 
@@ -68,12 +70,22 @@ class PymooProblem:
     def __repr__(self) -> str:
         return f"from_pymoo({self.name}, n_var={self.n_var}, n_obj={self.n_obj})"
 
-    def pareto_front(self) -> np.ndarray | None:
-        """pymoo's samples of the Pareto front (n, n_obj), or None when it has none."""
+    def pareto_front(self, n_points: int = 1000) -> np.ndarray | None:
+        """pymoo's samples of the Pareto front (n, n_obj), or None when it has none; a front
+        that pymoo draws from reference directions (DTLZ beyond 3 objectives) gets the
+        largest Das-Dennis set of at most ``n_points``."""
         try:
             pf = self.pymoo.pareto_front()
-        except Exception:  # noqa: BLE001 - many pymoo problems have no known front
-            return None
+        except Exception:  # noqa: BLE001 - it needs directions, or has no known front
+            pf = None
+        if pf is None and self.n_obj > 3:
+            p = 1
+            while comb(p + self.n_obj, self.n_obj - 1) <= n_points:
+                p += 1
+            try:
+                pf = self.pymoo.pareto_front(ref_dirs=das_dennis(self.n_obj, p))
+            except Exception:  # noqa: BLE001 - many pymoo problems have no known front
+                pf = None
         if pf is None or np.shape(pf)[-1] != self.n_obj:
             return None
         return np.asarray(pf, float)
