@@ -4,6 +4,8 @@ the result folder holds; algorithms and parameters by name; bad input said in on
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -88,3 +90,31 @@ def test_run_needs_a_problem_islands_can_import():
         archipel.run(local, islands=1, generations=1)
     r = archipel.run("support.api_problems:Lens", islands=1, population=12, generations=3)
     assert r.summary["islands"]["0"]["generations"] == 3 and r.objective_names == ("cost", "light")
+
+
+SCRIPT = """
+import numpy as np
+import archipel
+from archipel.problems import from_function
+
+
+def sphere2(x):
+    return np.sum(x**2), np.sum((x - 1) ** 2)
+
+
+problem = from_function(sphere2, [0] * 3, [1] * 3, n_obj=2)
+
+if __name__ == "__main__":
+    r = archipel.run(problem, islands=2, population=16, generations=4, seed=1)
+    print("islands", sorted(r.summary["islands"]), "gen", int(r.history["gen"][-1]))
+"""
+
+
+def test_run_from_a_script_reaches_its_top_level_problem(tmp_path):
+    """Spawned islands re-run the script as __mp_main__ and find `problem` there."""
+    (tmp_path / "script.py").write_text(SCRIPT)
+    proc = subprocess.run(
+        [sys.executable, "script.py"], cwd=tmp_path, capture_output=True, text=True, timeout=240
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "islands ['0', '1'] gen 4" in proc.stdout
