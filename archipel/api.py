@@ -141,11 +141,9 @@ def solve(
         quiet=quiet,
         progress=progress if callback is not None else None,
     )
-    from archipel.shared.report import final_front
-
     return Result.of(
         spec.problem,
-        final_front(result.state.pop),
+        result.state.pop,
         result.history,
         summary,
         lambda out: write_solve_folder(out, spec, result, summary),
@@ -256,7 +254,6 @@ def run(
     from archipel.local import run_local
     from archipel.shared.errors import ArchipelError
     from archipel.shared.problems.capacity import check_cores
-    from archipel.shared.report import final_front
 
     algorithms = _algorithms(algorithm)
     if isinstance(problem, str):
@@ -313,7 +310,7 @@ def run(
         )
     return Result.of(
         setup.spec.problem,
-        final_front(outcome.archive),
+        outcome.archive,
         outcome.history,
         outcome.summary,
         copy_folder(outcome.out),

@@ -14,6 +14,7 @@ import numpy as np
 from archipel.shared.errors import ArchipelError, InputError
 from archipel.shared.fallback import Written
 from archipel.shared.moea.population import Population
+from archipel.shared.moea.ranking import constrained_nondominated
 from archipel.shared.problems.base import Problem
 
 __all__ = ["Best", "Result"]
@@ -61,13 +62,15 @@ class Result:
     def of(
         cls,
         problem: Problem,
-        front: Population,
+        pop: Population,
         history: Sequence[dict[str, Any]],
         summary: dict[str, Any],
         write: Callable[[Path], Written[Any]],
         keep: Any = None,
     ) -> Result:
-        """The result of a finished front (internal, minimised) and its history rows."""
+        """The result of a final population (internal, minimised): its first constrained
+        front, as the result folder's front.csv holds it, and the history rows."""
+        front = pop.take(np.flatnonzero(constrained_nondominated(pop.F, pop.CV)))
         return cls(
             problem=problem,
             X=np.array(front.X, float),
