@@ -168,6 +168,8 @@ def main(argv: list[str] | None = None) -> None:
                 b["ms_per_gen"]["median"] / a["ms_per_gen"]["median"],
                 f"{a['igd']['median']:.5f}",
                 f"{b['igd']['median']:.5f}",
+                f"{a['igd']['min']:.4f}-{a['igd']['max']:.4f}",
+                f"{b['igd']['min']:.4f}-{b['igd']['max']:.4f}",
             ]
         )
     print()
@@ -181,12 +183,14 @@ def main(argv: list[str] | None = None) -> None:
                 "pymoo/archipel",
                 "archipel IGD",
                 "pymoo IGD",
+                "archipel IGD range",
+                "pymoo IGD range",
             ],
             out,
             digits=2,
         )
     )
-    print("(medians over the repeats; time ratio > 1: archipel faster)")
+    print("(medians over the repeats, IGD ranges min-max; time ratio > 1: archipel faster)")
     print(machine.line())
     write_json(
         args.json,
