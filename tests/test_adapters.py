@@ -4,6 +4,7 @@ row-wise function is vectorised with its outputs checked."""
 from __future__ import annotations
 
 import pickle
+import sys
 
 import numpy as np
 import pytest
@@ -66,6 +67,12 @@ def test_from_pymoo_refuses_what_is_not_a_pymoo_problem():
         from_pymoo(object())
     with pytest.raises(InputError, match="from_pymoo\\('nope'\\)"):
         from_pymoo("nope")
+
+
+def test_from_pymoo_without_pymoo_says_how_to_get_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "pymoo.core.problem", None)  # import fails as if absent
+    with pytest.raises(InputError, match="from_pymoo needs pymoo, an optional extra"):
+        from_pymoo("zdt1")
 
 
 def _two(x):

@@ -72,10 +72,19 @@ def test_bad_requests_are_said_in_one_line():
 def test_run_merges_the_islands_into_one_result(tmp_path):
     seen = []
     r = archipel.run(
-        api_problems.lens, islands=2, population=24, generations=12, seed=5, callback=seen.append
+        api_problems.lens,
+        islands=2,
+        algorithm=["nsga3", "rvea"],
+        population=24,
+        generations=12,
+        seed=5,
+        callback=seen.append,
     )
     assert r.summary["command"] == "run" and r.summary["termination"].startswith("generations")
-    assert set(r.summary["islands"]) == {"0", "1"}
+    assert {i: x["algorithm"] for i, x in r.summary["islands"].items()} == {
+        "0": "nsga3",
+        "1": "rvea",
+    }
     ev = Lens().evaluate(r.X)
     np.testing.assert_array_equal(r.F, ev[0])
     assert r.feasible.any() and r.history["gen"][-1] == 12
