@@ -14,6 +14,7 @@ islands re-run the script as ``__mp_main__``, so its run must sit under
 from __future__ import annotations
 
 import dataclasses
+import re
 import sys
 import tempfile
 from collections.abc import Callable
@@ -63,7 +64,7 @@ def _parameters(params: dict[str, Any]) -> dict[str, Any]:
 def _partitions(n_obj: int, population: int, params: dict[str, Any]) -> dict[str, Any]:
     """``params`` with NSGA-III's Das-Dennis ``partitions`` when not given: the largest set
     of at most ``population`` directions (p = 6, 84 directions, for 4 objectives and 100)."""
-    if "partitions" in params:
+    if "partitions" in params or n_obj < 2:
         return params
     p = 1
     while comb(p + n_obj, n_obj - 1) <= population:
@@ -96,8 +97,7 @@ def _spec(problem: Any, problem_args: dict[str, Any] | None) -> ProblemSpec:
 
 
 def _label(name: str) -> str:
-    import re
-
+    """A problem's name as a result folder's label ([A-Za-z0-9_.-]+)."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-") or "problem"
 
 
