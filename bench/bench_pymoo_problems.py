@@ -7,6 +7,8 @@ pymoo's NSGA-III on the same pymoo problem object, IGD and ms per generation sid
 * pymoo 0.6.2: ``NSGA3`` with ``das-dennis`` p, ``SBX(eta=30, prob=1.0)``, ``PM(eta=20)``,
   ``eliminate_duplicates=False``, on the same problem, stepped with ``next()`` after its
   initialisation.
+* archipel native (DTLZ1 and DTLZ2 only): the same NSGA-III on archipel's own vectorised
+  DTLZ (``make_dtlz``, pymoo's formulas), without the adapter: what the adapter costs.
 
 Problems: ``dtlz2-m4`` (DTLZ2, 4 objectives, 13 variables, N = 100, p = 6: 84 directions),
 ``dtlz1-m3`` (DTLZ1, 3 objectives, 7 variables, N = 92, p = 12: 91 directions) and
@@ -48,7 +50,14 @@ PROBLEMS: dict[str, tuple[str, dict[str, int], int, int]] = {
     "dtlz1-m3": ("dtlz1", {"n_obj": 3}, 92, 12),
     "c1dtlz1-m3": ("c1dtlz1", {"n_obj": 3}, 92, 12),
 }
-CONTENDERS = ("archipel-nsga3", "pymoo-nsga3")
+CONTENDERS = ("archipel-nsga3", "pymoo-nsga3", "archipel-native")
+NATIVE = ("dtlz1", "dtlz2")  # problems archipel also has built in: the adapter's cost shows
+
+
+def contenders(key: str) -> tuple[str, ...]:
+    """Who runs on ``key``: the native DTLZ only where archipel has the problem."""
+    native = PROBLEMS[key][0] in NATIVE
+    return CONTENDERS if native else CONTENDERS[:2]
 
 
 def feasible_igd(F: np.ndarray, CV: np.ndarray, Z: np.ndarray) -> tuple[float, int]:
@@ -65,6 +74,21 @@ def run_archipel(key: str, generations: int, seed: int) -> tuple[float, np.ndarr
     name, kw, n, p = PROBLEMS[key]
     problem = as_problem(from_pymoo(name, **kw))
     fix_hv_box(problem, n, seed)  # the statistics' box (none for C1-DTLZ1's front here)
+    algo = make_algorithm("nsga3", problem, AlgorithmSettings(partitions=p), n)
+    state = algo.init(island_rng(seed))
+    t0 = time.perf_counter()
+    for _ in range(generations):
+        state = algo.step(state)
+    return time.perf_counter() - t0, state.pop.F, state.pop.CV
+
+
+def run_native(key: str, generations: int, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """archipel's NSGA-III on its own DTLZ code (``make_dtlz``, pymoo's formulas), no
+    adapter: seconds for ``generations`` steps after init, final F and CV."""
+    from archipel.shared.problems.dtlz import make_dtlz
+
+    name, kw, n, p = PROBLEMS[key]
+    problem = make_dtlz(name, kw["n_obj"], from_pymoo(name, **kw).n_var)
     algo = make_algorithm("nsga3", problem, AlgorithmSettings(partitions=p), n)
     state = algo.init(island_rng(seed))
     t0 = time.perf_counter()
@@ -99,7 +123,7 @@ def run_pymoo(key: str, generations: int, seed: int) -> tuple[float, np.ndarray,
     return time.perf_counter() - t0, algo.pop.get("F"), algo.pop.get("CV").reshape(-1)
 
 
-RUNNERS = {"archipel-nsga3": run_archipel, "pymoo-nsga3": run_pymoo}
+RUNNERS = {"archipel-nsga3": run_archipel, "pymoo-nsga3": run_pymoo, "archipel-native": run_native}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -131,10 +155,10 @@ def main(argv: list[str] | None = None) -> None:
         name, kw, n, p = PROBLEMS[key]
         Z = from_pymoo(name, **kw).pareto_front()
         fronts[key] = int(Z.shape[0])
-        runs[key] = {c: [] for c in CONTENDERS}
+        runs[key] = {c: [] for c in contenders(key)}
         for r in range(args.repeats):
             seed = args.seed + r
-            for c in rotated(CONTENDERS, r):
+            for c in rotated(contenders(key), r):
                 seconds, F, CV = RUNNERS[c](key, args.generations, seed)
                 value, size = feasible_igd(F, CV, Z)
                 row = {
@@ -159,15 +183,18 @@ def main(argv: list[str] | None = None) -> None:
     out = []
     for key, by in summary.items():
         a, b = by["archipel-nsga3"], by["pymoo-nsga3"]
+        native = by.get("archipel-native")
         out.append(
             [
                 key,
                 PROBLEMS[key][2],
                 a["ms_per_gen"]["median"],
                 b["ms_per_gen"]["median"],
+                native["ms_per_gen"]["median"] if native else "-",
                 b["ms_per_gen"]["median"] / a["ms_per_gen"]["median"],
                 f"{a['igd']['median']:.5f}",
                 f"{b['igd']['median']:.5f}",
+                f"{native['igd']['median']:.5f}" if native else "-",
                 f"{a['igd']['min']:.4f}-{a['igd']['max']:.4f}",
                 f"{b['igd']['min']:.4f}-{b['igd']['max']:.4f}",
             ]
@@ -180,9 +207,11 @@ def main(argv: list[str] | None = None) -> None:
                 "N",
                 "archipel ms/gen",
                 "pymoo ms/gen",
+                "native ms/gen",
                 "pymoo/archipel",
                 "archipel IGD",
                 "pymoo IGD",
+                "native IGD",
                 "archipel IGD range",
                 "pymoo IGD range",
             ],

@@ -46,6 +46,7 @@ def test_save_writes_the_folder_of_archipel_solve(tmp_path):
         p.name for p in out.iterdir()
     }
     assert r.summary["command"] == "solve" and r.summary["generations_done"] == 5
+    assert r.summary["reference_points"] == 20  # the largest Das-Dennis set <= population
 
 
 @pytest.mark.parametrize("algorithm", ["rvea", "grea"])
