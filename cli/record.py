@@ -76,7 +76,12 @@ def _human(n: float) -> str:
     default=1.0,
     help="Seconds between forced chunk flushes (the most a killed recorder loses).",
 )
-@flag("--force", help="Overwrite the output file if it exists.")
+@flag(
+    "--foxglove",
+    help="Also write OUTPUT's Foxglove export beside it (r1.mcap: r1.foxglove.mcap) when the "
+    "recording ends (as `archipel replay --export-foxglove`; needs the foxglove extra).",
+)
+@flag("--force", help="Overwrite the output file (and the Foxglove one) if it exists.")
 @quiet_option()
 def record(
     connect: tuple[str, ...],
@@ -89,6 +94,7 @@ def record(
     ask_config: bool,
     chunk_size: int,
     flush_interval: float,
+    foxglove: bool,
     force: bool,
     quiet: bool,
 ) -> None:
@@ -117,6 +123,10 @@ def record(
             f"{len(st.channels)} keys, {st.dropped} dropped"
         )
 
+    if foxglove:
+        from archipel.view.foxglove import require_sdk
+
+        require_sdk()
     opts = RecordOptions(
         connect=connect,
         listen=listen,
@@ -144,4 +154,9 @@ def record(
             f"messages ({final.error}); it is readable up to there",
             err=True,
         )
+    if foxglove and final.messages:
+        from archipel.cli.foxglove_export import write_foxglove
+
+        write_foxglove(output, output.with_suffix(".foxglove.mcap"), overwrite=force)
+    if final.error:
         sys.exit(EXIT_LOG_INCOMPLETE)

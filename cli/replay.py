@@ -5,7 +5,8 @@ Reads the file with :func:`coordinator.summary.summarise` (a full read with CRC 
 an unfinished or damaged file is salvaged and the command says how much was read and where
 it stopped), prints the summary (or ``--json``), and writes the pictures of
 :func:`shared.plots.write_replay_pictures`. ``--export-json`` writes a JSON-encoded MCAP
-mirror for viewers that cannot decode msgpack.
+mirror for viewers that cannot decode msgpack; ``--export-foxglove`` an MCAP file of
+Foxglove's own schemas (:mod:`view.foxglove`).
 """
 
 from __future__ import annotations
@@ -140,9 +141,17 @@ def summary_text(s: dict[str, Any]) -> str:
     default=None,
     help="Also write a JSON-encoded MCAP mirror here (message_encoding json).",
 )
+@option(
+    "--export-foxglove",
+    "foxglove_to",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write an MCAP file for Foxglove here: the 3-D scene, statistics per island, "
+    "events (needs the foxglove extra).",
+)
 @flag("--no-plots", help="Do not write the pictures.")
 @flag("--strict", help="Fail unless the file is complete and passes every CRC check.")
-@flag("--force", help="Overwrite the --export-json file if it exists.")
+@flag("--force", help="Overwrite the --export-json or --export-foxglove file if it exists.")
 @flag(
     "--verify",
     help="Re-execute the islands from the recorded configuration, seed and consumed "
@@ -198,6 +207,7 @@ def replay(
     out_dir: Path | None,
     as_json: bool,
     export_to: Path | None,
+    foxglove_to: Path | None,
     no_plots: bool,
     strict: bool,
     force: bool,
@@ -226,6 +236,7 @@ def replay(
     Examples:
       archipel replay results/run/bus.mcap
       archipel replay results/run/bus.mcap --verify
+      archipel replay results/run/bus.mcap --export-foxglove run.foxglove.mcap
       archipel replay results/run/bus.mcap --republish-listen tcp/127.0.0.1:7448 --speed 10
     """
     from archipel.coordinator.summary import summarise
@@ -264,6 +275,14 @@ def replay(
         raise InputError(str(e)) from None
     if lg.salvaged:
         click.echo(f"warning: {lg.note}", err=True)
+    foxglove = None
+    if foxglove_to is not None:
+        from archipel.view.foxglove import export_foxglove
+
+        try:
+            foxglove = export_foxglove(file, foxglove_to, overwrite=force)
+        except LogError as e:
+            raise InputError(str(e)) from None
     pictures: list[Path] = []
     if not no_plots:
         from archipel.shared.plots import write_replay_pictures
@@ -279,6 +298,8 @@ def replay(
         summary["pictures"] = [str(p) for p in pictures]
         if exported is not None:
             summary["export_json"] = {"path": str(export_to), **exported}
+        if foxglove is not None:
+            summary["export_foxglove"] = {"path": str(foxglove_to), **foxglove}
         click.echo(json.dumps(summary, indent=1))
         return
     click.echo(summary_text(summary))
@@ -288,6 +309,11 @@ def replay(
         click.echo(
             f"JSON mirror: {export_to} ({exported['messages']} messages, "
             f"{exported['channels']} channels, message_encoding json)"
+        )
+    if foxglove is not None:
+        click.echo(
+            f"Foxglove file: {foxglove_to} ({foxglove['messages']} messages on "
+            f"{len(foxglove['topics'])} topics)"
         )
 
 

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from archipel.cli.errors import EXIT_INTERRUPTED, Command, disk_losses
+from archipel.cli.foxglove_export import write_foxglove
 from archipel.cli.options import flag, option, verbose_option, zenoh_config_option
 from archipel.cli.run_notes import run_notes
 from archipel.cli.run_options import run_options
@@ -19,6 +20,7 @@ from archipel.coordinator.run_setup import build_run
 from archipel.local import run_local
 from archipel.shared.bus.auth import load_secret, new_secret
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
+from archipel.shared.errors import InputError
 from archipel.shared.interrupts import Interrupts
 from archipel.shared.problems.capacity import check_cores, check_memory
 
@@ -74,6 +76,11 @@ if TYPE_CHECKING:
     default=8765,
     help="With --view: the page's port on 127.0.0.1 (0: any free one).",
 )
+@flag(
+    "--foxglove",
+    help="Also write foxglove.mcap beside bus.mcap when the run ends (as `archipel replay "
+    "--export-foxglove` does; needs the foxglove extra).",
+)
 @zenoh_config_option
 @verbose_option
 def run(
@@ -85,6 +92,7 @@ def run(
     secret_file: Path | None,
     with_view: bool,
     view_port: int,
+    foxglove: bool,
     verbose: int,
     **kw: Any,
 ) -> None:
@@ -122,6 +130,12 @@ def run(
     )
     check_cores(islands, ignore=ignore_limits)
     setup = build_run(islands, kw)
+    if foxglove:
+        from archipel.view.foxglove import require_sdk
+
+        if setup.record is None:
+            raise InputError("--foxglove needs the bus log: drop --no-record")
+        require_sdk()
     secret, created = load_secret(secret_file, create=True)  # None: run_local makes one
     if created:
         click.echo(f"note: created the run secret in {secret_file} (mode 0600)", err=True)
@@ -167,6 +181,8 @@ def run(
     )
     for note in run_notes(summary, setup.record, outcome.elapsed_s):
         click.echo(note)
+    if foxglove and setup.record is not None:
+        write_foxglove(setup.record, outcome.out / "foxglove.mcap", overwrite=True)
     lost = disk_losses(outcome.write_error, outcome.out, summary.get("recorder"))
     if outcome.interrupted:
         click.echo("interrupted: the results above are those gathered so far", err=True)
