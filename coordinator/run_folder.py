@@ -6,7 +6,8 @@ pictures), made from the merged archive and the merged per-generation history. T
 ``islands/<id>/history.csv|json`` and ``islands/<id>/front.csv|json`` (each island's
 statistics and its last published front, re-evaluated: rows whose claimed values the
 coordinator's evaluation refutes are left out), ``archive.csv|json`` (the merged archive's size and
-hypervolume at every change), ``events.json`` and ``hypervolume.png``.
+hypervolume at every change), ``events.json`` and ``hypervolume.png``; ``summary.html`` has the
+pictures' interactive versions, the hypervolume over time among them.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 from archipel.coordinator.node import Coordinator
 from archipel.coordinator.topology import natural_key
 from archipel.island.identity import island_index
-from archipel.shared import plots, results
+from archipel.shared import html_figures, plots, results
 from archipel.shared.moea.recheck import counts, recheck
 from archipel.shared.report import write_result_folder
 
@@ -68,6 +69,11 @@ def write_run_folder(
         events=len(coord.events),
         run_files=list(RUN_FILES),
     )
+    series = {r.id: (r.history.column("time_s"), r.history.column("hv")) for r in islands}
+    merged = (
+        [0.0] + [a["time_s"] for a in coord.archive_history],
+        [0.0] + [a["hv"] for a in coord.archive_history],
+    )
     summary = write_result_folder(
         out,
         problem,
@@ -76,6 +82,7 @@ def write_run_folder(
         summary,
         coord.scenario,
         title=title,
+        extra=[("hypervolume over time", lambda: html_figures.hypervolume(series, merged, title))],
     )
     for r in islands:
         d = out / "islands" / r.id
@@ -88,10 +95,5 @@ def write_run_folder(
             results.write_front(d, problem, checked.pop)
     results.write_history(out, coord.archive_history, name="archive")
     results._json_dump(coord.events, out / "events.json")
-    series = {r.id: (r.history.column("time_s"), r.history.column("hv")) for r in islands}
-    merged = (
-        [0.0] + [a["time_s"] for a in coord.archive_history],
-        [0.0] + [a["hv"] for a in coord.archive_history],
-    )
     plots.plot_hypervolume(series, merged, out / "hypervolume.png", title=title)
     return summary

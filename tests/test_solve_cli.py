@@ -26,6 +26,7 @@ FILES = {
     "summary.txt",
     "convergence.png",
     "front_parallel.png",
+    "summary.html",
 }
 
 
