@@ -22,6 +22,8 @@ STATS_BYTES = 600  # one generation's statistics message
 TEXT_BYTES_PER_VALUE = 45  # front.csv (about 18 characters a value) plus front.json (27)
 HISTORY_BYTES_PER_ROW = 550  # history.csv plus history.json
 PICTURE_BYTES = 1_000_000  # the pictures of a result folder together
+PAGE_BYTES = 5_000_000  # summary.html: plotly.js inline (4.8 MB) and the figures' layout
+PAGE_BYTES_PER_VALUE = 60  # each front value three times in summary.html (two figures, hover)
 # The fastest generations one core runs at N = 100 (DSNSGA-III on the paper scenario,
 # 5.9-7.5 ms: docs/performance.md); a generation's time grows about linearly with N.
 GENERATIONS_PER_CORE_S = 150.0
@@ -69,12 +71,14 @@ def results_need(
     *, members: int, generations: int, histories: int, dims: tuple[int, int, int]
 ) -> Need:
     """The expected size of the result files: ``members`` front rows in all (merged and
-    per island), ``histories`` per-generation histories, the pictures."""
+    per island), ``histories`` per-generation histories, the pictures and summary.html."""
     cols = sum(dims) + 1
     total = (
         members * cols * TEXT_BYTES_PER_VALUE
         + histories * (max(generations, 0) + 1) * HISTORY_BYTES_PER_ROW
         + PICTURE_BYTES
+        + PAGE_BYTES
+        + members * dims[1] * PAGE_BYTES_PER_VALUE
     )
     return Need(total, f"the result files: {members} front rows, {histories} histories")
 

@@ -42,7 +42,7 @@ def test_a_disk_that_fills_up_during_a_run_leaves_the_merged_front_in_a_named_fa
     system_tmp = tmp_path / "system-tmp"  # the processes' temporary folder: pytest's to clean
     system_tmp.mkdir()
     monkeypatch.setenv("TMPDIR", str(system_tmp))
-    with tmpfs(tmp_path / "disk", "3m") as disk:
+    with tmpfs(tmp_path / "disk", "10m") as disk:  # room for the expected 7.5 MB, then filled
         out = disk / "out"
         args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "1"]
         args += ["--generations", "300", "--population", "20", "--archive-size", "100000"]
@@ -89,7 +89,7 @@ def test_a_disk_that_fills_up_during_a_run_leaves_the_merged_front_in_a_named_fa
 
 @pytest.mark.timeout(120)
 def test_a_run_too_big_for_the_free_space_is_refused_before_it_starts(tmp_path: Path) -> None:
-    with tmpfs(tmp_path / "disk", "3m") as disk:
+    with tmpfs(tmp_path / "disk", "8m") as disk:  # the results' summary.html takes 5 MB
         out = disk / "out"
         r = archipel("run", *DTLZ, "--islands", "2", "--generations", "5000", "--out", str(out))
         assert r.returncode == 2, r.stderr
