@@ -132,18 +132,23 @@ def pc_curves(an: Analysis, labels: list[str], path: Path) -> Path:
     return path
 
 
-def trajectories(an: Analysis, t2: list[dict], folder: Path) -> list[Path]:
-    """Figs. 6 and 7: DSNSGA-III's best-distance and best-threat plans over the terrain."""
+def best_plans(t2: list[dict]) -> list[tuple[str, np.ndarray]]:
+    """Figs. 6 and 7's plans: DSNSGA-III's best-distance and best-threat plans (label,
+    points), a plan best for both drawn once."""
     plans: dict[bytes, tuple[list[str], int, np.ndarray]] = {}
     for r in t2:
         if r["best_for"] in ("distance", "threat"):
             pts = np.array(r["trajectories"])
             plans.setdefault(pts.tobytes(), ([], r["seed"], pts))[0].append(r["best_for"])
-    labelled = [
+    return [
         (f"best {' and '.join(names)} (seed {seed})", pts) for names, seed, pts in plans.values()
     ]
+
+
+def trajectories(an: Analysis, t2: list[dict], folder: Path) -> list[Path]:
+    """Figs. 6 and 7: DSNSGA-III's best-distance and best-threat plans over the terrain."""
     paths = [folder / "fig6_trajectories_3d.png", folder / "fig7_top_view.png"]
-    plots.plot_trajectories(an.scenario, an.problem.terrain_height, labelled, *paths)
+    plots.plot_trajectories(an.scenario, an.problem.terrain_height, best_plans(t2), *paths)
     return paths
 
 

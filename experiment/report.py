@@ -1,4 +1,5 @@
-"""The experiment's tables (CSV), results.json and report.md (Markdown with the pictures)."""
+"""The experiment's tables (CSV), results.json, report.md (Markdown with the pictures) and
+report.html (the pictures, interactive)."""
 
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ from archipel.experiment.mechanism import (
     pc_motion,
     variation_comparisons,
 )
+from archipel.experiment.report_html import write_report_html
 from archipel.experiment.stats import Summary
 from archipel.experiment.tables import fmt, md_table
 
@@ -261,6 +263,7 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
         }
     )
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
+    page = write_report_html(an, t2, out)
     (out / "report.md").write_text(
         _markdown(
             an,
@@ -277,6 +280,7 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
             fig3_rows,
             fig4_rows,
             timings,
+            interactive=page is not None,
         )
     )
     return results
@@ -297,6 +301,8 @@ def _markdown(
     fig3_rows: list[dict],
     fig4_rows: list[dict],
     timings: dict[str, Any],
+    *,
+    interactive: bool,
 ) -> str:
     plan = an.plan
     names = an.objectives
@@ -305,7 +311,8 @@ def _markdown(
         f"generations, {plan.runs} runs per contender",
         "",
         f"Parts: {', '.join(plan.parts)}. Seeds 1..{plan.runs}. Measures, tests and verdict "
-        "rules: docs/experiment.md. Tables as CSV in tables/, all numbers in results.json.",
+        "rules: docs/experiment.md. Tables as CSV in tables/, all numbers in results.json."
+        + (" The figures, interactive (hover, zoom, rotate): report.html." if interactive else ""),
     ]
     if plan.missing:
         s.append(f"\nNot registered, left out: {', '.join(plan.missing)}.")

@@ -33,7 +33,7 @@ def plotly_missing() -> str | None:
     return None
 
 
-def _rgb(c: Sequence[float], a: float = 1.0) -> str:
+def rgb(c: Sequence[float], a: float = 1.0) -> str:
     return f"rgba({round(c[0] * 255)},{round(c[1] * 255)},{round(c[2] * 255)},{a})"
 
 
@@ -54,7 +54,7 @@ def convergence(history: Sequence[Mapping[str, Any]], names: Sequence[str], titl
             y=[float(r[key]) for r in history],
             name=label,
             mode="lines",
-            line={"color": _rgb(COLOURS[0])},
+            line={"color": rgb(COLOURS[0])},
             hovertemplate="generation %{x}<br>" + label + " %{y:.6g}<extra></extra>",
             row=i // cols + 1,
             col=i % cols + 1,
@@ -195,7 +195,7 @@ def trajectories(
     for p, (label, pts) in enumerate(plans):
         dash = DASH[STYLES[p % len(STYLES)]]
         for u in range(pts.shape[0]):
-            c = _rgb(COLOURS[u % 10])
+            c = rgb(COLOURS[u % 10])
             name = f"{label}: UAV {u + 1}"
             f3.add_scatter3d(
                 x=pts[u, :, 0], y=pts[u, :, 1], z=pts[u, :, 2], mode="lines", name=name,
@@ -209,7 +209,7 @@ def trajectories(
     tgt = scenario.uavs.target
     f3.add_scatter3d(
         x=starts[:, 0], y=starts[:, 1], z=starts[:, 2], mode="markers", name="starts",
-        marker={"color": [_rgb(COLOURS[u % 10]) for u in range(len(starts))], "size": 4},
+        marker={"color": [rgb(COLOURS[u % 10]) for u in range(len(starts))], "size": 4},
     )  # fmt: skip
     f3.add_scatter3d(
         x=[tgt[0]], y=[tgt[1]], z=[tgt[2]], mode="markers", name="target",
@@ -255,7 +255,7 @@ def hypervolume(
     for c, (name, (t, hv)) in enumerate(islands.items()):
         fig.add_scatter(
             x=list(t), y=list(hv), mode="lines", name=f"island {name}",
-            line={"color": _rgb(COLOURS[c % 10]), "width": 1},
+            line={"color": rgb(COLOURS[c % 10]), "width": 1},
         )  # fmt: skip
     t, hv = merged
     fig.add_scatter(

@@ -9,6 +9,7 @@ error. Without plotly the page is left out with one line saying why.
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 import shutil
@@ -107,3 +108,27 @@ def test_without_plotly_summary_html_is_left_out_with_one_line(tmp_path):
                      "'archipel[view]')"]  # fmt: skip
     assert not (out / "summary.html").exists() and (out / "front_parallel.png").exists()
     assert "summary.html" not in json.loads((out / "summary.json").read_text())["files"]
+
+
+def test_experiment_report_html_beside_report_md(tmp_path):
+    out = tmp_path / "exp"
+    args = ["--runs", "2", "--generations", "11", "--population", "16", "--jobs", "2"]
+    r = subprocess.run(
+        [*CLI, "experiment", "paper", *args, "--only", "protocol", "--quiet", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=WAIT,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "report.html" in (out / "report.md").read_text()
+    text = check_offline_page(out / "report.html")
+    with (out / "tables" / "runs.csv").open() as fh:
+        runs = list(csv.DictReader(fh))
+    assert {row["contender"] for row in runs} == {"dsnsga3", "nsga3", "rvea", "grea"}
+    for row in runs:  # every run's best distance, with its seed on hover
+        assert repr(float(row["best_distance"])) in text
+    assert '"seed 1"' in text and '"seed 2"' in text
+    for heading in ("Fig. 5: distance", "Fig. 5: coordination", "indicators: hv",
+                    "trajectories in 3-D", "trajectories from above"):  # fmt: skip
+        assert f"<h2>{heading}</h2>" in text
+    assert load_in_chromium(out / "report.html") == text.count("<h2>") >= 9
