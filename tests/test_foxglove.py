@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +23,10 @@ import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
-from support.processes import CLI, WAIT
+from support.processes import CLI, WAIT, ctl, finish
+from support.runs import DTLZ
 
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.scenario.catalog import builtin_scenarios
 from archipel.shared.scenario.load import load_scenario
 
@@ -208,3 +212,33 @@ def test_without_the_sdk_the_export_says_what_to_install(paper, tmp_path):
     assert r.returncode == 2
     assert "pip install 'archipel[foxglove]'" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists()
+
+
+@pytest.mark.timeout(300)
+def test_record_foxglove_writes_the_export_beside_the_log(procs, tmp_path):
+    e, run = local_endpoint(free_tcp_port()), "fxr"
+    args = ["run", *DTLZ, "--islands", "2", "--generations", "1000000", "--population", "20"]
+    args += ["--listen", e, "--run", run, "--out", str(tmp_path / "out"), "--no-record"]
+    p = procs.start([*args, "--quiet"], "run")
+    deadline = time.monotonic() + WAIT
+    while ctl(e, run, "status").returncode != 0:  # the coordinator is up
+        assert time.monotonic() < deadline and p.poll() is None, procs.output(p)
+        time.sleep(0.2)
+    log = tmp_path / "r.mcap"
+    rec = procs.start(["record", "--connect", e, "--run", run, "-o", str(log), "--foxglove"], "rec")
+    while True:  # until the recorder has both islands' statistics of a few generations
+        st = json.loads(ctl(e, run, "status", "--json").stdout)
+        if "recording" in procs.err(rec) and min(i["gen"] for i in st["islands"]) >= 5:
+            break
+        assert time.monotonic() < deadline and rec.poll() is None, procs.output(rec)
+        time.sleep(0.2)
+    assert ctl(e, run, "stop").returncode == 0
+    assert finish(procs, p) == 0, procs.output(p)
+    rec.send_signal(signal.SIGINT)
+    assert finish(procs, rec) == 0, procs.output(rec)
+    fg = tmp_path / "r.foxglove.mcap"
+    assert f"Foxglove file: {fg}" in procs.out(rec)
+    got = decode_all(fg)
+    gens = [v["gen"] for _, v in got["/islands/0/stats"]]
+    assert len(gens) >= 5 and gens == sorted(set(gens))
+    assert "terminated" in [m.message.split(":")[0] for _, m in got["/events"]]
