@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from archipel.shared.bus.schema import Limits
 from archipel.shared.bus.stats import rows_of
 from archipel.shared.errors import InputError
 from archipel.shared.log.reader import Log, LogError, read_log
@@ -319,7 +320,11 @@ def _write(lg: Log, rp: RunProblem | None, w: _Writer) -> None:
     static_done = False
     last_t: dict[str, int] = {}  # per island: the time of its last row written
     last_gen: dict[str, int] = {}  # per island: its last generation written
-    for r in lg.records():
+    limits = None
+    if rp is not None:  # a message that does not fit the run is left out, as live
+        pb = rp.problem
+        limits = Limits(n_var=pb.n_var, n_obj=pb.n_obj, n_con=len(pb.constraint_names))
+    for r in lg.records(limits=limits):
         t = r.log_time
         if scene is not None and not static_done:
             w.typed("/scene/static", "SceneUpdateChannel", scene.static(t), t)
