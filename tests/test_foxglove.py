@@ -187,10 +187,11 @@ def test_foreign_and_truncated_inputs_are_refused_in_one_line(paper, tmp_path):
         assert why in r.stderr and "Traceback" not in r.stderr
         assert r.stderr.strip().splitlines()[-1].startswith("error: ")
     r = export(cut, "--strict")
-    assert r.returncode == 2 and "truncated" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("error: cut.mcap: ") and "(salvaged)" in r.stderr  # the note
     r = export(cut)  # salvaged: exported as far as it was read, and said
     assert r.returncode == 0, r.stderr
-    assert "warning: cut.mcap: truncated" in r.stderr
+    assert r.stderr.startswith("warning: cut.mcap: ") and "(salvaged)" in r.stderr
     got = decode_all(tmp_path / "cut.out.mcap")
     full = decode_all(foreign)
     assert 0 < len(got["/islands/0/stats"]) <= len(full["/islands/0/stats"])
