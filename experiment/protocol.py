@@ -99,9 +99,10 @@ ABLATION = (
     _variant("norepair", "no repair", ("repair", False)),
     _variant("literal", "paper-literal", *PRESETS["paper-literal"]),
 )
-DS_VARIATION = (("variation", "dsnsga3"),)
-# The baselines breeding with DSNSGA-III's variation: only the survival differs from
-# DSNSGA-III (NSGA-III with it is DSNSGA-III itself, bit for bit).
+#: A baseline breeding with DSNSGA-III's variation, its repair switched on by name: segments,
+#: dynamic pc, block SBX, per-child mutation and repair are DSNSGA-III's, so only the mating
+#: and survival differ from DSNSGA-III (NSGA-III with it is DSNSGA-III itself, bit for bit).
+DS_VARIATION = (("variation", "dsnsga3"), ("repair", True))
 VARIATION = (
     paper_contender(PROPOSED),
     *(

@@ -125,6 +125,34 @@ def test_baselines_take_dsnsga3s_variation_and_nsga3_with_it_is_dsnsga3():
     assert not np.array_equal(ds, final("dsnsga3", no_seg)[1])
 
 
+@pytest.mark.parametrize("name", ["rvea", "grea"])
+def test_baselines_with_dsnsga3s_variation_repair_and_differ_from_it_only_in_survival(name):
+    sc = load_scenario(PAPER)
+    plan = build_plan(12, 3, 1, ("variation",))
+    contender = next(c for c in plan.contenders("variation") if c.algorithm == name)
+    ds = dataclasses.asdict(paper_contender("dsnsga3").settings(sc.algorithm, 12, 3))
+    own = dataclasses.asdict(contender.settings(sc.algorithm, 12, 3))
+    # segments, dynamic pc, block SBX, per-child mutation and repair are DSNSGA-III's
+    assert {k for k in ds if ds[k] != own[k]} == {"variation"} and own["repair"] is True
+
+    def repair_calls(settings):
+        problem = UAVProblem(sc)
+        calls, repair = [], problem.repair
+        problem.repair = lambda X, rng: calls.append(len(X)) or repair(X, rng)
+        algo = make_algorithm(name, problem, settings, 12)
+        state = algo.init(np.random.default_rng(3))
+        for _ in range(3):
+            state = algo.step(state)
+        return calls, state.pop.X
+
+    calls, x_on = repair_calls(contender.settings(sc.algorithm, 12, 3))
+    assert len(calls) == 4 and calls[0] == 12  # the initial sample, then each generation
+    off = dataclasses.replace(contender.settings(sc.algorithm, 12, 3), repair=False)
+    calls_off, x_off = repair_calls(off)
+    assert calls_off == [] and not np.array_equal(x_on, x_off)
+    assert repair_calls(sc.algorithm)[0] == []  # the baseline's own variation never repairs
+
+
 def test_comparisons_pair_runs_by_seed():
     seeds = {"a": np.array([3, 1, 2]), "b": np.array([1, 2, 4, 3])}
     ia, ib = paired_by_seed(seeds, "a", "b")
