@@ -7,23 +7,35 @@ from typing import Any
 
 import numpy as np
 
-from archipel.experiment.analysis import ALPHA, PROPOSED, Analysis, comparisons
+from archipel.experiment.analysis import ALPHA, BY_NAME, PROPOSED, Analysis, comparisons
 from archipel.experiment.runner import RunRecord
 from archipel.experiment.stats import holm
 
 BASE_PC = 0.8
 VARIATION_MEASURES = ["hv", "igd_plus", "best_distance", "best_threat", "best_coordination"]
-# ablation label -> what that contender changes (the report's sentences)
+# ablation label -> (the component it takes away, what it puts in its place)
 COMPONENTS = {
-    "dsnsga3-raw": "raw instead of normalised pc means (formula (10))",
-    "dsnsga3-fixed": "a fixed pc 0.8 instead of the dynamic probability",
-    "dsnsga3-prose": "the prose rule instead of the formula rule",
-    "dsnsga3-nosegments": "one segment per UAV instead of threat / non-threat segments",
-    "dsnsga3-core": "neither segments nor the dynamic probability (the paper's mechanisms)",
-    "dsnsga3-varmutation": "mutation per variable instead of per child",
-    "dsnsga3-varsbx": "per-variable SBX instead of block SBX",
-    "dsnsga3-norepair": "no repair",
-    "dsnsga3-literal": "the paper-literal mutation and SBX",
+    "dsnsga3-raw": ("normalised pc means", "raw instead of normalised pc means (formula (10))"),
+    "dsnsga3-fixed": (
+        "dynamic probability",
+        "a fixed pc 0.8 instead of the dynamic probability",
+    ),
+    "dsnsga3-prose": ("formula rule", "the prose rule instead of the formula rule"),
+    "dsnsga3-nosegments": (
+        "threat / non-threat segmentation",
+        "one segment per UAV instead of threat / non-threat segments",
+    ),
+    "dsnsga3-core": (
+        "pair of the paper's mechanisms (segments and dynamic probability together)",
+        "neither segments nor the dynamic probability",
+    ),
+    "dsnsga3-varmutation": ("per-child mutation", "mutation per variable instead of per child"),
+    "dsnsga3-varsbx": ("block SBX", "per-variable SBX instead of block SBX"),
+    "dsnsga3-norepair": ("repair", "no repair"),
+    "dsnsga3-literal": (
+        "pair of per-child mutation and block SBX",
+        "the paper-literal mutation and SBX",
+    ),
 }
 
 
@@ -52,8 +64,8 @@ def component_findings(rows: list[dict[str, Any]], measure: str = "hv") -> list[
     for r in rows:
         if r["measure"] != measure or r["b"] not in COMPONENTS:
             continue
-        what = COMPONENTS[r["b"]]
-        stat = f"A12 {r['a12']:.2f}, p_holm {r['p_holm']:.2g}"
+        what = COMPONENTS[r["b"]][1]
+        stat = _stat(r)
         if r["better"] == "a":
             out.append(f"With {what}, {measure} is significantly worse ({stat}).")
         elif r["better"] == "b":
@@ -63,27 +75,55 @@ def component_findings(rows: list[dict[str, Any]], measure: str = "hv") -> list[
     return out
 
 
-def advantage_summary(rows: list[dict[str, Any]], measure: str = "hv") -> str:
-    """Which changes cost DSNSGA-III its result on ``measure`` (so what they replace
-    produces the advantage), in a sentence; or that none does."""
+def _stat(r: dict[str, Any]) -> str:
+    """A comparison row's test and numbers, for a sentence."""
+    pairs = f", {r['pairs']} pairs" if r["test"] == "signed-rank" else ""
+    return f"A12 {r['a12']:.2f}, p_holm {r['p_holm']:.2g}, {r['test']}{pairs}"
+
+
+def advantage_component(rows: list[dict[str, Any]], measure: str = "hv") -> dict[str, Any] | None:
+    """The ablation row whose change costs DSNSGA-III most on ``measure`` (largest drop of
+    the median) among the significant losses; None when no change is significantly worse."""
     worse = [
-        COMPONENTS[r["b"]]
-        for r in rows
-        if r["measure"] == measure and r["b"] in COMPONENTS and r["better"] == "a"
+        r for r in rows if r["measure"] == measure and r["b"] in COMPONENTS and r["better"] == "a"
     ]
-    if not worse:
-        return f"No single change significantly worsens DSNSGA-III's {measure} at this budget."
-    return (
-        f"DSNSGA-III's {measure} is significantly worse with: "
-        + "; ".join(worse)
-        + ". What these replace produces the advantage; every other change makes no "
-        "significant difference or helps."
+    sign = 1.0 if BY_NAME[measure].better == "max" else -1.0
+    return max(worse, key=lambda r: sign * (r["median_a"] - r["median_b"]), default=None)
+
+
+def advantage_summary(rows: list[dict[str, Any]], measure: str = "hv") -> str:
+    """Which component produces DSNSGA-III's advantage on ``measure``, in a sentence: the one
+    whose change costs most (:func:`advantage_component`), with its numbers, the other
+    significant losses after it; or "none" when no change is significantly worse."""
+    tested = [r for r in rows if r["measure"] == measure and r["b"] in COMPONENTS]
+    top = advantage_component(rows, measure)
+    if top is None:
+        return (
+            f"None: no single change significantly worsens DSNSGA-III's {measure} "
+            f"({len(tested)} changes tested, Holm over the table)."
+        )
+    component, change = COMPONENTS[top["b"]]
+    moves = "falls" if BY_NAME[measure].better == "max" else "rises"
+    text = (
+        f"The {component} produces DSNSGA-III's advantage: with {change}, the median "
+        f"{measure} {moves} from {top['median_a']:.4g} to {top['median_b']:.4g} "
+        f"({_stat(top)}), the largest loss of the {len(tested)} changes."
     )
+    others = [
+        f"{COMPONENTS[r['b']][1]} ({measure} {r['median_b']:.4g}; {_stat(r)})"
+        for r in tested
+        if r is not top and r["better"] == "a"
+    ]
+    if others:
+        text += " Also significantly worse: " + "; ".join(others) + "."
+    return text
 
 
-def variation_comparisons(an: Analysis) -> list[dict[str, Any]]:
+def variation_comparisons(an: Analysis, extra: list[str] | None = None) -> list[dict[str, Any]]:
     """Each baseline with DSNSGA-III's variation against its own variation (when the
-    protocol ran it), then DSNSGA-III against it; paired by seed, Holm over the table."""
+    protocol ran it), then DSNSGA-III against it, on the variation measures and ``extra``;
+    paired by seed, Holm over the table."""
+    measures = VARIATION_MEASURES + (extra or [])
     labels = an.labels("variation")
     rows: list[dict[str, Any]] = []
     for lab in labels:
@@ -91,9 +131,9 @@ def variation_comparisons(an: Analysis) -> list[dict[str, Any]]:
             continue
         own = lab.removesuffix("-dsvar")
         if an.runs.get(own):
-            rows += comparisons(an.values, lab, [own], VARIATION_MEASURES, an.seeds)
+            rows += comparisons(an.values, lab, [own], measures, an.seeds)
         if an.runs.get(PROPOSED):
-            rows += comparisons(an.values, PROPOSED, [lab], VARIATION_MEASURES, an.seeds)
+            rows += comparisons(an.values, PROPOSED, [lab], measures, an.seeds)
     if rows:
         for row, p in zip(rows, holm(np.array([r["p"] for r in rows])), strict=True):
             row["p_holm"] = float(p)

@@ -82,11 +82,18 @@ def _median_iqr(an: Analysis, lab: str, name: str) -> str:
     return f"{fmt(s.median)} [{fmt(s.q1)}, {fmt(s.q3)}]"
 
 
+def _test(r: dict[str, Any]) -> str:
+    """The test of a comparison row: signed-rank with its pairs (runs sharing seeds), or
+    rank-sum (unpaired)."""
+    return f"signed-rank, {r['pairs']} pairs" if r["test"] == "signed-rank" else "rank-sum"
+
+
 def _comparison_md(an: Analysis, rows: list[dict[str, Any]]) -> str:
     body = [
         [
             r["measure"],
             an.titles[r["b"]],
+            _test(r),
             fmt(r["median_a"]),
             fmt(r["median_b"]),
             fmt(r["p"], p=True),
@@ -100,6 +107,7 @@ def _comparison_md(an: Analysis, rows: list[dict[str, Any]]) -> str:
     head = [
         "measure",
         f"vs (B; A = {an.titles[rows[0]['a']]})",
+        "test",
         "median A",
         "median B",
         "p",
@@ -118,6 +126,7 @@ def _comparison_md_any(an: Analysis, rows: list[dict[str, Any]]) -> str:
             r["measure"],
             an.titles[r["a"]],
             an.titles[r["b"]],
+            _test(r),
             fmt(r["median_a"]),
             fmt(r["median_b"]),
             fmt(r["p_holm"], p=True),
@@ -126,7 +135,17 @@ def _comparison_md_any(an: Analysis, rows: list[dict[str, Any]]) -> str:
         ]
         for r in rows
     ]
-    head = ["measure", "A", "B", "median A", "median B", "p (Holm)", "A12 (A better)", "better"]
+    head = [
+        "measure",
+        "A",
+        "B",
+        "test",
+        "median A",
+        "median B",
+        "p (Holm)",
+        "A12 (A better)",
+        "better",
+    ]
     return md_table(head, body)
 
 
@@ -156,14 +175,19 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
         comparisons(an.values, PROPOSED, baselines, compared, an.seeds) if PROPOSED in proto else []
     )
     abl = an.labels("ablation")
+    timed = [] if once else ["best_time"]  # time tested apart where it is not distance / v
     comp_ablation = (
         comparisons(
-            an.values, PROPOSED, [x for x in abl if x != PROPOSED], ABLATION_MEASURES, an.seeds
+            an.values,
+            PROPOSED,
+            [x for x in abl if x != PROPOSED],
+            ABLATION_MEASURES + timed,
+            an.seeds,
         )
         if PROPOSED in abl
         else []
     )
-    comp_variation = variation_comparisons(an)
+    comp_variation = variation_comparisons(an, timed)
     isl = an.labels("islands")
     comp_islands = (
         comparisons(an.values, PROPOSED, [x for x in isl if x != PROPOSED], ISLAND_MEASURES)
@@ -352,7 +376,8 @@ def _markdown(
             s += [
                 "",
                 "Wilcoxon signed-rank tests on runs paired by seed (a seed gives every "
-                "contender the same initial sample), DSNSGA-III (A) against each baseline "
+                "contender the same initial sample; the test column names each row's test), "
+                "DSNSGA-III (A) against each baseline "
                 "(B); A12 is the probability that a DSNSGA-III run is better than a baseline "
                 "run (Holm over the table):",
                 "",
@@ -487,7 +512,9 @@ def _markdown(
             "SBX, per-child mutation, repair) against itself with one component changed; "
             "'core' drops both of the paper's mechanisms (segments and the dynamic "
             "probability) and keeps block SBX, per-child mutation and repair. Signed-rank "
-            "tests paired by seed, Holm over the table.",
+            "tests paired by seed (the test column), Holm over the table. The component "
+            "named below is the one whose change costs the most hypervolume among the "
+            "significant losses (none if no loss is significant).",
             "",
             "**" + advantage_summary(comp_ablation) + "**",
             "",
@@ -534,8 +561,8 @@ def _markdown(
             "RVEA and GrEA breeding with DSNSGA-III's variation (segments, dynamic pc, block "
             "SBX, per-child mutation, repair) against their own variation, and DSNSGA-III "
             "against them: only the survival differs in the second comparison (NSGA-III with "
-            "this variation is DSNSGA-III, bit for bit). Signed-rank by seed, Holm over the "
-            "table.",
+            "this variation is DSNSGA-III, bit for bit). Signed-rank by seed (the test "
+            "column), Holm over the table.",
             "",
             _comparison_md_any(an, comp_variation),
         ]

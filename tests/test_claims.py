@@ -136,3 +136,45 @@ def test_signed_rank_known_case_and_scipy():
         r = signed_rank(x, y)
         assert min(r.w_plus, r.n * (r.n + 1) / 2 - r.w_plus) == ref.statistic
         assert r.p == pytest.approx(ref.pvalue, rel=1e-9)
+
+
+def ablation_rows(drops: dict[str, np.ndarray]) -> list[dict]:
+    """DSNSGA-III against variants whose hypervolume is DSNSGA-III's minus ``drops``, per seed."""
+    from archipel.experiment.analysis import comparisons
+
+    base = np.linspace(0.30, 0.40, 12)
+    values = {"dsnsga3": {"hv": base}} | {k: {"hv": base - d} for k, d in drops.items()}
+    seeds = {k: np.arange(1, 13) for k in values}
+    return comparisons(values, "dsnsga3", list(drops), ["hv"], seeds)
+
+
+def test_advantage_names_the_costliest_significant_component():
+    from archipel.experiment.mechanism import advantage_component, advantage_summary
+
+    wiggle = np.where(np.arange(12) % 2, 0.01, -0.01)  # half better, half worse: no difference
+    rows = ablation_rows(
+        {
+            "dsnsga3-raw": wiggle,
+            "dsnsga3-nosegments": np.full(12, 0.01) + np.arange(12) * 1e-4,
+            "dsnsga3-fixed": np.full(12, 0.05) + np.arange(12) * 1e-4,
+        }
+    )
+    assert [r["test"] for r in rows] == ["signed-rank"] * 3 and rows[0]["pairs"] == 12
+    assert advantage_component(rows)["b"] == "dsnsga3-fixed"
+    text = advantage_summary(rows)
+    assert text.startswith("The dynamic probability produces DSNSGA-III's advantage")
+    fixed = rows[2]
+    assert f"A12 {fixed['a12']:.2f}, p_holm {fixed['p_holm']:.2g}, signed-rank, 12 pairs" in text
+    assert "Also significantly worse: one segment per UAV" in text and "raw" not in text
+    # the costliest loss wins whatever the order of the rows
+    assert advantage_component(rows[::-1])["b"] == "dsnsga3-fixed"
+
+
+def test_advantage_is_none_without_a_significant_loss():
+    from archipel.experiment.mechanism import advantage_component, advantage_summary
+
+    wiggle = np.where(np.arange(12) % 2, 0.02, -0.02)
+    better = -np.full(12, 0.05) - np.arange(12) * 1e-4  # the variant is better: not a loss
+    rows = ablation_rows({"dsnsga3-fixed": wiggle, "dsnsga3-norepair": better})
+    assert rows[1]["better"] == "b" and advantage_component(rows) is None
+    assert advantage_summary(rows).startswith("None: no single change significantly worsens")
