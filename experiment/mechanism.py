@@ -140,3 +140,23 @@ def variation_comparisons(an: Analysis, extra: list[str] | None = None) -> list[
             won = p < ALPHA and row["a12"] != 0.5
             row["better"] = ("a" if row["a12"] > 0.5 else "b") if won else "-"
     return rows
+
+
+def variation_findings(
+    rows: list[dict[str, Any]], titles: dict[str, str], measure: str = "hv"
+) -> list[str]:
+    """Variation or survival, in one sentence per row of :func:`variation_comparisons` on
+    ``measure``: a baseline with DSNSGA-III's variation against its own variation (what the
+    variation does), DSNSGA-III against it (what NSGA-III's survival does)."""
+    out = []
+    for r in rows:
+        if r["measure"] != measure:
+            continue
+        a, b = titles.get(r["a"], r["a"]), titles.get(r["b"], r["b"])
+        winner = {"a": a, "b": b}.get(r["better"])
+        verdict = f"{winner} is significantly better" if winner else "no significant difference"
+        out.append(
+            f"{a} against {b}: median {measure} {r['median_a']:.4g} against "
+            f"{r['median_b']:.4g}, {verdict} ({_stat(r)})."
+        )
+    return out

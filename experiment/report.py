@@ -31,6 +31,7 @@ from archipel.experiment.mechanism import (
     component_findings,
     pc_motion,
     variation_comparisons,
+    variation_findings,
 )
 from archipel.experiment.stats import Summary
 from archipel.experiment.tables import fmt, md_table
@@ -263,6 +264,7 @@ def write_report(an: Analysis, out: Path, timings: dict[str, Any]) -> dict[str, 
             "pc_motion": motion,
             "components": component_findings(comp_ablation),
             "advantage": advantage_summary(comp_ablation),
+            "variation_findings": variation_findings(comp_variation, an.titles),
             "claims": verdicts,
             "summary": _summary_rows(an, list(an.values)),
             "comparisons": all_comp,
@@ -563,6 +565,8 @@ def _markdown(
             "against them: only the survival differs in the second comparison (NSGA-III with "
             "this variation is DSNSGA-III, bit for bit). Signed-rank by seed (the test "
             "column), Holm over the table.",
+            "",
+            *[f"- {line}" for line in variation_findings(comp_variation, an.titles)],
             "",
             _comparison_md_any(an, comp_variation),
         ]

@@ -178,3 +178,24 @@ def test_advantage_is_none_without_a_significant_loss():
     rows = ablation_rows({"dsnsga3-fixed": wiggle, "dsnsga3-norepair": better})
     assert rows[1]["better"] == "b" and advantage_component(rows) is None
     assert advantage_summary(rows).startswith("None: no single change significantly worsens")
+
+
+def test_variation_findings_say_who_wins_each_way():
+    from archipel.experiment.analysis import comparisons
+    from archipel.experiment.mechanism import variation_findings
+
+    base = np.linspace(0.30, 0.40, 12)
+    values = {
+        "rvea-dsvar": {"hv": base},
+        "rvea": {"hv": base - 0.1 - np.arange(12) * 1e-4},
+        "dsnsga3": {"hv": base + np.where(np.arange(12) % 2, 0.01, -0.01)},
+    }
+    seeds = {k: np.arange(1, 13) for k in values}
+    rows = comparisons(values, "rvea-dsvar", ["rvea"], ["hv"], seeds)
+    rows += comparisons(values, "dsnsga3", ["rvea-dsvar"], ["hv"], seeds)
+    titles = {"rvea-dsvar": "RVEA + var", "rvea": "RVEA", "dsnsga3": "DSNSGA-III"}
+    own, survival = variation_findings(rows, titles)
+    own_median = f"{np.median(values['rvea']['hv']):.4g}"
+    assert own.startswith(f"RVEA + var against RVEA: median hv 0.35 against {own_median}")
+    assert "RVEA + var is significantly better" in own and "signed-rank, 12 pairs" in own
+    assert "no significant difference" in survival

@@ -1,7 +1,9 @@
-"""NSGA-III (Deb and Jain 2014): the base loop's mating (binary tournament by CV) and
-variation (SBX on every pair, per-variable 0.5; polynomial mutation at 1/n; no repair), and
+"""NSGA-III (Deb and Jain 2014): the base loop's mating (binary tournament by CV, then a
+coin) and variation (SBX on every pair, per-variable 0.5, eta_c 30; polynomial mutation at
+1/n, eta_m 20; no segments, no repair: ``variation = "own"``, the default), and
 reference-direction survival over R = P + Q + immigrants (``survival.nsga3_survival``).
-With ``variation = "dsnsga3"`` it breeds with DSNSGA-III's variation and is DSNSGA-III."""
+With ``variation = "dsnsga3"`` it breeds with DSNSGA-III's variation, repair included
+(``repair = true``, the default), and is DSNSGA-III bit for bit."""
 
 from __future__ import annotations
 
