@@ -122,13 +122,14 @@ def test_the_log_rate_is_warned_of_when_it_would_fill_the_disk_within_the_wall_t
 def test_a_wall_time_run_whose_log_would_fill_the_disk_is_warned_at_start(
     procs: Procs, tmp_path: Path
 ) -> None:
-    with tmpfs(tmp_path / "disk", "8m") as disk:
+    with tmpfs(tmp_path / "disk", "16m") as disk:  # room for the results (10.2 MB), not the log
         args = ["run", "paper", "--islands", "1", "--wall-time", "600", "-o", str(disk / "out")]
         p = procs.start([*args, "-q"], "run")
         deadline = time.monotonic() + 120
         while "warning" not in procs.err(p) and p.poll() is None and time.monotonic() < deadline:
             time.sleep(0.1)
-        os.kill(p.pid, signal.SIGINT)
+        if p.poll() is None:  # a refused run has ended already; its stderr says why
+            os.kill(p.pid, signal.SIGINT)
         finish(procs, p)
         first = procs.err(p).splitlines()[0]
         assert first.startswith("warning: the bus log may grow at up to"), procs.err(p)
