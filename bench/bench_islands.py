@@ -79,6 +79,7 @@ from _common import (  # noqa: E402
     table,
     write_json,
 )
+from _plan_distance import DistanceTrace, distance_trace  # noqa: E402
 from _procs import (  # noqa: E402
     CLK_TCK,
     Child,
@@ -89,6 +90,11 @@ from _procs import (  # noqa: E402
     wait_listening,
 )
 from _samples import emigrant_arrays  # noqa: E402
+
+from archipel.experiment.best_known import best_known_distance  # noqa: E402
+from archipel.experiment.stats import signed_rank  # noqa: E402
+from archipel.shared.problems.uav import UAVProblem  # noqa: E402
+from archipel.shared.scenario import load_scenario  # noqa: E402
 
 MIB = 1024.0  # kB per MiB (/proc reports kB)
 
@@ -969,30 +975,65 @@ def print_latency(res: dict[str, Any]) -> None:
 
 
 # -- 4. quality at equal evaluations ----------------------------------------------------------
-def parse_config(text: str) -> tuple[int, int]:
-    """``KxN`` -> (islands, population)."""
-    k, sep, n = text.lower().partition("x")
-    if not sep or not k.isdigit() or not n.isdigit():
-        raise argparse.ArgumentTypeError(f"expected ISLANDSxPOPULATION, got {text!r}")
-    return int(k), int(n)
+@dataclass(frozen=True)
+class Config:
+    """A quality configuration: ``KxN`` islands x population, ``:A,B`` island algorithms."""
+
+    label: str
+    islands: int
+    population: int
+    algorithms: str | None
+
+
+def parse_config(text: str) -> Config:
+    """``KxN`` or ``KxN:ALG[,ALG...]`` -> a :class:`Config`."""
+    size, _, algs = text.partition(":")
+    k, sep, n = size.lower().partition("x")
+    if not sep or not k.isdigit() or not n.isdigit() or (_ and not algs):
+        raise argparse.ArgumentTypeError(f"expected ISLANDSxPOPULATION[:ALG,...], got {text!r}")
+    return Config(text, int(k), int(n), algs or None)
+
+
+def uav_objectives(scenario: str) -> tuple[str, tuple[str, ...]] | None:
+    """(name, objective names) of a UAV scenario file; None for a built-in problem."""
+    if scenario.startswith("dtlz"):
+        return None
+    sc = load_scenario(scenario)
+    return sc.name, UAVProblem(sc).objective_names
 
 
 def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
-    """Final merged hypervolume and time to targets, per configuration over the seeds."""
+    """Final merged hypervolume, best zero-threat distance and time to targets, per
+    configuration over the seeds."""
     configs = [parse_config(c) for c in a.configs]
+    uav = uav_objectives(a.scenario)
     folders: dict[str, list[tuple[int, RunFolder]]] = defaultdict(list)
+    traces: dict[str, list[DistanceTrace]] = defaultdict(list)
     for r, seed in enumerate(a.seeds):
-        for k, n in rotated(configs, r):
-            out = work / f"quality-{k}x{n}-s{seed}"
-            opts = flags(islands=k, population=n, generations=a.generations, seed=seed)
-            f = run_archipel(out, [*scenario_args(a.scenario), *opts], a.timeout)
-            folders[f"{k}x{n}"].append((seed, f))
-            print(
-                f"  {k}x{n} seed {seed}: hv {f.hv:.4f}, evolve {f.evolve_s:.2f} s, "
-                f"{f.summary['evaluations']} evaluations",
-                flush=True,
-            )
-    return {"settings": vars_of(a), **quality_figures(folders, a.target, a.target_fractions)}
+        for c in rotated(configs, r):
+            out = work / f"quality-{c.islands}x{c.population}-{c.algorithms or 'same'}-s{seed}"
+            opts = flags(islands=c.islands, population=c.population, generations=a.generations)
+            opts += ["--seed", str(seed), *shlex.split(a.run_args)]
+            opts += ["--algorithm", c.algorithms] if c.algorithms else []
+            if a.reuse and (out / "summary.json").exists():
+                f = RunFolder.read(out, math.nan)
+            else:
+                f = run_archipel(out, [*scenario_args(a.scenario), *opts], a.timeout)
+            folders[c.label].append((seed, f))
+            line = f"  {c.label} seed {seed}: hv {f.hv:.4f}, evolve {f.evolve_s:.2f} s"
+            if uav is not None:
+                traces[c.label].append(distance_trace(out, uav[1], f.islands, f.start_s))
+                line += f", best zero-threat distance {traces[c.label][-1].final:.2f}"
+            print(f"{line}, {f.summary['evaluations']} evaluations", flush=True)
+            if a.keep is None:  # a run folder holds a bus log of ~60 MB
+                shutil.rmtree(out)
+    res = {"settings": vars_of(a), **quality_figures(folders, a.target, a.target_fractions)}
+    if uav is not None:
+        res["distance"] = distance_figures(traces, uav[0], a.distance_fractions, a.generations)
+    res["wilcoxon"] = quality_tests(res, a.seeds)
+    if a.plot:
+        quality_plot(res, Path(a.plot))
+    return res
 
 
 def quality_figures(
@@ -1042,6 +1083,81 @@ def quality_figures(
     return res
 
 
+def distance_figures(
+    traces: dict[str, list[DistanceTrace]], scenario: str, fractions: list[float], gens: int
+) -> dict[str, Any]:
+    """Per configuration and run: the best zero-threat feasible distance, its ratio to the
+    best known plan, the generation and time it first came within each fraction of that
+    plan; and the median ratio over the generations (every 10)."""
+    best = best_known_distance(scenario)
+    targets = {f"{q:g}": (1.0 + q) * best for q in fractions}
+    grid = np.arange(0, gens + 1, 10)
+    res: dict[str, Any] = {"best_known": best, "targets": targets, "gens": grid.tolist()}
+    res["configs"] = {}
+    for name, ts in traces.items():
+        runs = [
+            {
+                "distance": t.final,
+                "ratio": t.final / best,
+                "gen_to": {q: t.gen_to(v) for q, v in targets.items()},
+                "time_to_s": {q: t.time_to(v) for q, v in targets.items()},
+            }
+            for t in ts
+        ]
+        curves = np.array([t.best_at(grid) for t in ts]) / best
+        seen = np.isfinite(curves).any(axis=0)  # nanmedian of a NaN-only column warns
+        median_curve = np.full(grid.shape, np.nan)
+        median_curve[seen] = np.nanmedian(curves[:, seen], axis=0)
+        res["configs"][name] = {
+            "runs": runs,
+            "distance": spread([x["distance"] for x in runs]),
+            "ratio": spread([x["ratio"] for x in runs]),
+            "to": {
+                q: {
+                    "reached": sum(not math.isnan(x["gen_to"][q]) for x in runs),
+                    "gen": spread([x["gen_to"][q] for x in runs]),
+                    "time_s": spread([x["time_to_s"][q] for x in runs]),
+                }
+                for q in targets
+            },
+            "median_ratio_curve": [None if math.isnan(v) else float(v) for v in median_curve],
+        }
+    return res
+
+
+def paired_measures(res: dict[str, Any], name: str) -> dict[str, np.ndarray]:
+    """The per-seed measures of one configuration the tests compare (never reached: +inf)."""
+    runs = res["configs"][name]["runs"]
+    out = {"hv": -np.array([x["hv"] for x in runs])}  # negated: every measure minimised
+    if "distance" in res:
+        druns = res["distance"]["configs"][name]["runs"]
+        out["distance"] = np.array([x["distance"] for x in druns])
+        for q in res["distance"]["targets"]:
+            out[f"gen to {q}"] = np.array([x["gen_to"][q] for x in druns])
+    return {k: np.where(np.isnan(v), np.inf, v) for k, v in out.items()}
+
+
+def quality_tests(res: dict[str, Any], seeds: list[int]) -> dict[str, Any]:
+    """Wilcoxon signed-rank tests of every configuration against the first, runs paired by
+    seed: p (two-sided) and how many seeds each side won (lower distance / generations,
+    higher hv)."""
+    names = list(res["configs"])
+    base = paired_measures(res, names[0])
+    out: dict[str, Any] = {}
+    for name in names[1:]:
+        other = paired_measures(res, name)
+        out[name] = {}
+        for k, x in other.items():
+            t = signed_rank(x, base[k])
+            out[name][k] = {
+                "p": t.p,
+                "better": int((x < base[k]).sum()),
+                "worse": int((x > base[k]).sum()),
+                "seeds": len(seeds),
+            }
+    return out
+
+
 def print_quality(res: dict[str, Any]) -> None:
     rows = []
     for name, c in res["configs"].items():
@@ -1058,6 +1174,82 @@ def print_quality(res: dict[str, Any]) -> None:
             rows[-1] += [x["time_s"]["min"], x["time_s"]["max"], x["gen"]["median"]]
         print(f"target hv {v:.4f} ({t}): time from the start to the first archive sample >= it")
         print(table(["islands x N", "reached", "t med s", "min", "max", "gen med"], rows, 2))
+    if "distance" in res:
+        d = res["distance"]
+        print(f"best zero-threat feasible distance (best known plan {d['best_known']:.2f} m)")
+        rows = []
+        for name, c in d["configs"].items():
+            r = [name, c["distance"]["median"], c["distance"]["min"], c["ratio"]["median"]]
+            r.append(c["ratio"]["min"])
+            for q in d["targets"]:
+                x = c["to"][q]
+                r += [f"{x['reached']}/{len(c['runs'])}", x["gen"]["median"]]
+                r.append(x["time_s"]["median"])
+            rows.append(r)
+        head = ["islands x N", "dist med", "min", "ratio med", "min"]
+        for q in d["targets"]:
+            head += [f"<= +{q}", "gen med", "s med"]
+        print(table(head, rows, 4))
+    for name, tests in res["wilcoxon"].items():
+        cells = ", ".join(
+            f"{k} p={v['p']:.3f} ({v['better']} better, {v['worse']} worse)"
+            for k, v in tests.items()
+        )
+        print(f"Wilcoxon signed-rank vs {next(iter(res['configs']))}: {name}: {cells}")
+
+
+def quality_plot(res: dict[str, Any], path: Path) -> None:
+    """Per configuration: every seed's merged hv and distance ratio (median as a bar), and
+    the median ratio over the generations."""
+    from archipel.shared.plots import COLOURS, PNG_META, plt
+
+    names = list(res["configs"])
+    panels = 3 if "distance" in res else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels, 4.4), squeeze=False)
+    series = [("merged hypervolume", [[x["hv"] for x in res["configs"][n]["runs"]] for n in names])]
+    if "distance" in res:
+        d = res["distance"]
+        series.append(
+            (
+                "best zero-threat distance / best known",
+                [[x["ratio"] for x in d["configs"][n]["runs"]] for n in names],
+            )
+        )
+    for ax, (title, values) in zip(axes[0], series, strict=False):
+        for i, v in enumerate(values):
+            v = np.array(v)
+            ok = np.isfinite(v)
+            ax.scatter(np.full(ok.sum(), i), v[ok], s=14, color=COLOURS[i % 10], alpha=0.75)
+            if ok.any():
+                med = float(np.median(v[ok]))
+                ax.plot([i - 0.3, i + 0.3], [med, med], color="black", lw=1.6)
+        ax.set_xticks(range(len(names)), names, rotation=25, fontsize=7, ha="right")
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    if "distance" in res:
+        d = res["distance"]
+        for q in d["targets"]:
+            axes[0][1].axhline(1.0 + float(q), color="grey", lw=0.8, ls=":")
+        axes[0][1].axhline(1.0, color="tab:green", lw=1.0, ls="--")
+        ax = axes[0][2]
+        gens = np.array(d["gens"])
+        for i, n in enumerate(names):
+            curve = np.array(
+                [np.nan if v is None else v for v in d["configs"][n]["median_ratio_curve"]]
+            )
+            ax.plot(gens, curve, color=COLOURS[i % 10], lw=1.2, label=n)
+        for q in d["targets"]:
+            ax.axhline(1.0 + float(q), color="grey", lw=0.8, ls=":")
+        ax.axhline(1.0, color="tab:green", lw=1.0, ls="--")
+        ax.set_ylim(0.98, 1.3)
+        ax.set_xlabel("generation (equal evaluations per generation)")
+        ax.set_title("median over seeds of the best ratio so far", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata=PNG_META)
+    plt.close(fig)
 
 
 # -- 5. memory --------------------------------------------------------------------------------
@@ -1315,12 +1507,33 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--period", type=float, default=0.05, help="seconds between batches [0.05]")
     q.add_argument("--size", type=int, default=5, help="emigrants per batch [5]")
     q.add_argument("--modes", nargs="+", choices=("idle", "busy"), default=["idle", "busy"])
-    q = add("quality", "merged hypervolume at equal evaluations: 1x100, 2x50, 4x25")
+    q = add("quality", "merged hypervolume and best distance at equal evaluations: 1x100, ...")
     q.add_argument(
         "--configs",
         nargs="+",
         default=["1x100", "2x50", "4x25"],
-        help="ISLANDSxPOPULATION; the first is the baseline [1x100 2x50 4x25]",
+        help="ISLANDSxPOPULATION[:ALG,ALG...] (island i runs the (i mod k)-th algorithm); "
+        "the first is the baseline of the targets and the tests [1x100 2x50 4x25]",
+    )
+    q.add_argument(
+        "--run-args",
+        default="",
+        help="more `archipel run` options for every run, e.g. '--local-search shorten "
+        "--migration-mode sync'",
+    )
+    q.add_argument(
+        "--distance-fractions",
+        type=float,
+        nargs="+",
+        default=[0.05, 0.02],
+        help="UAV scenarios: distance targets, fractions over the best known plan [0.05 0.02]",
+    )
+    q.add_argument("--plot", metavar="PNG", help="draw hv, distance ratio and its median curve")
+    q.add_argument(
+        "--reuse",
+        action="store_true",
+        help="with --keep: read a run folder that holds a summary instead of running it again "
+        "(runs split over several invocations, then one to report them all)",
     )
     q.add_argument("--generations", type=int, default=300)
     q.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 11)))

@@ -55,7 +55,16 @@ def main(argv: list[str] | None = None) -> None:
     dist, threat = pop.F[:, names.index("distance")], pop.F[:, names.index("threat")]
     ok = np.flatnonzero(pop.feasible & (threat == 0.0))
     if not ok.size:
-        print("best_plan.py: no feasible zero-threat plan in the final population", file=sys.stderr)
+        feas = np.flatnonzero(pop.feasible)
+        least = (
+            f"; least threat of a feasible member {threat[feas].min():.4g}"
+            if feas.size
+            else "; no feasible member"
+        )
+        print(
+            f"best_plan.py: no feasible zero-threat plan in the final population{least}",
+            file=sys.stderr,
+        )
         sys.exit(1)
     i = ok[np.argmin(dist[ok])]
     Path(args.out).write_text(json.dumps(problem.describe(pop.X[i])) + "\n")
