@@ -41,6 +41,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("-g", "--generations", type=int, default=None, help="[the scenario's]")
     ap.add_argument("--local-search", choices=("off", "shorten"), default=None)
     ap.add_argument("--out", required=True, help="plan file to write (JSON)")
+    ap.add_argument(
+        "--or-least-threat",
+        action="store_true",
+        help="without a feasible zero-threat plan, write the feasible plan of least threat "
+        "(the shortest of those) instead of failing",
+    )
     args = ap.parse_args(argv)
     scenario = load_scenario(args.scenario)
     settings = scenario.algorithm
@@ -54,10 +60,12 @@ def main(argv: list[str] | None = None) -> None:
     names = problem.objective_names
     dist, threat = pop.F[:, names.index("distance")], pop.F[:, names.index("threat")]
     ok = np.flatnonzero(pop.feasible & (threat == 0.0))
+    feas = np.flatnonzero(pop.feasible)
+    if not ok.size and args.or_least_threat and feas.size:
+        ok = feas[threat[feas] == threat[feas].min()]
     if not ok.size:
-        feas = np.flatnonzero(pop.feasible)
         least = (
-            f"; least threat of a feasible member {threat[feas].min():.4g}"
+            f"; least threat of a feasible member {threat[feas].min():.6g}"
             if feas.size
             else "; no feasible member"
         )
@@ -71,7 +79,8 @@ def main(argv: list[str] | None = None) -> None:
     best = best_known_distance(scenario.name)
     print(
         f"{args.algorithm} seed {args.seed}, local_search {settings.local_search}: distance "
-        f"{dist[i]:.2f}, ratio to the best known {dist[i] / best:.4f}; plan in {args.out}"
+        f"{dist[i]:.2f}, threat {threat[i]:.6g}, ratio to the best known {dist[i] / best:.4f}; "
+        f"plan in {args.out}"
     )
 
 

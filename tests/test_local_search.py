@@ -12,6 +12,9 @@ import pytest
 from support.processes import ROOT, Procs, finish
 
 from archipel.experiment.best_known import (
+    CONTESTED_DISTANCE,
+    CONTESTED_PLAN,
+    CONTESTED_THREAT,
     LATTICE_DISTANCE,
     LATTICE_PLAN,
     PLAN,
@@ -52,6 +55,13 @@ def test_the_best_known_plans_are_what_the_constants_say():
         assert abs(r["objectives"]["distance"] - distance) < 0.01
     assert best_known_distance("paper") < LATTICE_DISTANCE
     assert np.isnan(best_known_distance("contested"))
+
+
+def test_the_contested_reference_plan_is_feasible_with_the_threat_and_distance_it_claims():
+    r = evaluate_file(ROOT / "scenarios" / "contested.toml", CONTESTED_PLAN)
+    assert r["feasible"] and len(json.loads(CONTESTED_PLAN.read_text())["trajectories"]) == 6
+    assert abs(r["objectives"]["threat"] - CONTESTED_THREAT) < 0.01
+    assert abs(r["objectives"]["distance"] - CONTESTED_DISTANCE) < 0.01
 
 
 def test_zero_threat_distance_ignores_infeasible_and_threatened_plans():
