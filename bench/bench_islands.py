@@ -30,10 +30,14 @@ Five measurements, one subcommand each (``all`` runs them in turn with their def
   it. Receiver ``idle`` (drains every ms) or ``busy`` (evolves the paper scenario, N = 100,
   and drains between generations, as an island does).
 * ``quality``: ``archipel run`` with 1 x 100, 2 x 50 and 4 x 25 islands x population (equal
-  evaluations per generation), G generations, several seeds (interleaved): the merged
-  archive's final hypervolume (median, min, max, IQR) and the time from the start to the
-  first archive sample at or above targets (default: 1.0 and 0.9 times the median final
-  HV of 1 x 100).
+  evaluations per generation; ``KxN:A,B`` gives the islands algorithms A, B, A, ...), G
+  generations, several seeds (interleaved): the merged archive's final hypervolume (median,
+  min, max, IQR) and the time from the start to the first archive sample at or above targets
+  (default: 1.0 and 0.9 times the median final HV of 1 x 100). On a UAV scenario also the
+  best zero-threat feasible distance over the recorded island fronts and the merged front,
+  its ratio to the best known plan, and the generation and time it first came within 5% and
+  2% of it; Wilcoxon signed-rank tests of each configuration against the first (paired by
+  seed); ``--plot`` draws them.
 * ``memory``: ``archipel run`` with 16 islands (small population), sampling
   ``/proc/<pid>/status`` (VmHWM, VmRSS) and ``smaps_rollup`` (Pss) of the coordinator (the
   ``archipel run`` process) and of each of its children while it runs; then a longer run
