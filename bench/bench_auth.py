@@ -30,6 +30,7 @@ from archipel.island.step import first_front, state_stats  # noqa: E402
 from archipel.shared.bus import codec  # noqa: E402
 from archipel.shared.bus import keys as bus_keys  # noqa: E402
 from archipel.shared.bus.auth import BusAuth, Signer, new_secret  # noqa: E402
+from archipel.shared.bus.fronts import full_front  # noqa: E402
 from archipel.shared.bus.schema import Limits  # noqa: E402
 from archipel.shared.bus.session import Inbox  # noqa: E402
 from archipel.shared.bus.stats import StatsRows  # noqa: E402
@@ -81,7 +82,7 @@ def messages() -> tuple[dict[str, tuple[str, str, bytes]], Limits]:
             "migrants",
             {"src": "0", "dst": "1", "batch": 0, "gen": 20, **_arrays(five)},
         ),
-        "front": (bus_keys.front(RUN, "0"), "front", {"island": "0", "gen": 20, **_arrays(front)}),
+        "front": (bus_keys.front(RUN, "0"), "front", full_front("0", 20, _arrays(front))),
         "checkpoint": (bus_keys.checkpoint(RUN, "0"), "checkpoint", ckpt),
     }
     out = {

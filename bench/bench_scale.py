@@ -82,6 +82,7 @@ from _procs import Child, archipel, children_of, proc_cpu_s, proc_kib, wait_list
 KINDS = ("stats", "front", "migrants", "checkpoint", "coordinator_front", "topology", "control",
          "events")  # fmt: skip
 CADENCE = {"front_every": 10, "interval": 10, "checkpoint_every": 50, "out_degree": 1}
+FRONT_CHURN = 0.1  # the simulator's share of a front's members replaced between two fronts
 N_OBJ, N_VAR, POP = 4, 13, 20  # DTLZ2 with 4 objectives, the measured islands' population
 KEEP_UP_CORES = 0.8  # a coordinator above this share of one core falls behind
 
@@ -266,8 +267,10 @@ def sim_worker(a: argparse.Namespace) -> None:
     ids = [str(i) for i in range(k_isl)]
     tokens = [s.liveliness().declare_token(bus_keys.alive_island(run, i)) for i in ids]
     from archipel.island.process import STATS_FLUSH_S
+    from archipel.shared.bus.fronts import FrontSender
     from archipel.shared.bus.session import BusWriter
     from archipel.shared.bus.stats import StatsRows
+    from archipel.shared.moea.population import Population
 
     writers = [BusWriter(s, i, validate=False) for i in ids]
     time.sleep(1.0)  # let the coordinator see the tokens and publish its topology
@@ -285,6 +288,8 @@ def sim_worker(a: argparse.Namespace) -> None:
         nbytes[kind] += len(codec.encode(kind, w.sender, 0, body, validate=False))
 
     buffers = [StatsRows() for _ in ids]  # the islands' statistics rows, sent as islands do
+    fronts = [block(rows) for _ in ids]  # each island's front: a share changes between fronts
+    senders = [FrontSender(i) for i in range(k_isl)]
     flushed = np.zeros(k_isl)
 
     def flush(i: int) -> None:
@@ -309,8 +314,12 @@ def sim_worker(a: argparse.Namespace) -> None:
                 }, [])  # fmt: skip
                 if gen % CADENCE["front_every"] == 0:
                     flush(i)
-                    body = {"island": isl, "gen": gen, **block(rows)}
-                    put(w, bus_keys.front(run, isl), "front", body)
+                    f, new = fronts[i], block(rows)
+                    changed = rng.random(rows) < FRONT_CHURN
+                    for c in f:
+                        f[c][changed] = new[c][changed]
+                    front = Population(f["X"], f["F"], f["V"], f["CV"])
+                    put(w, bus_keys.front(run, isl), "front", senders[i].body(isl, gen, front))
                 if gen % CADENCE["interval"] == 0 and k_isl > 1:
                     dst = ids[(i + 1) % k_isl]
                     body = {"src": isl, "dst": dst, "batch": gen, "gen": gen, **block(5)}
@@ -478,6 +487,7 @@ def measure_sizes() -> dict[str, Any]:
     from archipel.island.identity import island_rng
     from archipel.island.migration import select_emigrants
     from archipel.shared.bus import codec
+    from archipel.shared.bus.fronts import full_front
     from archipel.shared.moea.registry import make_algorithm
     from archipel.shared.problems.uav import UAVProblem
     from archipel.shared.scenario import load_scenario
@@ -509,7 +519,7 @@ def measure_sizes() -> dict[str, Any]:
     mig = select_emigrants(state.pop, 5, algo.ref_dirs, state.memory, island_rng(2))
     bodies = {
         "stats": stats,
-        "front": {"island": "12", "gen": s.gen, **arrays(front)},
+        "front": full_front("12", s.gen, arrays(front)),
         "migrants": {"src": "12", "dst": "13", "batch": 4, "gen": s.gen, **arrays(mig)},
         "checkpoint": {"island": "12", "gen": s.gen, "reason": "periodic",
                        "state": state_to_body(state)},

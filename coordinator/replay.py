@@ -79,9 +79,11 @@ class LogReplay:
             if s.on_stats(now, b):
                 s.archive_at_gen[int(b["gen"][-1])] = self.snap.at
         elif msg.kind == "front":
-            s.on_front(b)
+            whole = s.on_front(b)
+            if whole is None:
+                return
             r = self.snap
-            for k in _rows(b["X"]):
+            for k in _rows(whole["X"]):
                 r.front_src.setdefault(k, b["island"])
                 if r.member_src.get(k) == "":  # a member recorded before the front it came in
                     r.member_src[k] = b["island"]

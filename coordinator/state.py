@@ -30,6 +30,7 @@ from archipel.coordinator.records import IslandRecord
 from archipel.coordinator.termination import Termination
 from archipel.coordinator.topology import Topology, build_topology, natural_key
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.fronts import FrontReducer
 from archipel.shared.moea.population import Population
 from archipel.shared.ratelog import RefusalLog
 
@@ -40,6 +41,7 @@ log = logging.getLogger("archipel.coordinator")
 SAMPLES_MAX = 4096  # archive samples and per-generation archive sizes kept (then thinned)
 HV_MIN_S = 0.1  # recompute the merged hypervolume at most this often
 MERGE_MIN_S = 0.05  # merge island fronts into the archive at most this often
+RESYNC_S = 1.0  # ask an island whose front delta was missed for a full front this often
 RECONCILE_S = 2.0  # re-send pause/resume to an island whose stats disagree, at most this often
 MAX_RESPAWNS = 3
 REJOIN_GRACE_S = 2.0  # extra time for tokens to come back after the coordinator's link did
@@ -98,6 +100,8 @@ class RunState:
         self.hv_ideal, self.hv_reference = p.hv_box()
         self._hv_version, self._hv, self._hv_at, self._hv_cost = -1, 0.0, -1e9, 0.0
         self.pending_fronts: dict[str, list[dict[str, Any]]] = {}
+        self.fronts = FrontReducer()  # every island's last front, to rebuild its deltas
+        self._resync_at: dict[str, float] = {}  # when each island was last asked for a full one
         self._merged_at, self._merge_cost = -1e9, 0.0
         self.termination = Termination(options.rules)
         self.islands: dict[str, IslandRecord] = {}
@@ -330,6 +334,7 @@ class RunState:
             self.on_stats(now, b)
         for b in arrivals.fronts:
             self.on_front(b)
+        self._resync(now)
         self.merge(now)
         for b in arrivals.migrants:
             self.on_migrants(b)
@@ -512,18 +517,34 @@ class RunState:
         _thin(self.archive_at_gen)
         return True
 
-    def on_front(self, b: dict[str, Any]) -> None:
-        """An island's front: held for the next merge, unless it repeats the last front
-        (the final front repeats its generation's, and may be sent again: merging a
-        population twice changes a truncated archive, by arrival order). A front is
-        believed in nothing: the archive re-evaluates what it keeps."""
+    def on_front(self, b: dict[str, Any]) -> dict[str, Any] | None:
+        """An island's front message, rebuilt whole from the island's previous front (None
+        when it cannot be: the island is asked for a full one), then held for the next
+        merge, unless it repeats the last front (the final front repeats its generation's,
+        and may be sent again: merging a population twice changes a truncated archive, by
+        arrival order). A front is believed in nothing: the archive re-evaluates what it
+        keeps. Returns the whole front."""
+        whole = self.fronts.apply(b)
+        if whole is None:
+            return None
         rec = self.record(b["island"])
         last = rec.last_front
-        if b["gen"] == rec.front_gen and last is not None and np.array_equal(b["X"], last.X):
-            return
-        rec.last_front = Population(b["X"], b["F"], b["V"], b["CV"])  # the latest sent
+        if b["gen"] == rec.front_gen and last is not None and np.array_equal(whole["X"], last.X):
+            return whole
+        rec.last_front = Population(whole["X"], whole["F"], whole["V"], whole["CV"])
         rec.front_gen = b["gen"]
-        self.pending_fronts.setdefault(b["island"], []).append(b)
+        self.pending_fronts.setdefault(b["island"], []).append(whole)
+        return whole
+
+    def _resync(self, now: float) -> None:
+        """Ask every running island whose front delta could not be rebuilt for a full front
+        (again after RESYNC_S while none came)."""
+        for island in sorted(self.fronts.behind, key=natural_key):
+            rec = self.islands.get(island)
+            if rec is None or not rec.alive or now - self._resync_at.get(island, -1e9) < RESYNC_S:
+                continue
+            self._resync_at[island] = now
+            self.control("front", target=[island])
 
     def on_migrants(self, b: dict[str, Any]) -> None:
         """A migrant batch an island sent (seen for the status and the next batch id)."""

@@ -15,6 +15,7 @@ import numpy as np
 
 from archipel.coordinator.replay import ReplayStatus
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.fronts import FrontReducer
 from archipel.shared.log.reader import Log, jsonable, read_log
 
 __all__ = ["run_status", "summarise"]
@@ -104,6 +105,7 @@ def summarise(
     stats_merged: dict[str, list] = {"t": [], "hv": []}
     coord: list[tuple[float, int, np.ndarray, np.ndarray]] = []  # (t, version, F, CV)
     last_island_front: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    island_fronts = FrontReducer()
     lo = hi = None  # objective bounds of every feasible front row, for a log-derived box
 
     def bound(F: np.ndarray) -> None:
@@ -156,9 +158,11 @@ def summarise(
             CV = np.asarray(body["CV"], float)
             coord.append((ts(r.log_time), int(body["version"]), F, CV))
             bound(_feasible(F, CV))
-        elif msg.kind == "front":
+        elif msg.kind == "front":  # a delta's fresh rows: every member is fresh once
             F, CV = np.asarray(body["F"], float), np.asarray(body["CV"], float)
-            last_island_front[str(body["island"])] = (F, CV)
+            whole = island_fronts.apply(body)
+            if whole is not None:
+                last_island_front[str(body["island"])] = (whole["F"], whole["CV"])
             islands.add(str(body["island"]))
             bound(_feasible(F, CV))
         elif msg.kind == "events":

@@ -40,6 +40,7 @@ from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.auth import Signer, run_auth
 from archipel.shared.bus.bounds import receiver_limits
+from archipel.shared.bus.fronts import FrontSender
 from archipel.shared.bus.schema import DecodeError, Limits
 from archipel.shared.bus.session import (
     BusWriter,
@@ -158,6 +159,8 @@ class Island:
         self.paused = False
         self.stop_reason: str | None = None
         self.want_checkpoint = False
+        self.want_full_front = False
+        self.fronts = FrontSender(time.time_ns())  # a new front stream per process
         self.pending: list[dict[str, Any]] = []  # migrant batch bodies not yet consumed
         self.topology_version = -1
         self.out_neighbours: tuple[str, ...] = ()
@@ -327,10 +330,12 @@ class Island:
         self._put(bus_keys.stats(self.run_name, self.id), "stats", body)
         self.stats_sent_at = self.last_heartbeat = time.monotonic()
 
-    def publish_front(self, state: State) -> None:
-        """The first constrained front of the population, for the coordinator's archive."""
+    def publish_front(self, state: State, full: bool = False) -> None:
+        """The first constrained front of the population, for the coordinator's archive: the
+        rows of its new members only, unless ``full`` or a receiver asked for a full one."""
         self.flush_stats()
-        body = {"island": self.id, "gen": state.gen, **_arrays(first_front(state))}
+        full, self.want_full_front = full or self.want_full_front, False
+        body = self.fronts.body(self.id, state.gen, first_front(state), full)
         self._put(bus_keys.front(self.run_name, self.id), "front", body)
 
     def publish_checkpoint(self, state: State, reason: str) -> None:
@@ -374,6 +379,8 @@ class Island:
             self.stop_reason = str(b["args"].get("reason") or "stop command")
         elif cmd == "checkpoint":
             self.want_checkpoint = True
+        elif cmd == "front":
+            self.want_full_front = True
         elif cmd == "set":
             for k, v in b["args"].items():
                 if k in COORDINATOR_KEYS:
@@ -554,6 +561,8 @@ class Island:
             if self.want_checkpoint:
                 self.want_checkpoint = False
                 self.publish_checkpoint(state, "request")
+            if self.want_full_front:
+                self.publish_front(state)
             if self.stop_reason is not None:
                 return state
             if self.paused:
@@ -661,7 +670,7 @@ class Island:
                 if self.final_confirmed(state.gen):
                     return
                 if time.monotonic() - sent >= RESEND_S:
-                    self.publish_final(state)
+                    self.publish_final(state, again=True)
                     sent = time.monotonic()
                     log.info("island %s: final messages sent again", self.id)
             elif not warned:
@@ -702,9 +711,10 @@ class Island:
                     return bool(row.get("final")) and isinstance(got, int) and got >= gen
         return False
 
-    def publish_final(self, state: State) -> None:
-        """The final front, statistics and checkpoint, then a moment for them to drain."""
-        self.publish_front(state)
+    def publish_final(self, state: State, again: bool = False) -> None:
+        """The final front (full when sent ``again``: the coordinator may have missed a
+        delta), statistics and checkpoint, then a moment for them to drain."""
+        self.publish_front(state, full=again)
         self.publish_stats(state_stats(self.problem, state), [], self.paused, state=state)
         self.flush_stats(self.paused)
         self.publish_checkpoint(state, "final")

@@ -26,6 +26,7 @@ from archipel.island.checkpoint import state_from_body, state_to_body
 from archipel.island.identity import EMIGRATION, island_index, island_rng
 from archipel.island.step import BLOCK, STATS_FIELDS, emigrants, first_front, state_stats, step
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.fronts import FrontReducer
 from archipel.shared.bus.stats import rows_of
 from archipel.shared.log.reader import Log
 from archipel.shared.moea.base import State
@@ -249,6 +250,7 @@ class _Replayer:
             "front": defaultdict(list),
         }
         self.checkpoints: dict[int, Mapping[str, Any]] = {}  # latest recorded, by generation
+        self.fronts = FrontReducer()  # the recorded fronts, rebuilt whole
         self.groups = rec.emigrations.get(island, [])
         self.next_group = 0
         self.new_life = True
@@ -364,8 +366,10 @@ class _Replayer:
                         self._check(kind, body)
                     continue
                 if kind == "front":
-                    if self.state is not None:
-                        self._check(kind, body)
+                    whole = self.fronts.apply(body)
+                    if whole is not None and self.state is not None:
+                        self.rec.position[id(whole)] = self.rec.position.get(id(body), -1)
+                        self._check(kind, whole)
                     continue
                 st = self.state
                 if st is not None and gen == st.gen + 1:

@@ -207,7 +207,7 @@ GARBAGE = textwrap.dedent(
                "immigrants": 0}
         rows.add(row, [])
         return {**rows.body("0", False), "means": means[None]}
-    front = lambda **kw: {"island": "0", "gen": 1, **block(3, **kw)}
+    front = lambda **kw: full_front("0", 1, block(3, **kw))
     mig = lambda src, dst, **kw: {"src": src, "dst": dst, "batch": 0, "gen": 1, **block(3, **kw)}
     wrong_version = msgpack.packb({"v": 99, "kind": "front", "sender": "x", "seq": 0, "t": 0,
                                    "body": {}})

@@ -29,6 +29,7 @@ OUTSIDER = textwrap.dedent(
     from archipel.shared.bus import keys
     from archipel.shared.bus.auth import BusAuth
     from archipel.shared.bus.codec import encode
+    from archipel.shared.bus.fronts import full_front
     from archipel.shared.bus.session import make_config, open_session, wait_connected
 
     endpoint, run, mb, count, rows = sys.argv[1], sys.argv[2], *map(int, sys.argv[3:6])
@@ -41,8 +42,8 @@ OUTSIDER = textwrap.dedent(
         noise[:8] = i.to_bytes(8, "little")
         s.put(keys.stats(run, "0"), bytes(noise), congestion_control=block)
     r = np.random.default_rng(0)
-    body = {"island": "0", "gen": 1, "X": r.random((rows, 13)), "F": r.random((rows, 4)),
-            "V": np.zeros((rows, 0)), "CV": np.zeros(rows)}
+    body = full_front("0", 1, {"X": r.random((rows, 13)), "F": r.random((rows, 4)),
+                               "V": np.zeros((rows, 0)), "CV": np.zeros(rows)})
     key, payload = keys.front(run, "0"), encode("front", "0", 0, body)
     auth = BusAuth(run, bytes.fromhex(os.environ["ARCHIPEL_SECRET"]))  # a member with bugs
     tag = auth.sign("0", os.urandom(8), key, payload)

@@ -23,6 +23,7 @@ from archipel.island.identity import island_rng
 from archipel.shared.bus import codec, protocol_doc
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.codec import EncodeError, decode, encode
+from archipel.shared.bus.fronts import full_front
 from archipel.shared.bus.messages import SCHEMA, SCHEMA_VERSION
 from archipel.shared.bus.schema import ALLOWED_DTYPES, REASONS, DecodeError, Limits
 from archipel.shared.moea.registry import make_algorithm
@@ -79,7 +80,7 @@ def sample_bodies() -> dict[str, dict[str, Any]]:
             "consumed": [["1", 4], ["2", 0]],
             "paused": False,
         },
-        "front": {"island": "3", "gen": 12, **_block(5)},
+        "front": full_front("3", 12, _block(5)),
         "migrants": {"src": "1", "dst": "2", "batch": 7, "gen": 40, **_block(4, 1)},
         "checkpoint": {"island": "0", "gen": 3, "reason": "request", "state": body},
         "control": {"seq": 4, "command": "set", "args": {"mutation": 0.2, "name": "x", "n": None}},

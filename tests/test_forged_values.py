@@ -51,8 +51,8 @@ OUTSIDER = textwrap.dedent(
     forged = {  # key: (kind, claimed sender, body)
         keys.migrants(run, "999", "0"): ("migrants", "999", mig("999")),  # no such island
         keys.migrants(run, "1", "0"): ("migrants", "1", mig("1")),  # island 0's in-neighbour
-        keys.front(run, "0"): ("front", "0", {"island": "0", "gen": 10**6, **block(rows)}),
-        keys.front(run, "999"): ("front", "999", {"island": "999", "gen": 1, **block(rows)}),
+        keys.front(run, "0"): ("front", "0", full_front("0", 10**6, block(rows))),
+        keys.front(run, "999"): ("front", "999", full_front("999", 1, block(rows))),
     }
     s = zenoh.open(conf)
     try:

@@ -56,6 +56,7 @@ from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.auth import REASONS as AUTH_REASONS
 from archipel.shared.bus.codec import decode, encode
+from archipel.shared.bus.fronts import full_front
 from archipel.shared.bus.messages import SCHEMA
 from archipel.shared.bus.schema import (
     REASONS,
@@ -482,7 +483,7 @@ def realistic() -> tuple[dict[str, bytes], dict[str, Limits]]:
                   "pid": 4242, "dropped": {"not_msgpack": 2}, "last_migration": None}  # fmt: skip
     bodies: dict[str, dict[str, Any]] = {
         "stats": _stats_body(s, len(state.pop), np.stack([state.means, state.means])),
-        "front": {"island": "0", "gen": state.gen, **arrays(front)},
+        "front": full_front("0", state.gen, arrays(front)),
         "migrants": {"src": "0", "dst": "1", "batch": 3, "gen": state.gen, **arrays(emigrants)},
         "checkpoint": {
             "island": "0", "gen": state.gen, "reason": "periodic",

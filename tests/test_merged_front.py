@@ -21,7 +21,7 @@ def test_the_merged_front_is_the_first_front_of_everything_the_islands_sent(proc
     X, F, CV, gens = [], [], [], set()
     for r in read_log(out / "bus.mcap").records():
         m = r.message
-        if m is not None and m.kind == "front":
+        if m is not None and m.kind == "front":  # a delta's fresh rows: every member once
             X.append(m.body["X"]), F.append(m.body["F"]), CV.append(m.body["CV"])
         if m is not None and m.kind == "stats":
             gens.update((m.body["island"], int(g)) for g in m.body["gen"])

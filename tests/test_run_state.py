@@ -15,6 +15,7 @@ from archipel.coordinator.summary import run_status
 from archipel.coordinator.termination import TerminationRules
 from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
+from archipel.shared.bus.fronts import full_front
 from archipel.shared.bus.stats import StatsRows
 from archipel.shared.log.reader import Record, jsonable
 from archipel.shared.problems.dtlz import make_dtlz
@@ -86,7 +87,7 @@ def sphere(rng: np.random.Generator, rows: int, n_obj: int = 3) -> dict[str, np.
 
 def front_body(island: str, gen: int, seed: int) -> dict[str, Any]:
     """A front body of ``island`` at ``gen``: four points on the unit sphere."""
-    return {"island": island, "gen": gen, **sphere(np.random.default_rng(seed), 4)}
+    return full_front(island, gen, sphere(np.random.default_rng(seed), 4))
 
 
 def final_checkpoint(island: str, gen: int) -> dict[str, Any]:
@@ -353,7 +354,7 @@ def test_sync_merges_do_not_depend_on_which_island_joined_first():
         s = RunState(opts, 0.0, timer=Timer())
         for island in order:
             s.record(island).alive = True
-            s.on_front({"island": island, "gen": 0, **fronts[island]})
+            s.on_front(full_front(island, 0, fronts[island]))
             merge(s, 0.0)
         assert len(s.archive) == 0  # held: the start barrier has not lifted yet
         s.started = True  # what the start barrier does once all three are members
@@ -375,7 +376,7 @@ def test_sync_merges_do_not_depend_on_when_a_repeated_final_front_arrives():
     rng = np.random.default_rng(5)
     bodies = {}
     for island in ("0", "1"):  # on the sphere: all 16 mutually non-dominated
-        bodies[island] = {"island": island, "gen": 150, **sphere(rng, 8, 4)}
+        bodies[island] = full_front(island, 150, sphere(rng, 8, 4))
     archives = []
     for batches in ((("0", "1"), ("0", "1")), (("0", "0", "1"), ("1",))):
         opts = CoordinatorOptions("s", cfg, expected=2, archive_capacity=10)

@@ -31,7 +31,7 @@ from archipel.shared.bus.schema import (
 
 __all__ = ["CONTROL_COMMANDS", "EVENTS", "SCHEMA", "SCHEMA_VERSION", "STATE"]
 
-SCHEMA_VERSION = 2  # the `v` of every envelope
+SCHEMA_VERSION = 3  # the `v` of every envelope
 
 ID = Str(name=True)
 COUNT = Int(0)
@@ -51,6 +51,18 @@ def _block(rows: str, what: str) -> dict[str, Field]:
     }
 
 
+def _front_rule(body: dict[str, Any]) -> str | None:
+    """What is inconsistent in a front body (None: nothing)."""
+    fresh = body["fresh"]
+    if int(fresh.sum()) != len(body["X"]):
+        return "the rows are not one per fresh member"
+    if body["full"] and not fresh.all():
+        return "a full front with members that are not fresh"
+    if len(np.unique(body["ids"])) != len(body["ids"]):
+        return "ids repeat"
+    return None
+
+
 def _stats_rule(body: dict[str, Any]) -> str | None:
     """What is inconsistent across the rows of a stats body (None: nothing)."""
     gen = body["gen"]
@@ -63,7 +75,7 @@ def _stats_rule(body: dict[str, Any]) -> str | None:
     return None
 
 
-CONTROL_COMMANDS = ("pause", "resume", "stop", "set", "checkpoint")
+CONTROL_COMMANDS = ("pause", "resume", "stop", "set", "checkpoint", "front")
 EVENTS = ("joined", "left", "failed", "terminated", "respawned", "note")
 
 STATE = record(
@@ -143,10 +155,27 @@ SCHEMA: dict[str, Record] = {
         ),
     ),
     "front": record(
-        "An island's non-dominated set (island/<id>/front).",
+        "An island's non-dominated set (island/<id>/front), as a change to the island's "
+        "previous front of the same stream: its members' ids in order, and the rows of the "
+        "members that front did not hold (archipel.shared.bus.fronts rebuilds it).",
+        rule=_front_rule,
+        rule_doc="One row per fresh member; a full front has every member fresh; ids are unique.",
         island=(ID, "island id"),
         gen=(COUNT, "generation"),
-        **_block("k", "front"),
+        stream=(COUNT, "the island process's front stream (member ids are of one stream)"),
+        seq=(COUNT, "the stream's front number: 0, 1, 2, ... (a receiver notices a gap)"),
+        full=(
+            Bool(),
+            "every member's row is here (the stream's first front, every "
+            "FULL_EVERY-th, and on a `front` control command): a receiver resynchronises",
+        ),
+        ids=(Arr(I8, ("k",), min=0), "the members' ids, in the front's order"),
+        fresh=(
+            Arr("|b1", ("k",)),
+            "the members whose row follows (the others are the "
+            "previous front's members of that id)",
+        ),
+        **_block("a", "fresh members, in the front's order"),
     ),
     "migrants": record(
         "A batch of elites (migrants/<src>/<dst>).",

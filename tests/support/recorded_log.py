@@ -13,6 +13,7 @@ import zenoh
 
 from archipel.shared.bus import keys
 from archipel.shared.bus.codec import encode
+from archipel.shared.bus.fronts import full_front
 from archipel.shared.bus.stats import StatsRows
 from archipel.shared.log.recorder import Recorder
 from support.fake_zenoh import FakeSample, FakeSession, FakeTimestamp
@@ -95,7 +96,7 @@ def build_log(path: Path, *, with_config: bool = True, with_coordinator: bool = 
                 put(keys.coordinator_front(RUN), msg("coordinator", "coordinator_front", body))
         if gen % 10 == 9:
             for isl in ("0", "1"):
-                body = {"island": isl, "gen": gen, **rows(5, 7 * gen + int(isl))}
+                body = full_front(isl, gen, rows(5, 7 * gen + int(isl)))
                 put(keys.front(RUN, isl), msg(isl, "front", body))
     for src, dst in (("1", "0"), ("1", "0")):
         body = {"src": src, "dst": dst, "batch": 99, "gen": 19, **rows(2, 5)}

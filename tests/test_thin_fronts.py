@@ -1,0 +1,141 @@
+"""Island fronts as deltas: every front a receiver rebuilds equals the one the island sent, a
+missed delta is noticed and a full front resynchronises, the coordinator asks for that full
+front, and a real run's log carries deltas that replay --verify checks exactly."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from support.processes import Procs, archipel, finish
+from support.runs import DTLZ
+
+from archipel.coordinator.options import CoordinatorOptions
+from archipel.coordinator.state import RESYNC_S, Arrivals, RunState
+from archipel.shared.bus import codec
+from archipel.shared.bus.fronts import BLOCK, FrontReducer, FrontSender
+from archipel.shared.log.reader import read_log
+from archipel.shared.moea.population import Population
+from archipel.shared.runconfig import RunConfig
+
+N_VAR, N_OBJ = 12, 3
+
+
+def fronts(seed: int, count: int, rows: int = 20, churn: float = 0.3) -> list[Population]:
+    """``count`` fronts of about ``rows`` members, a share ``churn`` replaced (and the size
+    varied) from one to the next, with a repeated member now and then."""
+    rng = np.random.default_rng(seed)
+    X = rng.random((rows, N_VAR))
+    out = []
+    for _ in range(count):
+        keep = X[rng.random(len(X)) >= churn]
+        new = rng.random((int(rng.integers(0, rows // 2 + 1)), N_VAR))
+        X = rng.permutation(np.concatenate([keep, new, keep[:1]]))
+        F = np.column_stack([X[:, :N_OBJ].sum(axis=1), X[:, 1], X[:, 2]])
+        out.append(Population(X, F, np.zeros((len(X), 1)), np.zeros(len(X))))
+    return out
+
+
+def wire(body: dict) -> dict:
+    """``body`` through the codec, as a receiver decodes it."""
+    return dict(codec.decode(codec.encode("front", "0", 0, body)).body)
+
+
+def same(whole: dict, p: Population) -> bool:
+    return all(np.array_equal(whole[k], getattr(p, k)) for k in BLOCK)
+
+
+def test_every_rebuilt_front_is_the_front_sent_and_deltas_carry_only_new_members():
+    sender, reducer = FrontSender(stream=7), FrontReducer()
+    sent = fresh = 0
+    for gen, p in enumerate(fronts(1, 40)):
+        body = wire(sender.body("0", gen, p))
+        whole = reducer.apply(body)
+        assert whole is not None and same(whole, p) and whole["gen"] == gen
+        sent, fresh = sent + len(p), fresh + len(body["X"])
+        assert body["full"] == (gen == 0)
+    assert fresh < 0.6 * sent  # the kept members were not sent again
+    assert not reducer.gaps and not reducer.behind
+
+
+def test_a_missed_delta_is_noticed_and_a_full_front_resynchronises():
+    sender, reducer = FrontSender(stream=1), FrontReducer()
+    ps = fronts(2, 12)
+    bodies = [wire(sender.body("0", g, p, full=g == 8)) for g, p in enumerate(ps)]
+    for g in (0, 1, 2):
+        assert same(reducer.apply(bodies[g]), ps[g])
+    # front 3 is lost: the deltas after it cannot be rebuilt, nothing wrong is made of them
+    for g in (4, 5, 6, 7):
+        assert reducer.apply(bodies[g]) is None
+    assert reducer.behind == {"0"} and reducer.gaps["0"] == 4
+    for g in (8, 9, 10, 11):  # the full front (asked for) and the deltas after it
+        assert same(reducer.apply(bodies[g]), ps[g])
+    assert not reducer.behind
+    assert reducer.apply(bodies[11]) is None  # a repeated delta is no second front
+
+
+def test_a_new_stream_restarts_with_a_full_front_and_an_old_streams_delta_is_refused():
+    reducer, ps = FrontReducer(), fronts(3, 4)
+    old = FrontSender(stream=1)
+    bodies = [wire(old.body("0", g, p)) for g, p in enumerate(ps[:2])]
+    reducer.apply(bodies[0])
+    new = FrontSender(stream=2)  # the island restarted (a respawn, a resume)
+    assert same(reducer.apply(wire(new.body("0", 5, ps[2]))), ps[2])
+    assert reducer.apply(bodies[1]) is None and reducer.behind == {"0"}
+    assert same(reducer.apply(wire(new.body("0", 6, ps[3], full=True))), ps[3])
+
+
+def test_the_wire_refuses_a_front_whose_rows_do_not_match_its_fresh_members():
+    body = FrontSender(stream=1).body("0", 0, fronts(4, 1)[0])
+    body["fresh"] = body["fresh"].copy()
+    body["fresh"][0] = False
+    with pytest.raises(codec.DecodeError, match="one per fresh member"):
+        codec.decode(codec.encode("front", "0", 0, body, validate=False))
+
+
+def test_the_coordinator_asks_an_island_whose_delta_it_missed_for_a_full_front():
+    cfg = RunConfig(problem={"kind": "builtin", "name": "dtlz2", "n_obj": N_OBJ}, population=8)
+    s = RunState(CoordinatorOptions("t", cfg, front_throttle=0.0), 0.0)
+    s.token(0.0, "0", True)
+    sender, ps = FrontSender(stream=1), fronts(5, 4)
+    bodies = [wire(sender.body("0", g, p)) for g, p in enumerate(ps)]
+
+    def controls(now: float, *got: dict) -> list[dict]:
+        out = s.step(now, Arrivals(fronts=list(got)))
+        return [b for kind, b in out if kind == "control"]
+
+    assert controls(0.0, bodies[0]) == []
+    asked = controls(0.1, bodies[2])  # front 1 is missed
+    assert [(b["command"], b["target"]) for b in asked] == [("front", ["0"])]
+    assert controls(0.2 + RESYNC_S / 2) == []  # not again at once
+    assert [b["command"] for b in controls(0.2 + RESYNC_S)] == ["front"]
+    full = wire(sender.body("0", 3, ps[3], full=True))
+    assert controls(0.3 + 2 * RESYNC_S, full) == [] and not s.fronts.behind
+    assert np.array_equal(s.islands["0"].last_front.X, ps[3].X)
+
+
+@pytest.mark.timeout(240)
+def test_a_runs_log_holds_deltas_that_replay_verify_checks(procs: Procs, tmp_path):
+    out = tmp_path / "run"
+    args = ["run", *DTLZ, "--islands", "2", "--generations", "60", "--population", "16"]
+    p = procs.start([*args, "--front-every", "2", "--out", str(out), "--quiet"])
+    assert finish(procs, p, timeout=180) == 0, procs.output(p)
+    bodies = [
+        r.message.body
+        for r in read_log(out / "bus.mcap").records()
+        if r.message is not None and r.message.kind == "front"
+    ]
+    deltas = [b for b in bodies if not b["full"]]
+    assert len(deltas) > 20 and sum(len(b["X"]) for b in deltas) < sum(
+        len(b["ids"]) for b in deltas
+    )
+    for isl in ("0", "1"):  # one stream per island, numbered without a gap
+        seqs = [b["seq"] for b in bodies if b["island"] == isl]
+        assert seqs == list(range(len(seqs))), seqs
+    r = archipel("replay", str(out / "bus.mcap"), "--verify", "--json")
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout)
+    assert report["ok"]
+    checked = sum(i["fronts"] for i in report["islands"])
+    assert checked == len(bodies), (checked, len(bodies))
