@@ -155,7 +155,7 @@ def run_options(f: Callable[..., Any]) -> Callable[..., Any]:
         option(
             "--checkpoint-every",
             type=click.IntRange(*SET_RANGES["checkpoint_every"]),
-            default=50,
+            default=250,
             help="Generations between island checkpoints (0: on request only).",
         ),
         option(

@@ -102,7 +102,7 @@ class RunConfig:
     migration: dict[str, Any] = field(default_factory=lambda: dict(MIGRATION_DEFAULTS))
     pc_scope: str = "local"
     front_every: int = 10  # generations between island front publications
-    checkpoint_every: int = 50  # generations between periodic checkpoints (0: only on request)
+    checkpoint_every: int = 250  # generations between periodic checkpoints (0: only on request)
     label: str = ""
 
     def __post_init__(self) -> None:

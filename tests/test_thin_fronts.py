@@ -5,16 +5,20 @@ front, and a real run's log carries deltas that replay --verify checks exactly."
 from __future__ import annotations
 
 import json
+import os
+import signal
+import time
 
 import numpy as np
 import pytest
-from support.processes import Procs, archipel, finish
-from support.runs import DTLZ
+from support.processes import Procs, Watch, archipel, ctl, finish
+from support.runs import DTLZ, gens
 
 from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.state import RESYNC_S, Arrivals, RunState
 from archipel.shared.bus import codec
 from archipel.shared.bus.fronts import BLOCK, FrontReducer, FrontSender
+from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import read_log
 from archipel.shared.moea.population import Population
 from archipel.shared.runconfig import RunConfig
@@ -94,6 +98,15 @@ def test_the_wire_refuses_a_front_whose_rows_do_not_match_its_fresh_members():
         codec.decode(codec.encode("front", "0", 0, body, validate=False))
 
 
+def recorded(path, kind: str) -> list[dict]:
+    """The bodies of the ``kind`` messages of the log at ``path``, in log order."""
+    return [
+        r.message.body
+        for r in read_log(path).records()
+        if r.message is not None and r.message.kind == kind
+    ]
+
+
 def test_the_coordinator_asks_an_island_whose_delta_it_missed_for_a_full_front():
     cfg = RunConfig(problem={"kind": "builtin", "name": "dtlz2", "n_obj": N_OBJ}, population=8)
     s = RunState(CoordinatorOptions("t", cfg, front_throttle=0.0), 0.0)
@@ -121,11 +134,7 @@ def test_a_runs_log_holds_deltas_that_replay_verify_checks(procs: Procs, tmp_pat
     args = ["run", *DTLZ, "--islands", "2", "--generations", "60", "--population", "16"]
     p = procs.start([*args, "--front-every", "2", "--out", str(out), "--quiet"])
     assert finish(procs, p, timeout=180) == 0, procs.output(p)
-    bodies = [
-        r.message.body
-        for r in read_log(out / "bus.mcap").records()
-        if r.message is not None and r.message.kind == "front"
-    ]
+    bodies = recorded(out / "bus.mcap", "front")
     deltas = [b for b in bodies if not b["full"]]
     assert len(deltas) > 20 and sum(len(b["X"]) for b in deltas) < sum(
         len(b["ids"]) for b in deltas
@@ -139,3 +148,41 @@ def test_a_runs_log_holds_deltas_that_replay_verify_checks(procs: Procs, tmp_pat
     assert report["ok"]
     checked = sum(i["fronts"] for i in report["islands"])
     assert checked == len(bodies), (checked, len(bodies))
+
+
+@pytest.mark.timeout(300)
+def test_a_resumed_coordinator_resynchronises_the_fronts_it_missed(procs: Procs, tmp_path):
+    """The coordinator is killed; its island evolves on and sends deltas nobody hears; the
+    resumed coordinator (its fronts rebuilt from the log) notices the gap, asks for a full
+    front, and rebuilds every front after it."""
+    e, run, out = local_endpoint(free_tcp_port()), "rz", tmp_path / "out"
+    args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "1"]
+    args += ["--generations", "1000000", "--population", "16", "--front-every", "2"]
+    c1 = procs.start([*args, "--out", str(out), "--quiet"], "coordinator")
+    isl = procs.start(["island", "--connect", e, "--run", run, "--id", "0"], "island")
+    w = Watch(procs, e, run)
+    w.until(lambda st: gens(st).get("0", 0) >= 50, "island 0 at generation 50")
+    os.killpg(c1.pid, signal.SIGKILL)
+    c1.wait(timeout=10)
+    time.sleep(1.0)  # the island evolves on: fronts nobody records
+    resume = ["coordinator", "--resume", str(out / "bus.mcap"), "--listen", e, "--quiet"]
+    c2 = procs.start([*resume, "--rejoin-wait", "60"], "resumed")
+    w2 = Watch(procs, e, run)
+    back = w2.until(lambda st: w2.islands().get("0", {}).get("alive"), "island 0 back")
+    g = gens(back).get("0", 0)
+    w2.until(lambda st: gens(st).get("0", 0) >= g + 40, "40 generations more")
+    assert ctl(e, run, "stop").returncode == 0
+    assert finish(procs, c2, timeout=60) == 0, procs.output(c2)
+    assert finish(procs, isl, timeout=60) == 0, procs.output(isl)
+
+    first, second = out / "bus.mcap", out / "bus.1.mcap"
+    asked = [b for b in recorded(second, "control") if b["command"] == "front"]
+    assert asked and asked[0]["target"] == ["0"], asked
+    reducer = FrontReducer()
+    for b in recorded(first, "front"):
+        assert reducer.apply(b) is not None  # the first log's deltas follow each other
+    later = recorded(second, "front")
+    rebuilt = [reducer.apply(b) is not None for b in later]
+    full = next(i for i, b in enumerate(later) if b["full"])
+    assert later[full]["seq"] > 0 and not rebuilt[0]  # a gap, then the full front asked for
+    assert all(rebuilt[full:]) and len(rebuilt) - full > 10
