@@ -29,6 +29,7 @@ class CoordinatorOptions:
     archive_capacity: int = 1000
     rules: TerminationRules = field(default_factory=TerminationRules)
     front_throttle: float = 1.0  # seconds between coordinator/front publications
+    front_rate: float = 100_000.0  # bytes/s coordinator/front averages at most (0: unbounded)
     final_wait: float = 15.0  # seconds to wait for final fronts after stop
     fail_grace: float = 1.0  # seconds a vanished island has to show its final checkpoint
     stop_when_empty: bool = True  # stop once every island that joined has gone

@@ -132,6 +132,7 @@ class RunState:
             deque()
         )
         self._front_published = (-1, 0.0)
+        self._front_bytes = 0  # the array bytes of the last coordinator/front
         self._join_log: deque[tuple[str, str, int]] = deque()
         self._was_isolated = False
         self._out: list[Output] = []
@@ -208,11 +209,14 @@ class RunState:
         self._hv_version = -1
 
     def publish_front(self, now: float, force: bool = False) -> None:
-        """coordinator/front when the archive changed, at most once per front_throttle."""
+        """coordinator/front when the archive changed, at most once per front_throttle and
+        no more bytes than front_rate per second (a large archive is published less often)."""
         version, last = self._front_published
         if self.archive.version == version:
             return
-        if not force and now - last < self.opt.front_throttle:
+        rate = self.opt.front_rate
+        wait = max(self.opt.front_throttle, self._front_bytes / rate if rate > 0 else 0.0)
+        if not force and now - last < wait:
             return
         if not force and self.pending_fronts and self.migration["mode"] != "sync":
             return  # publish merged states only: a resume takes every earlier front as merged
@@ -227,6 +231,7 @@ class RunState:
         }
         self._out.append(("coordinator_front", body))
         self._front_published = (self.archive.version, now)
+        self._front_bytes = sum(body[k].nbytes for k in ("X", "F", "V", "CV"))
 
     # -- membership ----------------------------------------------------------------------
     def admit(self, island: str) -> None:

@@ -21,6 +21,7 @@ from archipel.shared.bus.fronts import BLOCK, FrontReducer, FrontSender
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import read_log
 from archipel.shared.moea.population import Population
+from archipel.shared.problems.dtlz import make_dtlz
 from archipel.shared.runconfig import RunConfig
 
 N_VAR, N_OBJ = 12, 3
@@ -126,6 +127,29 @@ def test_the_coordinator_asks_an_island_whose_delta_it_missed_for_a_full_front()
     full = wire(sender.body("0", 3, ps[3], full=True))
     assert controls(0.3 + 2 * RESYNC_S, full) == [] and not s.fronts.behind
     assert np.array_equal(s.islands["0"].last_front.X, ps[3].X)
+
+
+def test_the_merged_front_is_published_within_its_byte_rate():
+    """coordinator/front waits as long as its last publication's bytes take at front_rate."""
+    cfg = RunConfig(problem={"kind": "builtin", "name": "dtlz2", "n_obj": N_OBJ}, population=8)
+    opts = CoordinatorOptions("t", cfg, front_throttle=0.0, front_rate=1000.0)
+    s = RunState(opts, 0.0)
+    s.token(0.0, "0", True)
+    sender, rng, published = FrontSender(stream=1), np.random.default_rng(6), []
+    problem = make_dtlz("dtlz2", N_OBJ)
+    for i in range(40):
+        X = rng.random((4, N_OBJ + 9))
+        X[:, N_OBJ - 1 :] = 0.5  # on the Pareto front: every row enters the archive
+        ev = problem.evaluate(X)
+        body = wire(sender.body("0", i, Population(X, ev.F, ev.V, ev.CV)))
+        s.on_front(body)
+        s.merge(i * 0.1, force=True)
+        out = s.step(i * 0.1, Arrivals())
+        published += [(i * 0.1, b) for kind, b in out if kind == "coordinator_front"]
+    assert len(published) >= 2
+    for (t0, b0), (t1, _) in zip(published, published[1:], strict=False):
+        assert t1 - t0 >= sum(b0[k].nbytes for k in BLOCK) / 1000.0 - 1e-9
+    assert len(published) < 20  # the archive changed at every step
 
 
 @pytest.mark.timeout(240)
