@@ -126,7 +126,7 @@ class RunState:
         self.stop_deadline: float | None = None
         self.done = False
         self.control_seq = 0
-        self.drops: Counter[str] = Counter()  # fronts the archive refused
+        self.drops: Counter[str] = Counter()  # fronts the archive refused or could not rebuild
         self.away_until: float | None = None  # after a resume: the islands' deadline to return
         self._commands: deque[tuple[int, str, dict[str, Any], list[str] | None, str | None]] = (
             deque()
@@ -529,8 +529,11 @@ class RunState:
         and may be sent again: merging a population twice changes a truncated archive, by
         arrival order). A front is believed in nothing: the archive re-evaluates what it
         keeps. Returns the whole front."""
+        gaps = self.fronts.gaps[b["island"]]
         whole = self.fronts.apply(b)
         if whole is None:
+            if self.fronts.gaps[b["island"]] > gaps:
+                self.drops["front_gap"] += 1  # a delta that does not follow the front held
             return None
         rec = self.record(b["island"])
         last = rec.last_front

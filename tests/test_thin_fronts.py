@@ -122,6 +122,7 @@ def test_the_coordinator_asks_an_island_whose_delta_it_missed_for_a_full_front()
     assert controls(0.0, bodies[0]) == []
     asked = controls(0.1, bodies[2])  # front 1 is missed
     assert [(b["command"], b["target"]) for b in asked] == [("front", ["0"])]
+    assert s.drops["front_gap"] == 1
     assert controls(0.2 + RESYNC_S / 2) == []  # not again at once
     assert [b["command"] for b in controls(0.2 + RESYNC_S)] == ["front"]
     full = wire(sender.body("0", 3, ps[3], full=True))
