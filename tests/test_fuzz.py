@@ -708,7 +708,8 @@ def test_targeted_mutations_of_realistic_messages_give_their_reason(kind, op, da
         path = data.draw(st.sampled_from(cands), label="path")
         dt, shape, values = split_ext(get(body, path))
         if op == "dtype":
-            other = data.draw(st.sampled_from([b"<i8", b"|u1", b"<f4", b">f8", b"<c8"]))
+            others = [d for d in (b"<i8", b"|u1", b"<f4", b">f8", b"<c8") if d != dt]
+            other = data.draw(st.sampled_from(others))  # another dtype than the schema's
             size = {b"<i8": 8, b"|u1": 1}.get(other, 8)
             n = math.prod(shape)
             ext = array_ext(other, shape, b"\x00" * (n * size))
