@@ -186,6 +186,7 @@ GARBAGE = textwrap.dedent(
     import msgpack, numpy as np
     from archipel.shared.bus import codec, keys
     from archipel.shared.bus.auth import BusAuth
+    from archipel.shared.bus.fronts import full_front
     from archipel.shared.bus.session import close_session, make_config, open_session
     from archipel.shared.bus.stats import StatsRows
     endpoint, run = sys.argv[1], sys.argv[2]

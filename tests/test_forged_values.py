@@ -34,6 +34,7 @@ OUTSIDER = textwrap.dedent(
     import zenoh
     from archipel.shared.bus import codec, keys
     from archipel.shared.bus.auth import BusAuth
+    from archipel.shared.bus.fronts import full_front
     auth = BusAuth(sys.argv[2], bytes.fromhex(os.environ["ARCHIPEL_SECRET"]))  # a member with bugs
     endpoint, run, rows = sys.argv[1], sys.argv[2], int(sys.argv[3])
     conf = zenoh.Config()
