@@ -186,6 +186,7 @@ GARBAGE = textwrap.dedent(
     import msgpack, numpy as np
     from archipel.shared.bus import codec, keys
     from archipel.shared.bus.auth import BusAuth
+    from archipel.shared.bus.fronts import full_front
     from archipel.shared.bus.session import close_session, make_config, open_session
     from archipel.shared.bus.stats import StatsRows
     endpoint, run = sys.argv[1], sys.argv[2]
@@ -207,7 +208,7 @@ GARBAGE = textwrap.dedent(
                "immigrants": 0}
         rows.add(row, [])
         return {**rows.body("0", False), "means": means[None]}
-    front = lambda **kw: {"island": "0", "gen": 1, **block(3, **kw)}
+    front = lambda **kw: full_front("0", 1, block(3, **kw))
     mig = lambda src, dst, **kw: {"src": src, "dst": dst, "batch": 0, "gen": 1, **block(3, **kw)}
     wrong_version = msgpack.packb({"v": 99, "kind": "front", "sender": "x", "seq": 0, "t": 0,
                                    "body": {}})

@@ -29,6 +29,7 @@ OUTSIDER = textwrap.dedent(
     import numpy as np
     from archipel.shared.bus import codec, keys
     from archipel.shared.bus.auth import BusAuth
+    from archipel.shared.bus.fronts import full_front
     from archipel.shared.bus.session import MSGPACK, make_config, open_session
     from archipel.shared.bus.stats import StatsRows
     endpoint, run = sys.argv[1], sys.argv[2]
@@ -57,8 +58,8 @@ OUTSIDER = textwrap.dedent(
          {"src": "999", "dst": "0", "batch": 0, "gen": 1, **block(k)}),
         (keys.migrants(run, "1", "0"), "migrants", "1",
          {"src": "1", "dst": "0", "batch": 10**6, "gen": 1, **block(k)}),
-        (keys.front(run, "0"), "front", "0", {"island": "0", "gen": 10**6, **block(k)}),
-        (keys.front(run, "999"), "front", "999", {"island": "999", "gen": 1, **block(k)}),
+        (keys.front(run, "0"), "front", "0", full_front("0", 10**6, block(k))),
+        (keys.front(run, "999"), "front", "999", full_front("999", 1, block(k))),
         (keys.checkpoint(run, "0"), "checkpoint", "0",
          {"island": "0", "gen": 1, "reason": "periodic", "state": state}),
         (keys.checkpoint(run, "0"), "checkpoint", "0",

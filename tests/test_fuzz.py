@@ -56,6 +56,7 @@ from archipel.shared.bus import codec
 from archipel.shared.bus import keys as bus_keys
 from archipel.shared.bus.auth import REASONS as AUTH_REASONS
 from archipel.shared.bus.codec import decode, encode
+from archipel.shared.bus.fronts import full_front
 from archipel.shared.bus.messages import SCHEMA
 from archipel.shared.bus.schema import (
     REASONS,
@@ -482,7 +483,7 @@ def realistic() -> tuple[dict[str, bytes], dict[str, Limits]]:
                   "pid": 4242, "dropped": {"not_msgpack": 2}, "last_migration": None}  # fmt: skip
     bodies: dict[str, dict[str, Any]] = {
         "stats": _stats_body(s, len(state.pop), np.stack([state.means, state.means])),
-        "front": {"island": "0", "gen": state.gen, **arrays(front)},
+        "front": full_front("0", state.gen, arrays(front)),
         "migrants": {"src": "0", "dst": "1", "batch": 3, "gen": state.gen, **arrays(emigrants)},
         "checkpoint": {
             "island": "0", "gen": state.gen, "reason": "periodic",
@@ -707,7 +708,8 @@ def test_targeted_mutations_of_realistic_messages_give_their_reason(kind, op, da
         path = data.draw(st.sampled_from(cands), label="path")
         dt, shape, values = split_ext(get(body, path))
         if op == "dtype":
-            other = data.draw(st.sampled_from([b"<i8", b"|u1", b"<f4", b">f8", b"<c8"]))
+            others = [d for d in (b"<i8", b"|u1", b"<f4", b">f8", b"<c8") if d != dt]
+            other = data.draw(st.sampled_from(others))  # another dtype than the schema's
             size = {b"<i8": 8, b"|u1": 1}.get(other, 8)
             n = math.prod(shape)
             ext = array_ext(other, shape, b"\x00" * (n * size))
