@@ -372,6 +372,10 @@ class _Replayer:
                         self._check(kind, whole)
                     continue
                 st = self.state
+                if st is not None and gen == st.gen == 0:
+                    # a paused island's generation-0 heartbeat logged after its token: a
+                    # restart from the seed would be this very state, so it is the same life
+                    self.new_life = False
                 if st is not None and gen == st.gen + 1:
                     self.new_life = False  # a reconnection, not a restart
                     self._step(body)
