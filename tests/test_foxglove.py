@@ -175,8 +175,12 @@ def test_foreign_and_truncated_inputs_are_refused_in_one_line(paper, tmp_path):
     data = (paper / "bus.mcap").read_bytes()
     header_only = tmp_path / "header.mcap"
     header_only.write_bytes(data[:200])
-    cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) * 3 // 5])
+    cut = tmp_path / "cut.mcap"  # cut inside the last chunk: every earlier chunk survives
+    with (paper / "bus.mcap").open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) >= 2
+    last = max(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    cut.write_bytes(data[: last.chunk_start_offset + last.chunk_length // 2])
     for src, why in [
         (not_mcap, "not an MCAP file"),
         (foreign, "not an archipel bus log"),
