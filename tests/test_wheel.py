@@ -97,6 +97,7 @@ def test_wheel_holds_one_import_name_and_the_scenarios(installed):
     }
     assert {f"archipel/scenarios/{f}" for f in SCENARIO_FILES} <= set(names)
     assert "archipel/cli/main.py" in names
+    assert "archipel/experiment/reference/paper-best-known-plan.json" in names  # evaluate it
 
 
 @pytest.mark.slow
