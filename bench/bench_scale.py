@@ -254,7 +254,8 @@ def sim_worker(a: argparse.Namespace) -> None:
     from archipel.island.checkpoint import state_to_body
     from archipel.shared.bus import codec
     from archipel.shared.bus import keys as bus_keys
-    from archipel.shared.bus.session import close_session, make_config, open_session
+    from archipel.shared.bus.session import close_session, make_config, open_session, query
+    from archipel.shared.problems.dtlz import make_dtlz
 
     rng = np.random.default_rng(a.islands)
     n_var, rows = a.variables, a.population
@@ -264,6 +265,9 @@ def sim_worker(a: argparse.Namespace) -> None:
         time.sleep(0.05)
     run, k_isl = a.run, a.islands
     ids = [str(i) for i in range(k_isl)]
+    for i in ids:  # the config query with its id admits an island, as a real one's does
+        query(s, f"{bus_keys.config(run)}?island={i}", expect=("config", "checkpoint"),
+              timeout=30, all_replies=True)  # fmt: skip
     tokens = [s.liveliness().declare_token(bus_keys.alive_island(run, i)) for i in ids]
     from archipel.island.process import STATS_FLUSH_S
     from archipel.shared.bus.session import BusWriter
@@ -274,10 +278,15 @@ def sim_worker(a: argparse.Namespace) -> None:
     sent: Counter[str] = Counter()
     nbytes: Counter[str] = Counter()
 
+    dtlz2 = make_dtlz("dtlz2", N_OBJ, n_var)
+
     def block(k: int) -> dict[str, np.ndarray]:
-        F = np.abs(rng.normal(size=(k, N_OBJ)))
-        F /= np.linalg.norm(F, axis=1, keepdims=True)
-        return {"X": rng.random((k, n_var)), "F": F, "V": np.zeros((k, 0)), "CV": np.zeros(k)}
+        """k new points of the DTLZ2 front (distance variables 0.5) with their true F, so
+        the coordinator's re-evaluation of a front keeps them."""
+        X = rng.random((k, n_var))
+        X[:, N_OBJ - 1 :] = 0.5
+        ev = dtlz2.evaluate(X)
+        return {"X": X, "F": ev.F, "V": ev.V, "CV": ev.CV}
 
     def put(w: BusWriter, key: str, kind: str, body: dict[str, Any]) -> None:
         w.put(key, kind, body)
