@@ -62,17 +62,29 @@ EventSource.prototype.addEventListener = function (type, fn, ...rest) {
 };
 """
 
-# After the first render: time the page's update handler and note when each update was drawn.
-WRAP = """() => {
+# After the first render: time the page's update handler, note when each update was drawn,
+# and time the drawing functions it calls (the page's globals, so wrapping them reaches the calls).
+WRAP = """(parts) => {
   const orig = applyUpdate;
   window.__bench.applied = [];
+  window.__bench.parts = Object.fromEntries(parts.map((p) => [p, []]));
   applyUpdate = function (u) {
     const t0 = performance.now();
     const r = orig(u);
     window.__bench.applied.push([t0, performance.now(), u.seq]);
     return r;
   };
+  for (const p of parts) {
+    const f = window[p];
+    window[p] = function (...args) {
+      const t0 = performance.now();
+      const r = f(...args);
+      window.__bench.parts[p].push(performance.now() - t0);
+      return r;
+    };
+  }
 }"""
+PARTS = ["showStatus", "drawGraph", "drawHypervolume", "drawParcoords", "drawSplom", "markSelected"]
 
 RENDERED = """(k) => document.querySelectorAll('#islands tbody tr').length === k
   && document.body.dataset.frontVersion !== undefined
@@ -125,13 +137,14 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
         page.wait_for_function(RENDERED, arg=a.islands, polling="raf", timeout=PAGE_MS)
         first = page.evaluate("performance.now()")
         members = page.evaluate("view.front.F.length")
-        page.evaluate(WRAP)
+        page.evaluate(WRAP, PARTS)
         t0 = page.evaluate("performance.now()")
         page.wait_for_timeout(a.stream * 1000)  # the stream runs for this long: what we measure
         t1 = page.evaluate("performance.now()")
         b = page.evaluate("window.__bench")
         sel = [page.evaluate(SELECT, (37 * (r * a.selects + s)) % members)
                for s in range(a.selects)]  # fmt: skip
+        parts = page.evaluate("window.__bench.parts")  # with the selections' drawing
     finally:
         page.close()
     span = (t1 - t0) / 1000
@@ -156,6 +169,7 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
         "lag_ms_max": max(lags, default=float("nan")),
         "stream_bytes_per_s": sum(n for _, n, _ in ev) / span,
         "select_ms": sel,
+        **{f"{p}_ms": median(parts[p]) for p in PARTS},
     }
 
 

@@ -144,7 +144,7 @@ class LiveSource:
                 "merged": (status.get("archive") or {}).get("hv"),
             }
         )
-        self.latest, self.error = status, None
+        self.latest, self.error, self.loading = status, None, False
         self._bump()
 
     def state(self) -> dict[str, Any]:

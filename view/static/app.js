@@ -14,6 +14,10 @@ const view = {
 };
 const FRONT_EVERY_MS = 10000;
 const PLAY_FRONT_MS = 2000;
+const HV_LINES = 16; // more islands than this: their hypervolumes drawn as one trace
+const HV_POINTS = 300; // at most this many time points drawn per line
+const HV_MANY_EVERY_MS = 5000; // with more than HV_LINES islands: redraw it at most this often
+const MARKERS_UP_TO = 500; // a larger front: parallel coordinates without markers
 view.frontAt = 0;
 const token = new URLSearchParams(location.search).get("token") || "";
 
@@ -82,7 +86,10 @@ function applyUpdate(u) {
   document.body.dataset.state = u.error ? "error" : u.status ? "ready" : "loading";
   if (!u.status) return;
   showStatus(u.status, u.events || []);
-  drawHypervolume();
+  if ((u.status.islands || []).length <= HV_LINES || Date.now() - (view.hvAt || 0) >= HV_MANY_EVERY_MS) {
+    view.hvAt = Date.now();
+    drawHypervolume();
+  }
   if (u.front_version !== null && u.front_version !== view.frontKey && Date.now() - view.frontAt >= FRONT_EVERY_MS) {
     view.frontAt = Date.now(); // a live front changes often: redraw it at most this often
     loadFront(u.front_version, "");
@@ -277,16 +284,32 @@ function drawGraph(st) {
 
 // -- hypervolume -----------------------------------------------------------------------------
 function drawHypervolume() {
-  const pts = view.points;
-  const ids = [];
-  for (const p of pts) for (const id of Object.keys(p.islands)) if (!ids.includes(id)) ids.push(id);
+  // a long run: every k-th point (and the last), so a redraw costs the same after hours
+  const all = view.points;
+  const step = Math.ceil(all.length / HV_POINTS);
+  const pts = step > 1 ? all.filter((_, i) => i % step === 0 || i === all.length - 1) : all;
+  const seen = new Set();
+  for (const p of pts) for (const id of Object.keys(p.islands)) seen.add(id);
+  const ids = [...seen];
   const num = (v) => (typeof v === "number" ? v : null);
-  const traces = ids.map((id) => ({
-    x: pts.map((p) => p.t),
-    y: pts.map((p) => num(p.islands[id])),
-    name: `island ${id}`,
-    mode: "lines",
-  }));
+  // many islands: one grey trace (lines apart by a gap, the island in the hover) without a
+  // legend; a trace and a legend entry each cost the page more than the data
+  const traces = ids.length > HV_LINES
+    ? [{
+        x: ids.flatMap((id) => [...pts.map((p) => p.t), null]),
+        y: ids.flatMap((id) => [...pts.map((p) => num(p.islands[id])), null]),
+        text: ids.flatMap((id) => [...pts.map(() => `island ${id}`), ""]),
+        name: "islands",
+        mode: "lines",
+        hoverinfo: "x+y+text",
+        line: { width: 1, color: "rgba(70,110,180,0.5)" },
+      }]
+    : ids.map((id) => ({
+        x: pts.map((p) => p.t),
+        y: pts.map((p) => num(p.islands[id])),
+        name: `island ${id}`,
+        mode: "lines",
+      }));
   traces.push({
     x: pts.map((p) => p.t),
     y: pts.map((p) => num(p.merged)),
@@ -298,9 +321,10 @@ function drawHypervolume() {
     margin: { t: 10, r: 10, b: 40, l: 50 },
     xaxis: { title: { text: "seconds" } },
     yaxis: { title: { text: "hypervolume" } },
+    showlegend: ids.length <= HV_LINES,
     uirevision: "hv",
   }, { displaylogo: false, responsive: true });
-  $("hv").dataset.points = String(pts.length);
+  $("hv").dataset.points = String(all.length);
 }
 
 // -- the merged front --------------------------------------------------------------------------
@@ -333,46 +357,12 @@ function memberText(i) {
 
 function drawFront() {
   const f = view.front;
-  const M = f.objectives.length;
   const lo = f.objectives.map((_, k) => Math.min(...f.F.map((r) => r[k])));
   const hi = f.objectives.map((_, k) => Math.max(...f.F.map((r) => r[k])));
-  const norm = (v, k) => (hi[k] > lo[k] ? (v - lo[k]) / (hi[k] - lo[k]) : 0.5);
-  const xs = [], ys = [], cd = [], tx = [];
-  f.F.forEach((row, i) => {
-    row.forEach((v, k) => {
-      xs.push(k);
-      ys.push(norm(v, k));
-      cd.push(i);
-      tx.push(`member ${i}<br>${memberText(i)}`);
-    });
-    xs.push(null); ys.push(null); cd.push(null); tx.push("");
-  });
-  const sel = view.selected;
-  const selRow = f.F[sel] || [];
-  Plotly.react("parcoords", [
-    { x: xs, y: ys, customdata: cd, text: tx, mode: "lines+markers", hoverinfo: "text",
-      line: { width: 1, color: "rgba(70,110,180,0.35)" }, marker: { size: 4, color: "rgba(70,110,180,0.6)" }, name: "members" },
-    { x: selRow.map((_, k) => k), y: selRow.map((v, k) => norm(v, k)), mode: "lines+markers",
-      line: { width: 4, color: "#d40" }, name: `member ${sel}`, hoverinfo: "skip" },
-  ], {
-    margin: { t: 10, r: 10, b: 40, l: 50 },
-    showlegend: false,
-    xaxis: { tickvals: f.objectives.map((_, k) => k), ticktext: f.objectives.map((n, k) => `${n}<br>${lo[k].toPrecision(4)}..${hi[k].toPrecision(4)}`) },
-    yaxis: { title: { text: "normalised (0 best seen)" }, range: [-0.05, 1.05] },
-    hovermode: "closest",
-  }, { displaylogo: false, responsive: true });
-  const colors = f.F.map((_, i) => (i === sel ? "#d40" : f.feasible[i] ? "#468" : "#bbb"));
-  const sizes = f.F.map((_, i) => (i === sel ? 11 : 5));
-  Plotly.react("splom", [{
-    type: "splom",
-    dimensions: f.objectives.map((name, k) => ({ label: name, values: f.F.map((r) => r[k]) })),
-    customdata: f.F.map((_, i) => i),
-    text: f.F.map((_, i) => `member ${i}<br>${memberText(i)}`),
-    hoverinfo: "text",
-    marker: { color: colors, size: sizes },
-    diagonal: { visible: false },
-  }], { margin: { t: 20, r: 20, b: 50, l: 60 }, hovermode: "closest", dragmode: "select" },
-  { displaylogo: false, responsive: true });
+  view.norm = (v, k) => (hi[k] > lo[k] ? (v - lo[k]) / (hi[k] - lo[k]) : 0.5);
+  const texts = f.F.map((_, i) => `member ${i}<br>${memberText(i)}`);
+  drawParcoords(f, lo, hi, texts);
+  drawSplom(f, texts);
   for (const id of ["parcoords", "splom"]) {
     const el = $(id);
     if (!el.dataset.bound) {
@@ -386,6 +376,77 @@ function drawFront() {
   }
 }
 
+function selectedLine() {
+  // the selected member's line over the parallel coordinates: a layout shape, so selecting
+  // another member redraws the shapes only, not the thousands of points under them
+  const row = view.front.F[view.selected] || [];
+  if (!row.length) return [];
+  const path = row.map((v, k) => `${k ? "L" : "M"}${k},${view.norm(v, k)}`).join(" ");
+  return [{ type: "path", xref: "x", yref: "y", path, line: { width: 4, color: "#d40" } }];
+}
+
+function selectedMarks() {
+  // the selected member in each panel of the scatter matrix: small circles (layout shapes)
+  const f = view.front, row = f.F[view.selected];
+  const full = $("splom")._fullData;
+  if (!row || !full || !full[0]) return [];
+  const { xaxes, yaxes } = full[0];
+  const shapes = [];
+  xaxes.forEach((xa, j) => yaxes.forEach((ya, i) => {
+    if (i === j) return;
+    shapes.push({ type: "circle", xref: xa, yref: ya, xsizemode: "pixel", ysizemode: "pixel",
+      xanchor: row[j], yanchor: row[i], x0: -6, x1: 6, y0: -6, y1: 6,
+      fillcolor: "#d40", line: { color: "#fff", width: 1 } });
+  }));
+  return shapes;
+}
+
+function drawParcoords(f, lo, hi, texts) {
+  const xs = [], ys = [], cd = [], tx = [];
+  f.F.forEach((row, i) => {
+    row.forEach((v, k) => {
+      xs.push(k);
+      ys.push(view.norm(v, k));
+      cd.push(i);
+      tx.push(texts[i]);
+    });
+    xs.push(null); ys.push(null); cd.push(null); tx.push("");
+  });
+  // thousands of SVG markers make every redraw slow: a large front is drawn as lines only
+  const mode = f.F.length <= MARKERS_UP_TO ? "lines+markers" : "lines";
+  Plotly.react("parcoords", [
+    { x: xs, y: ys, customdata: cd, text: tx, mode, hoverinfo: "text",
+      line: { width: 1, color: "rgba(70,110,180,0.35)" }, marker: { size: 4, color: "rgba(70,110,180,0.6)" }, name: "members" },
+  ], {
+    margin: { t: 10, r: 10, b: 40, l: 50 },
+    showlegend: false,
+    shapes: selectedLine(),
+    xaxis: { tickvals: f.objectives.map((_, k) => k), ticktext: f.objectives.map((n, k) => `${n}<br>${lo[k].toPrecision(4)}..${hi[k].toPrecision(4)}`) },
+    yaxis: { title: { text: "normalised (0 best seen)" }, range: [-0.05, 1.05] },
+    hovermode: "closest",
+  }, { displaylogo: false, responsive: true });
+}
+
+function drawSplom(f, texts) {
+  Plotly.react("splom", [{
+    type: "splom",
+    dimensions: f.objectives.map((name, k) => ({ label: name, values: f.F.map((r) => r[k]) })),
+    customdata: f.F.map((_, i) => i),
+    text: texts,
+    hoverinfo: "text",
+    marker: { color: f.feasible.map((ok) => (ok ? "#468" : "#bbb")), size: 5 },
+    diagonal: { visible: false },
+  }], { margin: { t: 20, r: 20, b: 50, l: 60 }, hovermode: "closest", dragmode: "select" },
+  { displaylogo: false, responsive: true });
+  Plotly.relayout("splom", { shapes: selectedMarks() });
+}
+
+function markSelected() {
+  // a selection redraws the shapes that mark it, not the front
+  Plotly.relayout("parcoords", { shapes: selectedLine() });
+  Plotly.relayout("splom", { shapes: selectedMarks() });
+}
+
 async function selectMember(i, redraw) {
   view.selected = i;
   const sel = $("member");
@@ -393,7 +454,7 @@ async function selectMember(i, redraw) {
   const m = await getJSON(`/api/member?i=${i}${view.frontQuery ? "&" + view.frontQuery.slice(1) : ""}`);
   if (!m || view.selected !== i) return;
   sel.innerHTML = `selected member ${i}: ${memberText(i).replaceAll("<br>", ", ")}`;
-  if (redraw) drawFront();
+  if (redraw) markSelected();
   if (m.trajectories && view.scene) await drawTrajectories(m);
 }
 
