@@ -86,10 +86,14 @@ WRAP = """(parts) => {
 }"""
 PARTS = ["showStatus", "drawGraph", "drawHypervolume", "drawParcoords", "drawSplom", "markSelected"]
 
-RENDERED = """(k) => document.querySelectorAll('#islands tbody tr').length === k
-  && document.body.dataset.frontVersion !== undefined
-  && document.querySelector('#parcoords .scatterlayer .trace') !== null
-  && document.querySelector('#splom canvas') !== null"""
+# The island table has K rows and both front plots hold the whole front (SVG or WebGL alike);
+# polled once per animation frame, so the frame that drew them has gone.
+RENDERED = """(k) => {
+  const n = (id) => ((document.getElementById(id).data || [])[0] || {}).customdata;
+  return document.querySelectorAll('#islands tbody tr').length === k && view.front !== null
+    && view.front.F.length > 0 && (n('splom') || []).length === view.front.F.length
+    && (n('parcoords') || []).length > 0 && document.querySelector('#splom canvas') !== null;
+}"""
 
 SELECT = """async (i) => {
   const t0 = performance.now();
@@ -132,6 +136,8 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
     page.set_default_timeout(PAGE_MS)
     page.add_init_script(PROBE)
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
     try:
         page.goto(url, wait_until="domcontentloaded")
         page.wait_for_function(RENDERED, arg=a.islands, polling="raf", timeout=PAGE_MS)
@@ -169,6 +175,7 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
         "lag_ms_max": max(lags, default=float("nan")),
         "stream_bytes_per_s": sum(n for _, n, _ in ev) / span,
         "select_ms": sel,
+        "page_errors": errors,
         **{f"{p}_ms": median(parts[p]) for p in PARTS},
     }
 
@@ -240,10 +247,11 @@ def run(a: argparse.Namespace, work: Path) -> dict[str, Any]:
 
 
 def summary(repeats: list[dict[str, Any]]) -> dict[str, float]:
-    keys = [k for k in repeats[0] if k != "select_ms"]
+    keys = [k for k in repeats[0] if k not in ("select_ms", "page_errors")]
     out = {k: median([float(x[k]) for x in repeats]) for k in keys}
     out["select_ms"] = median([s for x in repeats for s in x["select_ms"]])
     out["select_ms_max"] = max(s for x in repeats for s in x["select_ms"])
+    out["page_errors"] = sum(len(x["page_errors"]) for x in repeats)
     return out
 
 
@@ -290,6 +298,7 @@ def main(argv: list[str] | None = None) -> None:
         ["member selection, ms (median / max)", pair(s, "select_ms", "select_ms_max")],
         ["push channel, kB/s", s["stream_bytes_per_s"] / 1e3],
         ["/api/front, kB", res["front_bytes"] / 1e3],
+        ["page errors (all loads)", s["page_errors"]],
     ]  # fmt: skip
     print(table(["what", "value"], rows, digits=2))
     line = machine.line()
