@@ -354,7 +354,10 @@ class _Replayer:
         try:
             for kind, body in events:
                 if kind == "alive":
-                    if body and v.lives:
+                    # a token lost or declared: the next generation that does not follow on
+                    # starts a new life (a respawned island's first statistics can be logged
+                    # before its new token, but never before the old one's loss)
+                    if v.lives:
                         self.new_life = True
                     continue
                 gen = body["gen"]
