@@ -69,17 +69,25 @@ def feasible_igd(F: np.ndarray, CV: np.ndarray, Z: np.ndarray) -> tuple[float, i
     return igd(front, Z), int(front.shape[0])
 
 
-def run_archipel(key: str, generations: int, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
-    """Seconds for ``generations`` steps after init, and the final F and CV."""
-    name, kw, n, p = PROBLEMS[key]
-    problem = as_problem(from_pymoo(name, **kw))
-    fix_hv_box(problem, n, seed)  # the statistics' box (none for C1-DTLZ1's front here)
-    algo = make_algorithm("nsga3", problem, AlgorithmSettings(partitions=p), n)
+def timed_nsga3(
+    problem: Any, n: int, partitions: int, generations: int, seed: int
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """archipel's NSGA-III on ``problem``: seconds for ``generations`` steps after init, and
+    the final F and CV."""
+    algo = make_algorithm("nsga3", problem, AlgorithmSettings(partitions=partitions), n)
     state = algo.init(island_rng(seed))
     t0 = time.perf_counter()
     for _ in range(generations):
         state = algo.step(state)
     return time.perf_counter() - t0, state.pop.F, state.pop.CV
+
+
+def run_archipel(key: str, generations: int, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """Seconds for ``generations`` steps after init, and the final F and CV."""
+    name, kw, n, p = PROBLEMS[key]
+    problem = as_problem(from_pymoo(name, **kw))
+    fix_hv_box(problem, n, seed)  # the statistics' box (none for C1-DTLZ1's front here)
+    return timed_nsga3(problem, n, p, generations, seed)
 
 
 def run_native(key: str, generations: int, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
@@ -89,12 +97,7 @@ def run_native(key: str, generations: int, seed: int) -> tuple[float, np.ndarray
 
     name, kw, n, p = PROBLEMS[key]
     problem = make_dtlz(name, kw["n_obj"], from_pymoo(name, **kw).n_var)
-    algo = make_algorithm("nsga3", problem, AlgorithmSettings(partitions=p), n)
-    state = algo.init(island_rng(seed))
-    t0 = time.perf_counter()
-    for _ in range(generations):
-        state = algo.step(state)
-    return time.perf_counter() - t0, state.pop.F, state.pop.CV
+    return timed_nsga3(problem, n, p, generations, seed)
 
 
 def run_pymoo(key: str, generations: int, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
