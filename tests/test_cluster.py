@@ -25,10 +25,11 @@ import numpy as np
 import pytest
 from support.cluster import Cluster
 from support.processes import CLI, ROOT, finish
-from support.runs import DTLZ, gens, load_front
+from support.runs import DTLZ, gens, load_front, logged, until_logged
 
 from archipel.cli.router import RX_THREADS
 from archipel.coordinator.archive import dominated_or_equal
+from archipel.shared.bus import keys
 from archipel.shared.bus.session import (
     BLOCK_WAIT_KEY,
     CLUSTER,
@@ -488,9 +489,10 @@ def test_a_killed_coordinator_resumed_from_its_log_completes_the_run(cluster, tm
     ]
     w = c.watch(1, e, "e")
     w.until(lambda s: len(gens(s)) == 2 and min(gens(s).values()) >= 300, "both islands running")
+    log = out / "bus.mcap"
+    until_logged(log, logged(keys.coordinator_front("e")), "a merged front in a flushed chunk")
     os.killpg(p.pid, signal.SIGKILL)
     p.wait(10)
-    log = out / "bus.mcap"
     before = [r for r in read_log(log).records() if r.kind == "coordinator_front"]
     assert before, "nothing merged before the kill"
     resume = ["coordinator", "--resume", str(log), "--connect", e, "--mode", "client"]

@@ -25,12 +25,14 @@ from typing import Any
 import pytest
 from mcap.reader import make_reader
 from support.processes import CLI, ROOT, WAIT, Procs, finish
+from support.runs import logged, until_logged
 
 from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.records import IslandRecord
 from archipel.coordinator.replay import ReplayStatus
 from archipel.coordinator.republish import rename
 from archipel.coordinator.state import RunState
+from archipel.shared.bus import keys
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.bus.stats import rows_of
 from archipel.shared.log.reader import Log, read_log
@@ -179,6 +181,7 @@ def test_sigkill_of_the_run_leaves_a_log_that_replay_salvages(procs, tmp_path): 
     out, e = tmp_path / "out", local_endpoint(free_tcp_port())
     p = procs.start(run_args(out, "rec-d", "--generations", "100000", endpoint=e), "run")
     wait_generation(e, "rec-d", 100, p)
+    until_logged(out / "bus.mcap", logged(keys.stats("rec-d", 0)), "statistics in a flushed chunk")
     os.kill(p.pid, signal.SIGKILL)  # the coordinator only: its islands stop by themselves
     assert finish(procs, p) == -signal.SIGKILL  # ... and none is left behind
     path = out / "bus.mcap"

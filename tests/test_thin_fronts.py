@@ -12,11 +12,11 @@ import time
 import numpy as np
 import pytest
 from support.processes import Procs, Watch, archipel, ctl, finish
-from support.runs import DTLZ, gens
+from support.runs import DTLZ, gens, logged, until_logged
 
 from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.state import RESYNC_S, Arrivals, RunState
-from archipel.shared.bus import codec
+from archipel.shared.bus import codec, keys
 from archipel.shared.bus.fronts import BLOCK, FrontReducer, FrontSender
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import read_log
@@ -187,6 +187,8 @@ def test_a_resumed_coordinator_resynchronises_the_fronts_it_missed(procs: Procs,
     isl = procs.start(["island", "--connect", e, "--run", run, "--id", "0"], "island")
     w = Watch(procs, e, run)
     w.until(lambda st: gens(st).get("0", 0) >= 50, "island 0 at generation 50")
+    fronts = logged(keys.front(run, 0), keys.stats(run, 0))
+    until_logged(out / "bus.mcap", fronts, "island 0's fronts in a flushed chunk")
     os.killpg(c1.pid, signal.SIGKILL)
     c1.wait(timeout=10)
     time.sleep(1.0)  # the island evolves on: fronts nobody records

@@ -14,9 +14,10 @@ import time
 
 import pytest
 from support.processes import Watch, archipel, finish
-from support.runs import events, gens
+from support.runs import events, gens, logged, until_logged
 from support.user_problem import MODULE, SOURCE, write_module
 
+from archipel.shared.bus import keys
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import read_log
 
@@ -153,6 +154,8 @@ def test_a_killed_coordinator_of_a_user_problem_resumes(procs, tmp_path, on_path
     isl = procs.start(["island", "--connect", e, "--run", run, "--id", "0", "--quiet"], "island")
     w = Watch(procs, e, run)
     w.until(lambda s: gens(s).get("0", 0) >= 100, "island 0 at generation 100")
+    seen = logged(keys.front(run, 0), keys.stats(run, 0))
+    until_logged(out / "bus.mcap", seen, "island 0's statistics in a flushed chunk")
     os.killpg(c1.pid, signal.SIGKILL)
     c1.wait(timeout=10)
     time.sleep(1.0)  # the island sees its coordinator gone and evolves on
