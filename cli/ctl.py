@@ -200,11 +200,12 @@ def ctl(
     insecure: bool,
     as_json: bool,
 ) -> None:
-    """Look at and steer a running run: status, watch, pause, resume, stop, set, checkpoint.
+    """Look at and steer a running run: status, watch, pause, resume, stop, set, checkpoint,
+    front.
 
     --connect and --run come before the subcommand.
 
-    Commands that steer (pause, resume, stop, set, checkpoint) are signed with the run
+    Commands that steer (pause, resume, stop, set, checkpoint, front) are signed with the run
     secret (--secret-file or ARCHIPEL_SECRET); on a plain (non-TLS) run they are refused
     without one unless --insecure. status and watch check the reply when given the secret.
 
@@ -370,3 +371,17 @@ def checkpoint(c: Ctl, target: tuple[str, ...]) -> None:
       archipel ctl --connect tcp/127.0.0.1:7447 --run r1 checkpoint
     """
     _command(c, "checkpoint", {}, target)
+
+
+@ctl.command()
+@_target
+@click.pass_obj
+def front(c: Ctl, target: tuple[str, ...]) -> None:
+    """Ask the islands for a full front at their next front (every member, not a delta):
+    what a late observer or a recorder that missed deltas needs to rebuild the fronts.
+
+    \b
+    Example:
+      archipel ctl --connect tcp/127.0.0.1:7447 --run r1 front --island 0
+    """
+    _command(c, "front", {}, target)

@@ -17,7 +17,9 @@ import pytest
 from support.processes import Watch, ctl, finish
 from support.runs import DTLZ, gens
 
+from archipel.shared.bus.fronts import FULL_EVERY
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
+from archipel.shared.log.reader import read_log
 
 pytestmark = pytest.mark.slow
 
@@ -100,3 +102,36 @@ def test_ctl_timeout_bounds_the_command_with_a_frozen_island_or_coordinator(proc
         f"ctl status: {base:.2f} s, island frozen {frozen_island:.2f} s (--timeout 3), "
         f"coordinator frozen {frozen_coordinator:.2f} s (--timeout 1)"
     )
+
+
+@pytest.mark.timeout(300)
+def test_ctl_front_makes_the_island_send_a_full_front(procs, tmp_path):
+    """`ctl front --island 0` reaches island 0 as a control command and its next front
+    carries every member (full), off the periodic full fronts."""
+    e, run, out = local_endpoint(free_tcp_port()), "fr", tmp_path / "out"
+    args = ["coordinator", *DTLZ, "--listen", e, "--run", run, "--islands", "1"]
+    args += ["--generations", "1000000", "--population", "16", "--front-every", "2"]
+    c = procs.start([*args, "--quiet", "--out", str(out)], "coord")
+    island = procs.start(["island", "--connect", e, "--run", run, "--id", "0"], "island")
+    w = Watch(procs, e, run)
+    g = w.until(lambda s: gens(s).get("0", 0) >= 20, "island 0 running")["islands"][0]["gen"]
+    for _ in range(2):  # twice: one answer may fall on a periodic full front by chance
+        r = ctl(e, run, "front", "--island", "0")
+        assert r.returncode == 0, r.stderr
+        g = w.until(lambda s, g=g: gens(s).get("0", 0) >= g + 40, "40 generations more")
+        g = g["islands"][0]["gen"]
+    assert ctl(e, run, "stop").returncode == 0
+    assert finish(procs, c) == 0, procs.output(c)
+    assert finish(procs, island) == 0, procs.output(island)
+
+    order = [
+        (r.message.kind, r.message.body)
+        for r in read_log(out / "bus.mcap").records()
+        if r.message is not None and r.message.kind in ("control", "front")
+    ]
+    asked = [i for i, (k, b) in enumerate(order) if k == "control" and b["command"] == "front"]
+    assert len(asked) == 2 and all(order[i][1]["target"] == ["0"] for i in asked), asked
+    extra = [
+        i for i, (k, b) in enumerate(order) if k == "front" and b["full"] and b["seq"] % FULL_EVERY
+    ]
+    assert extra and all(i > asked[0] for i in extra), (asked, extra)
