@@ -72,6 +72,7 @@ import tempfile  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 from collections import Counter, defaultdict  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -250,17 +251,54 @@ def dtlz_state(n_var: int, population: int) -> Any:
     return state
 
 
+def dtlz_blocks(n_var: int, rng: np.random.Generator) -> Callable[[int], dict[str, np.ndarray]]:
+    """k new points of the DTLZ2 front (distance variables 0.5) with their true F, so the
+    coordinator's re-evaluation of a front keeps them."""
+    from archipel.shared.problems.dtlz import make_dtlz
+
+    dtlz2 = make_dtlz("dtlz2", N_OBJ, n_var)
+
+    def block(k: int) -> dict[str, np.ndarray]:
+        X = rng.random((k, n_var))
+        X[:, N_OBJ - 1 :] = 0.5
+        ev = dtlz2.evaluate(X)
+        return {"X": X, "F": ev.F, "V": ev.V, "CV": ev.CV}
+
+    return block
+
+
+def uav_blocks(scenario: str, rng: np.random.Generator) -> Callable[[int], dict[str, np.ndarray]]:
+    """k plans of a UAV scenario with their true F: the paper's best known plan (so
+    ``paper`` only) with its variables moved by noise of a scale drawn per plan up to 0.05%
+    of their range; about a third are feasible, mutually non-dominated ones."""
+    from archipel.experiment.best_known import PLAN
+    from archipel.shared.problems.uav import UAVProblem
+    from archipel.shared.scenario.catalog import resolve_scenario
+    from archipel.shared.scenario.load import load_scenario
+
+    pb = UAVProblem(load_scenario(resolve_scenario(scenario)))
+    x0 = pb.encode(np.asarray(json.loads(PLAN.read_text())["trajectories"], dtype=float))
+
+    def block(k: int) -> dict[str, np.ndarray]:
+        step = rng.uniform(0.0, 0.0005, (k, 1)) * (pb.xu - pb.xl)
+        X = np.clip(x0 + step * rng.standard_normal((k, pb.n_var)), pb.xl, pb.xu)
+        ev = pb.evaluate(X)
+        return {"X": X, "F": ev.F, "V": ev.V, "CV": ev.CV}
+
+    return block
+
+
 def sim_worker(a: argparse.Namespace) -> None:
     """Publish as K islands at G generations/s for S seconds; JSON of what was sent."""
     from archipel.island.checkpoint import state_to_body
     from archipel.shared.bus import codec
     from archipel.shared.bus import keys as bus_keys
     from archipel.shared.bus.session import close_session, make_config, open_session, query
-    from archipel.shared.problems.dtlz import make_dtlz
 
     rng = np.random.default_rng(a.islands)
     n_var, rows = a.variables, a.population
-    ckpt_state = state_to_body(dtlz_state(n_var, rows))
+    # a scenario's islands send no checkpoints: their algorithm state is not simulated
+    ckpt_state = None if a.scenario else state_to_body(dtlz_state(n_var, rows))
     s = open_session(make_config("peer", connect=[a.endpoint]))
     while not list(s.info.peers_zid()):
         time.sleep(0.05)
@@ -281,15 +319,7 @@ def sim_worker(a: argparse.Namespace) -> None:
     sent: Counter[str] = Counter()
     nbytes: Counter[str] = Counter()
 
-    dtlz2 = make_dtlz("dtlz2", N_OBJ, n_var)
-
-    def block(k: int) -> dict[str, np.ndarray]:
-        """k new points of the DTLZ2 front (distance variables 0.5) with their true F, so
-        the coordinator's re-evaluation of a front keeps them."""
-        X = rng.random((k, n_var))
-        X[:, N_OBJ - 1 :] = 0.5
-        ev = dtlz2.evaluate(X)
-        return {"X": X, "F": ev.F, "V": ev.V, "CV": ev.CV}
+    block = uav_blocks(a.scenario, rng) if a.scenario else dtlz_blocks(n_var, rng)
 
     def put(w: BusWriter, key: str, kind: str, body: dict[str, Any]) -> None:
         w.put(key, kind, body)
@@ -333,7 +363,7 @@ def sim_worker(a: argparse.Namespace) -> None:
                     dst = ids[(i + 1) % k_isl]
                     body = {"src": isl, "dst": dst, "batch": gen, "gen": gen, **block(5)}
                     put(w, bus_keys.migrants(run, isl, dst), "migrants", body)
-                if gen % CADENCE["checkpoint_every"] == 0 and gen:
+                if gen % CADENCE["checkpoint_every"] == 0 and gen and ckpt_state is not None:
                     flush(i)
                     body = {"island": isl, "gen": gen, "reason": "periodic", "state": ckpt_state}
                     put(w, bus_keys.checkpoint(run, isl), "checkpoint", body)
@@ -743,6 +773,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--seconds", type=float, required=True)
     w.add_argument("--variables", type=int, default=N_VAR)
     w.add_argument("--population", type=int, default=POP)
+    w.add_argument("--scenario", default=None, help="a UAV scenario's plans instead of DTLZ2")
     w.add_argument("--result", required=True)
     ap.add_argument("--sizes", type=int, nargs="+", default=[2, 4, 8, 16])
     ap.add_argument(

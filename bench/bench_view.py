@@ -13,9 +13,17 @@ it. Once the archive is full, headless chromium (Debian's, through Playwright wi
   ``longtask``: count, longest, share of the time), the time the page's update handler runs
   per update, and how far the page lags behind the stream (from an update's arrival to the
   end of its drawing; updates dropped because a newer one came first are counted);
+* ``redraw``: the front drawn again (what a new archive version does), ``--redraws`` times,
+  until both plots hold every member: its time and its longest task (the coordinator
+  publishes the archive less often on a loaded machine, so the stream may bring none);
 * ``select``: a front member's selection (what a click on a plot does) until the selected
   member's line and the member panel are redrawn, for ``--selects`` members;
 * the push channel: bytes/s of the page's event stream and the size of one ``/api/front``.
+
+``--scenario paper``: the simulated islands send plans of the paper's UAV scenario instead
+(its best known plan moved by small noise, evaluated for their true F), so the page also
+draws the selected member's trajectories in 3-D and from above; the first render then
+waits for the 3-D view too, and a selection includes redrawing it.
 
 Medians over the repeats. Example: ``python bench/bench_view.py --json results/bench/view.json``.
 """
@@ -84,15 +92,17 @@ WRAP = """(parts) => {
     };
   }
 }"""
-PARTS = ["showStatus", "drawGraph", "drawHypervolume", "drawParcoords", "drawSplom", "markSelected"]
+PARTS = ["showStatus", "drawGraph", "drawHypervolume", "drawParcoords", "drawSplom", "markSelected",
+         "drawTrajectories"]  # fmt: skip
 
-# The island table has K rows and both front plots hold the whole front (SVG or WebGL alike);
-# polled once per animation frame, so the frame that drew them has gone.
-RENDERED = """(k) => {
-  const n = (id) => ((document.getElementById(id).data || [])[0] || {}).customdata;
+# The island table has K rows, both front plots have drawn the whole front and, with a scene,
+# the 3-D view a member; polled once per animation frame, so the frame that drew them has gone.
+RENDERED = """([k, scene]) => {
+  const n = (id) => document.getElementById(id).dataset.members;
   return document.querySelectorAll('#islands tbody tr').length === k && view.front !== null
-    && view.front.F.length > 0 && (n('splom') || []).length === view.front.F.length
-    && (n('parcoords') || []).length > 0 && document.querySelector('#splom canvas') !== null;
+    && view.front.F.length > 0 && n('splom') === String(view.front.F.length)
+    && n('parcoords') === String(view.front.F.length)
+    && (!scene || document.querySelector('#scene3d[data-member]') !== null);
 }"""
 
 SELECT = """async (i) => {
@@ -100,6 +110,20 @@ SELECT = """async (i) => {
   await selectMember(i, true);
   await new Promise((r) => requestAnimationFrame(() => setTimeout(r, 0)));
   return performance.now() - t0;
+}"""
+
+# The front drawn again from the page's data (as a new archive version is), until every
+# member is on both plots and the frame after it has gone: its start and end.
+REDRAW = """async () => {
+  const t0 = performance.now();
+  drawFront();
+  const drawn = () => ['parcoords', 'splom'].every(
+    (id) => document.getElementById(id).dataset.members !== undefined);
+  await new Promise((r) => {
+    const f = () => requestAnimationFrame(drawn() ? () => setTimeout(r, 0) : f);
+    f();
+  });
+  return [t0, performance.now()];
 }"""
 
 
@@ -140,7 +164,8 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
     page.on("pageerror", lambda e: errors.append(str(e)))
     try:
         page.goto(url, wait_until="domcontentloaded")
-        page.wait_for_function(RENDERED, arg=a.islands, polling="raf", timeout=PAGE_MS)
+        scene = a.scenario is not None
+        page.wait_for_function(RENDERED, arg=[a.islands, scene], polling="raf", timeout=PAGE_MS)
         first = page.evaluate("performance.now()")
         members = page.evaluate("view.front.F.length")
         page.evaluate(WRAP, PARTS)
@@ -150,11 +175,14 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
         b = page.evaluate("window.__bench")
         sel = [page.evaluate(SELECT, (37 * (r * a.selects + s)) % members)
                for s in range(a.selects)]  # fmt: skip
-        parts = page.evaluate("window.__bench.parts")  # with the selections' drawing
+        redraws = [page.evaluate(REDRAW) for _ in range(a.redraws)]
+        parts = page.evaluate("window.__bench.parts")  # with the selections' and redraws'
+        tasks = page.evaluate("window.__bench.longtasks")
     finally:
         page.close()
     span = (t1 - t0) / 1000
     lt = [d for s, d in b["longtasks"] if t0 <= s < t1]
+    lt_first = [d for s, d in b["longtasks"] if s < first]
     ev = [e for e in b["events"] if t0 <= e[0] < t1]
     arrived = {seq: t for t, _, seq in b["events"]}
     applied = [x for x in b["applied"] if x[0] < t1]
@@ -162,6 +190,7 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
     handler = [end - start for start, end, _ in applied]
     return {
         "first_render_ms": first,
+        "first_longtask_max_ms": max(lt_first, default=0.0),
         "members": members,
         "stream_s": span,
         "updates": len(ev),
@@ -175,6 +204,10 @@ def measure_page(browser: Any, url: str, a: argparse.Namespace, r: int) -> dict[
         "lag_ms_max": max(lags, default=float("nan")),
         "stream_bytes_per_s": sum(n for _, n, _ in ev) / span,
         "select_ms": sel,
+        "redraw_ms": [t1 - t0 for t0, t1 in redraws],
+        "redraw_task_ms": [
+            max((d for s, d in tasks if t0 <= s < t1), default=0.0) for t0, t1 in redraws
+        ],  # fmt: skip
         "page_errors": errors,
         **{f"{p}_ms": median(parts[p]) for p in PARTS},
     }
@@ -191,10 +224,14 @@ def run(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     port = free_tcp_port()
     endpoint, run_name = local_endpoint(port), f"view-{a.islands}"
     nice = ["nice", "-n", str(a.nice)]
+    problem = (
+        [a.scenario]
+        if a.scenario
+        else ["--problem", "dtlz2", "--objectives", str(N_OBJ), "--variables", str(N_VAR)]
+    )
     coord = Child(
-        [*nice, *archipel("coordinator", "--problem", "dtlz2", "--objectives", str(N_OBJ),
-         "--variables", str(N_VAR), "--population", str(POP), "--generations", "10000000",
-         "--archive-size", str(a.archive), "--listen", endpoint, "--run", run_name,
+        [*nice, *archipel("coordinator", *problem, "--population", str(POP), "--generations",
+         "10000000", "--archive-size", str(a.archive), "--listen", endpoint, "--run", run_name,
          "--out", str(work / run_name), "--quiet", "--insecure")],
         work / "coordinator.log",
     )  # fmt: skip
@@ -204,16 +241,20 @@ def run(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         sim = Child(
             [*nice, sys.executable, str(ROOT / "bench" / "bench_scale.py"), "sim-worker",
              "--endpoint", endpoint, "--run", run_name, "--islands", str(a.islands),
-             "--rate", str(a.rate), "--seconds", "100000", "--result", str(work / "sim.json")],
+             "--rate", str(a.rate), "--seconds", "100000", "--result", str(work / "sim.json"),
+             *(["--scenario", a.scenario] if a.scenario else [])],
             work / "sim.log",
         )  # fmt: skip
         t_fill = time.monotonic()
         while (size := archive_size(endpoint, run_name)) < a.archive:
-            if sim.poll() is not None or time.monotonic() - t_fill > 300:
+            if sim.poll() is not None or (time.monotonic() - t_fill > a.fill_s and size <= 0):
                 raise RuntimeError(f"archive at {size} of {a.archive}:\n{sim.tail()}")
+            if time.monotonic() - t_fill > a.fill_s:
+                break  # measured at the size it reached (printed, and in each repeat's members)
             time.sleep(1.0)
         fill_s = time.monotonic() - t_fill
-        print(f"archive full ({a.archive}) {fill_s:.0f} s after the simulator started", flush=True)
+        print(f"archive at {size} of {a.archive} {fill_s:.0f} s after the simulator started",
+              flush=True)  # fmt: skip
         view = Child(
             [*nice, *archipel("view", "--connect", endpoint, "--run", run_name, "--port", "0")],
             work / "view.log",
@@ -247,10 +288,12 @@ def run(a: argparse.Namespace, work: Path) -> dict[str, Any]:
 
 
 def summary(repeats: list[dict[str, Any]]) -> dict[str, float]:
-    keys = [k for k in repeats[0] if k not in ("select_ms", "page_errors")]
+    lists = ("select_ms", "redraw_ms", "redraw_task_ms")
+    keys = [k for k in repeats[0] if k not in (*lists, "page_errors")]
     out = {k: median([float(x[k]) for x in repeats]) for k in keys}
-    out["select_ms"] = median([s for x in repeats for s in x["select_ms"]])
-    out["select_ms_max"] = max(s for x in repeats for s in x["select_ms"])
+    for k in lists:
+        out[k] = median([s for x in repeats for s in x[k]])
+        out[f"{k}_max"] = max((s for x in repeats for s in x[k]), default=float("nan"))
     out["page_errors"] = sum(len(x["page_errors"]) for x in repeats)
     return out
 
@@ -265,9 +308,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--islands", type=int, default=64, help="simulated islands")
     ap.add_argument("--rate", type=float, default=5.0, help="generations/s of each island")
     ap.add_argument("--archive", type=int, default=2000, help="merged archive capacity")
+    ap.add_argument("--scenario", default=None,
+                    help="islands sending plans of this UAV scenario (paper) instead of DTLZ2; "
+                         "the page then draws the 3-D view too")  # fmt: skip
+    ap.add_argument("--fill-s", type=float, default=300.0,
+                    help="longest wait for a full archive (then: measured as it is)")  # fmt: skip
     ap.add_argument("--repeats", type=int, default=3, help="page loads")
     ap.add_argument("--stream", type=float, default=20.0, help="seconds of updates per load")
     ap.add_argument("--selects", type=int, default=5, help="member selections per load")
+    ap.add_argument("--redraws", type=int, default=3, help="front redraws timed per load")
     ap.add_argument("--nice", type=int, default=5, help="niceness of the run's processes")
     ap.add_argument("--keep", type=Path, default=None, help="keep the run folder here")
     ap.add_argument("--json", type=Path, default=None)
@@ -284,11 +333,13 @@ def main(argv: list[str] | None = None) -> None:
         with tempfile.TemporaryDirectory(prefix="bench-view-") as tmp:
             res = run(a, Path(tmp))
     s = summary(res["repeats"])
+    problem = f"scenario {a.scenario}" if a.scenario else f"DTLZ2, {N_OBJ} objectives"
     print(f"\narchipel view, {a.islands} simulated islands at {a.rate:g} generations/s, "
-          f"archive {a.archive} (DTLZ2, {N_OBJ} objectives); "
+          f"archive {s['members']:.0f} of {a.archive} ({problem}); "
           f"medians of {a.repeats} page loads:")  # fmt: skip
     rows = [
         ["first render (table + front plots), ms", s["first_render_ms"]],
+        ["its longest task, ms", s["first_longtask_max_ms"]],
         ["updates received / drawn in the window", f"{s['updates']:.0f} / {s['drawn']:.0f}"],
         ["long tasks in the window", s["longtasks"]],
         ["longest long task, ms", s["longtask_max_ms"]],
@@ -296,6 +347,13 @@ def main(argv: list[str] | None = None) -> None:
         ["update handler, ms (median / max)", pair(s, "handler_ms_median", "handler_ms_max")],
         ["lag arrival -> drawn, ms (median / max)", pair(s, "lag_ms_median", "lag_ms_max")],
         ["member selection, ms (median / max)", pair(s, "select_ms", "select_ms_max")],
+        ["front redrawn (new version), ms (median / max)", pair(s, "redraw_ms", "redraw_ms_max")],
+        ["its longest task, ms (median / max)", pair(s, "redraw_task_ms", "redraw_task_ms_max")],
+        ["drawing: hypervolume chart, ms", s["drawHypervolume_ms"]],
+        ["drawing: parallel coordinates / scatter matrix, ms",
+         pair(s, "drawParcoords_ms", "drawSplom_ms")],
+        ["drawing: selection marks / trajectories, ms",
+         f"{s['markSelected_ms']:.1f} / {s['drawTrajectories_ms']:.0f}"],
         ["push channel, kB/s", s["stream_bytes_per_s"] / 1e3],
         ["/api/front, kB", res["front_bytes"] / 1e3],
         ["page errors (all loads)", s["page_errors"]],

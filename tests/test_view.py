@@ -120,6 +120,44 @@ def post_control(page, command: str, token: str | None) -> tuple[int, dict]:
     return r[0], r[1]
 
 
+# Where member k is drawn, in CSS pixels of its plot: on its parallel-coordinates line halfway
+# between the first two axes, or its dot in the scatter matrix's panel (row 1, column 0).
+WHERE = """([id, k]) => {
+  const pf = view.pf;
+  if (id === '#parcoords') {
+    const g = view.pcGeometry;
+    return [(g.x(0) + g.x(1)) / 2, (g.y(scaled(pf, k, 0)) + g.y(scaled(pf, k, 1))) / 2];
+  }
+  const g = view.smGeometry;
+  return [g.x(0, scaled(pf, k, 0)), g.y(1, scaled(pf, k, 1))];
+}"""
+# The colour of one pixel (CSS pixels x, y) of a plot's drawing (0) or selection (1) canvas.
+PIXEL = """([id, layer, x, y]) => {
+  const c = document.querySelectorAll(id + ' canvas')[layer], r = window.devicePixelRatio || 1;
+  return [...c.getContext('2d').getImageData(Math.round(x * r), Math.round(y * r), 1, 1).data];
+}"""
+
+
+def click_member(page, plot: str, other: str | None) -> str:
+    """Click where a member other than ``other`` is drawn on ``plot``'s canvas; check that it
+    was drawn there and that the selection, drawn above it, is there now; the member selected."""
+    page.wait_for_function(
+        f"document.querySelector('{plot}').dataset.members === String(view.front.F.length)"
+    )
+    n = page.evaluate("view.front.F.length")
+    assert n >= 2, n
+    k = n // 2 if str(n // 2) != other else n // 2 + 1
+    x, y = page.evaluate(WHERE, [plot, k])
+    assert page.evaluate(PIXEL, [plot, 0, x, y])[3] > 0, "the member is not drawn where it is"
+    box = page.locator(plot).bounding_box()
+    page.mouse.click(box["x"] + x, box["y"] + y)
+    page.wait_for_function(f"document.querySelector('#member').dataset.selected !== '{other}'")
+    chosen = page.get_attribute("#member", "data-selected")
+    r, g, b, alpha = page.evaluate(PIXEL, [plot, 1, x, y])
+    assert (r, g, b, alpha) == (0xDD, 0x44, 0x00, 255), "the selection is not drawn there"
+    return chosen
+
+
 def test_live_run_and_its_replayed_log_in_a_browser(procs, browser, tmp_path):
     e, run, out = local_endpoint(free_tcp_port()), "view", tmp_path / "out"
     args = ["run", "paper", "--islands", "3", "--generations", "1000000", "--population", "20"]
@@ -156,26 +194,16 @@ def test_live_run_and_its_replayed_log_in_a_browser(procs, browser, tmp_path):
     assert [i["gen"] for i in api["islands"]] == [i["gen"] for i in st["islands"]]
     assert set(api) == set(st)
     # the hypervolume chart has lines, the 3-D view draws the selected member
-    assert page.locator("#hv .scatterlayer path.js-line").count() >= 4
+    assert page.get_attribute("#hv", "data-lines") == "4"  # 3 islands and the merged archive
+    assert drawn(page, "#hv", tmp_path)
     page.wait_for_selector("#scene3d[data-member]")
     assert drawn(page, "#scene3d", tmp_path) and drawn(page, "#top", tmp_path)
     before = page.get_attribute("#scene3d", "data-member")
-    points = page.locator("#parcoords .scatterlayer .trace:first-child path.point")
-    n = points.count()
-    assert n >= 8, n
-    for k in (n - 1, n // 2, n // 3, 5):  # a point of another member than the one shown
-        points.nth(k).click(force=True)
-        try:
-            page.wait_for_function(
-                f"document.querySelector('#member').dataset.selected !== '{before}'",
-                timeout=30_000,
-            )
-            break
-        except playwright.TimeoutError:
-            continue
-    chosen = page.get_attribute("#member", "data-selected")
+    chosen = click_member(page, "#parcoords", before)
     assert chosen != before
     page.wait_for_selector(f"#scene3d[data-member='{chosen}']")
+    again = click_member(page, "#splom", chosen)  # a dot of the scatter matrix, likewise
+    page.wait_for_selector(f"#scene3d[data-member='{again}']")
     keep(page, tmp_path, "view-live.png")
     # an unknown run on the same endpoint: a page that says so
     other, _ = start_view(procs, "unknown", "--connect", e, "--run", "nosuch", "--timeout", "2")

@@ -20,6 +20,9 @@ from archipel.shared.errors import ArchipelError, InputError
 STATIC = {
     "/": ("index.html", "text/html; charset=utf-8"),
     "/static/app.js": ("app.js", "text/javascript; charset=utf-8"),
+    "/static/canvas.js": ("canvas.js", "text/javascript; charset=utf-8"),
+    "/static/hypervolume.js": ("hypervolume.js", "text/javascript; charset=utf-8"),
+    "/static/front.js": ("front.js", "text/javascript; charset=utf-8"),
     "/static/app.css": ("app.css", "text/css; charset=utf-8"),
 }
 COMMANDS = ("pause", "resume", "stop")

@@ -1,5 +1,6 @@
 // archipel view: draws a live run (pushed by server-sent events) or a replayed log (frames
-// picked with the slider) from the JSON endpoints of `archipel view`. Plotly draws the charts.
+// picked with the slider) from the JSON endpoints of `archipel view`. Plotly draws the
+// trajectories; hypervolume.js and front.js draw the other charts on canvases.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
@@ -9,15 +10,13 @@ const view = {
   points: [], // hypervolume points shown: {t, islands: {id: hv}, merged}
   frontKey: null, // the archive version whose front is drawn
   front: null,
+  pf: null, // the front as front.js draws it (typed arrays)
   selected: 0,
   playing: null,
 };
 const FRONT_EVERY_MS = 10000;
 const PLAY_FRONT_MS = 2000;
-const HV_LINES = 16; // more islands than this: their hypervolumes drawn as one trace
-const HV_POINTS = 300; // at most this many time points drawn per line
 const HV_MANY_EVERY_MS = 5000; // with more than HV_LINES islands: redraw it at most this often
-const MARKERS_UP_TO = 500; // a larger front: parallel coordinates without markers
 view.frontAt = 0;
 const token = new URLSearchParams(location.search).get("token") || "";
 
@@ -88,7 +87,7 @@ function applyUpdate(u) {
   showStatus(u.status, u.events || []);
   if ((u.status.islands || []).length <= HV_LINES || Date.now() - (view.hvAt || 0) >= HV_MANY_EVERY_MS) {
     view.hvAt = Date.now();
-    drawHypervolume();
+    requestAnimationFrame(drawHypervolume); // a task of its own, after the table's
   }
   if (u.front_version !== null && u.front_version !== view.frontKey && Date.now() - view.frontAt >= FRONT_EVERY_MS) {
     view.frontAt = Date.now(); // a live front changes often: redraw it at most this often
@@ -96,7 +95,6 @@ function applyUpdate(u) {
   } else if (u.front_version === null) {
     $("front-info").textContent = "(no merged front received yet: the coordinator publishes it when it changes)";
   }
-  if (!view.scene && u.status && view.state.scene === null) refreshScene();
 }
 
 async function refreshScene() {
@@ -282,51 +280,6 @@ function drawGraph(st) {
   $("topology").textContent = `${topo.kind || "?"} v${fmt(topo.version)}: ${edges}; every ${fmt(m.interval)} generations, ${fmt(m.size)} per batch (red: the last batch each island took)`;
 }
 
-// -- hypervolume -----------------------------------------------------------------------------
-function drawHypervolume() {
-  // a long run: every k-th point (and the last), so a redraw costs the same after hours
-  const all = view.points;
-  const step = Math.ceil(all.length / HV_POINTS);
-  const pts = step > 1 ? all.filter((_, i) => i % step === 0 || i === all.length - 1) : all;
-  const seen = new Set();
-  for (const p of pts) for (const id of Object.keys(p.islands)) seen.add(id);
-  const ids = [...seen];
-  const num = (v) => (typeof v === "number" ? v : null);
-  // many islands: one grey trace (lines apart by a gap, the island in the hover) without a
-  // legend; a trace and a legend entry each cost the page more than the data
-  const traces = ids.length > HV_LINES
-    ? [{
-        x: ids.flatMap((id) => [...pts.map((p) => p.t), null]),
-        y: ids.flatMap((id) => [...pts.map((p) => num(p.islands[id])), null]),
-        text: ids.flatMap((id) => [...pts.map(() => `island ${id}`), ""]),
-        name: "islands",
-        mode: "lines",
-        hoverinfo: "x+y+text",
-        line: { width: 1, color: "rgba(70,110,180,0.5)" },
-      }]
-    : ids.map((id) => ({
-        x: pts.map((p) => p.t),
-        y: pts.map((p) => num(p.islands[id])),
-        name: `island ${id}`,
-        mode: "lines",
-      }));
-  traces.push({
-    x: pts.map((p) => p.t),
-    y: pts.map((p) => num(p.merged)),
-    name: "merged archive",
-    mode: "lines",
-    line: { width: 3, color: "#000" },
-  });
-  Plotly.react("hv", traces, {
-    margin: { t: 10, r: 10, b: 40, l: 50 },
-    xaxis: { title: { text: "seconds" } },
-    yaxis: { title: { text: "hypervolume" } },
-    showlegend: ids.length <= HV_LINES,
-    uirevision: "hv",
-  }, { displaylogo: false, responsive: true });
-  $("hv").dataset.points = String(all.length);
-}
-
 // -- the merged front --------------------------------------------------------------------------
 async function loadFront(version, query) {
   view.frontKey = version;
@@ -340,6 +293,7 @@ async function loadFront(version, query) {
   if (!front || view.frontKey !== version) return;
   view.front = front;
   view.frontQuery = query;
+  if (front.uav && !view.scene) await refreshScene(); // the run's problem was not known at start
   const n = front.F.length;
   $("front-info").textContent = n
     ? `(version ${front.version}, ${n} members, ${front.feasible.filter((f) => f).length} feasible; click a member to select it)`
@@ -356,95 +310,9 @@ function memberText(i) {
 }
 
 function drawFront() {
-  const f = view.front;
-  const lo = f.objectives.map((_, k) => Math.min(...f.F.map((r) => r[k])));
-  const hi = f.objectives.map((_, k) => Math.max(...f.F.map((r) => r[k])));
-  view.norm = (v, k) => (hi[k] > lo[k] ? (v - lo[k]) / (hi[k] - lo[k]) : 0.5);
-  const texts = f.F.map((_, i) => `member ${i}<br>${memberText(i)}`);
-  drawParcoords(f, lo, hi, texts);
-  drawSplom(f, texts);
-  for (const id of ["parcoords", "splom"]) {
-    const el = $(id);
-    if (!el.dataset.bound) {
-      el.on("plotly_click", (ev) => {
-        const p = ev.points && ev.points[0];
-        const i = p ? (p.customdata ?? p.pointIndex) : null;
-        if (typeof i === "number") selectMember(i, true);
-      });
-      el.dataset.bound = "1";
-    }
-  }
-}
-
-function selectedLine() {
-  // the selected member's line over the parallel coordinates: a layout shape, so selecting
-  // another member redraws the shapes only, not the thousands of points under them
-  const row = view.front.F[view.selected] || [];
-  if (!row.length) return [];
-  const path = row.map((v, k) => `${k ? "L" : "M"}${k},${view.norm(v, k)}`).join(" ");
-  return [{ type: "path", xref: "x", yref: "y", path, line: { width: 4, color: "#d40" } }];
-}
-
-function selectedMarks() {
-  // the selected member in each panel of the scatter matrix: small circles (layout shapes)
-  const f = view.front, row = f.F[view.selected];
-  const full = $("splom")._fullData;
-  if (!row || !full || !full[0]) return [];
-  const { xaxes, yaxes } = full[0];
-  const shapes = [];
-  xaxes.forEach((xa, j) => yaxes.forEach((ya, i) => {
-    if (i === j) return;
-    shapes.push({ type: "circle", xref: xa, yref: ya, xsizemode: "pixel", ysizemode: "pixel",
-      xanchor: row[j], yanchor: row[i], x0: -6, x1: 6, y0: -6, y1: 6,
-      fillcolor: "#d40", line: { color: "#fff", width: 1 } });
-  }));
-  return shapes;
-}
-
-function drawParcoords(f, lo, hi, texts) {
-  const xs = [], ys = [], cd = [], tx = [];
-  f.F.forEach((row, i) => {
-    row.forEach((v, k) => {
-      xs.push(k);
-      ys.push(view.norm(v, k));
-      cd.push(i);
-      tx.push(texts[i]);
-    });
-    xs.push(null); ys.push(null); cd.push(null); tx.push("");
-  });
-  // thousands of SVG markers make every redraw slow: a large front is drawn as lines only
-  const mode = f.F.length <= MARKERS_UP_TO ? "lines+markers" : "lines";
-  Plotly.react("parcoords", [
-    { x: xs, y: ys, customdata: cd, text: tx, mode, hoverinfo: "text",
-      line: { width: 1, color: "rgba(70,110,180,0.35)" }, marker: { size: 4, color: "rgba(70,110,180,0.6)" }, name: "members" },
-  ], {
-    margin: { t: 10, r: 10, b: 40, l: 50 },
-    showlegend: false,
-    shapes: selectedLine(),
-    xaxis: { tickvals: f.objectives.map((_, k) => k), ticktext: f.objectives.map((n, k) => `${n}<br>${lo[k].toPrecision(4)}..${hi[k].toPrecision(4)}`) },
-    yaxis: { title: { text: "normalised (0 best seen)" }, range: [-0.05, 1.05] },
-    hovermode: "closest",
-  }, { displaylogo: false, responsive: true });
-}
-
-function drawSplom(f, texts) {
-  Plotly.react("splom", [{
-    type: "splom",
-    dimensions: f.objectives.map((name, k) => ({ label: name, values: f.F.map((r) => r[k]) })),
-    customdata: f.F.map((_, i) => i),
-    text: texts,
-    hoverinfo: "text",
-    marker: { color: f.feasible.map((ok) => (ok ? "#468" : "#bbb")), size: 5 },
-    diagonal: { visible: false },
-  }], { margin: { t: 20, r: 20, b: 50, l: 60 }, hovermode: "closest", dragmode: "select" },
-  { displaylogo: false, responsive: true });
-  Plotly.relayout("splom", { shapes: selectedMarks() });
-}
-
-function markSelected() {
-  // a selection redraws the shapes that mark it, not the front
-  Plotly.relayout("parcoords", { shapes: selectedLine() });
-  Plotly.relayout("splom", { shapes: selectedMarks() });
+  // the front's canvases (front.js) from typed arrays of it, the selection on top
+  view.pf = frontArrays(view.front);
+  paintFront(view.pf);
 }
 
 async function selectMember(i, redraw) {
@@ -501,7 +369,21 @@ function sceneBase() {
   return { traces3d, traces2d, shapes };
 }
 
+function plotly() {
+  // plotly.js (bundled with the plotly package, served by archipel view), loaded when a
+  // scene is first drawn: a page without one never parses its 4.8 MB
+  view.plotly = view.plotly || new Promise((resolve, reject) => {
+    const s = document.createElement("script");
+    s.src = "/static/plotly.min.js";
+    s.onload = resolve;
+    s.onerror = () => reject(new Error("cannot load plotly.js"));
+    document.head.appendChild(s);
+  });
+  return view.plotly;
+}
+
 async function drawTrajectories(m) {
+  await plotly();
   const sc = view.scene;
   view.base = view.base || sceneBase();
   const traces3d = [...view.base.traces3d];
@@ -546,6 +428,8 @@ async function control(command) {
   $("control-reply").dataset.ok = String(Boolean(reply.ok));
 }
 
+bindHypervolume();
+bindFront();
 for (const b of document.querySelectorAll("button.ctl")) {
   b.addEventListener("click", () => control(b.dataset.command));
 }
