@@ -229,10 +229,12 @@ def run(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         if a.scenario
         else ["--problem", "dtlz2", "--objectives", str(N_OBJ), "--variables", str(N_VAR)]
     )
+    gens = "100000" if a.scenario else "10000000"  # a scenario's log is larger a generation
     coord = Child(
-        [*nice, *archipel("coordinator", *problem, "--population", str(POP), "--generations",
-         "10000000", "--archive-size", str(a.archive), "--listen", endpoint, "--run", run_name,
-         "--out", str(work / run_name), "--quiet", "--insecure")],
+        [*nice, *archipel("coordinator", *problem, "--generations", gens, "--population",
+         str(POP), "--archive-size",
+         str(a.archive), "--listen", endpoint, "--run", run_name, "--out", str(work / run_name),
+         "--quiet", "--insecure")],
         work / "coordinator.log",
     )  # fmt: skip
     sim = view = None
