@@ -270,7 +270,8 @@ def dtlz_blocks(n_var: int, rng: np.random.Generator) -> Callable[[int], dict[st
 def uav_blocks(scenario: str, rng: np.random.Generator) -> Callable[[int], dict[str, np.ndarray]]:
     """k plans of a UAV scenario with their true F: the paper's best known plan (so
     ``paper`` only) with its variables moved by noise of a scale drawn per plan up to 0.05%
-    of their range; about a third are feasible, mutually non-dominated ones."""
+    of their range. About a third are feasible, and their non-dominated share is small: the
+    merged archive they make holds a few tens of members."""
     from archipel.experiment.best_known import PLAN
     from archipel.shared.problems.uav import UAVProblem
     from archipel.shared.scenario.catalog import resolve_scenario

@@ -149,7 +149,8 @@ def click_member(page, plot: str, other: str | None) -> str:
     k = n // 2 if str(n // 2) != other else n // 2 + 1
     x, y = page.evaluate(WHERE, [plot, k])
     assert page.evaluate(PIXEL, [plot, 0, x, y])[3] > 0, "the member is not drawn where it is"
-    box = page.locator(plot).bounding_box()
+    page.locator(plot).scroll_into_view_if_needed()
+    box = page.locator(plot).bounding_box()  # in the viewport, where the mouse clicks
     page.mouse.click(box["x"] + x, box["y"] + y)
     page.wait_for_function(f"document.querySelector('#member').dataset.selected !== '{other}'")
     chosen = page.get_attribute("#member", "data-selected")
