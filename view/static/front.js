@@ -6,7 +6,7 @@
 const LINE = ["rgba(150,150,150,0.35)", "rgba(70,110,180,0.35)"]; // infeasible, feasible
 const DOT = [0xffbbbbbb, 0xff886644]; // #bbb, #468 as RGBA bytes read little-endian
 const SELECTED = "#d40";
-const PC_CHUNK = 100; // members drawn a task: a large front is drawn over a few frames
+const PC_CHUNK = 200; // members drawn a task: a large front is drawn over a few frames
 
 function frontArrays(front) {
   // the front as flat typed arrays (row-major n x m) with each objective's range
@@ -149,19 +149,17 @@ function drawSplom(pf) {
     ctx.restore();
   }
   // the dots written as pixels (3 x 3 CSS pixels each), infeasible members under the others,
-  // one panel an animation frame
+  // one row of panels an animation frame
   const img = ctx.getImageData(0, 0, L.base.width, L.base.height);
   const px = new Uint32Array(img.data.buffer), W = img.width, H = img.height;
   const dpr = L.base.width / L.w, half = Math.max(1, Math.round(1.5 * dpr) - 1);
   const run = (view.smRun = (view.smRun || 0) + 1);
   delete L.el.dataset.members;
-  const panels = [];
-  for (let i = 0; i < pf.m; i++) for (let j = 0; j < pf.m; j++) if (i !== j) panels.push([i, j]);
-  let next = 0;
-  const panel = () => {
+  let i = 0;
+  const row = () => {
     if (run !== view.smRun) return; // a newer front or size took over
-    if (next < panels.length) {
-      const [i, j] = panels[next];
+    for (let j = 0; j < pf.m; j++) {
+      if (i === j) continue;
       for (const n of pf.order) {
         const cx = Math.round(g.x(j, scaled(pf, n, j)) * dpr), cy = Math.round(g.y(i, scaled(pf, n, i)) * dpr);
         const colour = DOT[pf.feasible[n]];
@@ -169,13 +167,12 @@ function drawSplom(pf) {
           px.fill(colour, y * W + Math.max(0, cx - half), y * W + Math.min(W - 1, cx + half) + 1);
         }
       }
-      const [x0, y0] = [Math.floor((g.l + j * g.cw) * dpr), Math.floor((g.t + i * g.ch) * dpr)];
-      ctx.putImageData(img, 0, 0, x0, y0, Math.ceil(g.cw * dpr) + 1, Math.ceil(g.ch * dpr) + 1);
     }
-    if (++next < panels.length) requestAnimationFrame(panel);
+    ctx.putImageData(img, 0, 0, 0, Math.floor((g.t + i * g.ch) * dpr), W, Math.ceil(g.ch * dpr) + 1);
+    if (++i < pf.m) requestAnimationFrame(row);
     else drawnAll(L.el, pf);
   };
-  panel();
+  row();
 }
 
 function smNear(pf, x, y) {
