@@ -16,6 +16,7 @@ const view = {
 };
 const FRONT_EVERY_MS = 10000;
 const PLAY_FRONT_MS = 2000;
+const ISLAND_COLUMNS = ["id", "state", "alive", "gen", "evals", "front", "feasible", "pc1", "pc2", "hv", "migration", "inout"];
 const HV_MANY_EVERY_MS = 5000; // with more than HV_LINES islands: redraw it at most this often
 view.frontAt = 0;
 const token = new URLSearchParams(location.search).get("token") || "";
@@ -185,12 +186,20 @@ function showFrameFront() {
 // -- status, graph, events -----------------------------------------------------------------
 function showStatus(st, events) {
   $("run-state").textContent = `${st.state}, ${fmt(st.elapsed_s, 1)} s, ${st.algorithm} on ${st.problem}`;
+  // the table's rows and cells are kept and only changed text is set: rebuilding 64 rows a
+  // second made the page lay itself out anew every time
   const body = $("islands").tBodies[0];
-  body.replaceChildren();
+  const old = new Map([...body.rows].map((tr) => [tr.dataset.island, tr]));
   let maxGen = null;
-  for (const r of st.islands) {
-    const tr = body.insertRow();
-    tr.dataset.island = r.id;
+  st.islands.forEach((r, at) => {
+    let tr = old.get(r.id);
+    old.delete(r.id);
+    if (!tr) {
+      tr = document.createElement("tr");
+      tr.dataset.island = r.id;
+      for (const name of ISLAND_COLUMNS) tr.insertCell().dataset.col = name;
+    }
+    if (body.rows[at] !== tr) body.insertBefore(tr, body.rows[at] || null);
     const lm = r.last_migration;
     const cells = [
       r.id,
@@ -206,14 +215,12 @@ function showStatus(st, events) {
       lm ? `gen ${lm.gen} <- ${lm.src}#${lm.batch}` : "-",
       `${r.batches_in}/${r.batches_out}`,
     ];
-    const names = ["id", "state", "alive", "gen", "evals", "front", "feasible", "pc1", "pc2", "hv", "migration", "inout"];
     cells.forEach((c, k) => {
-      const td = tr.insertCell();
-      td.textContent = c;
-      td.dataset.col = names[k];
+      if (tr.cells[k].textContent !== c) tr.cells[k].textContent = c;
     });
     if (r.gen !== null && (maxGen === null || r.gen > maxGen)) maxGen = r.gen;
-  }
+  });
+  for (const tr of old.values()) tr.remove();
   $("shown-gen").textContent = maxGen === null ? "" : `(generation ${maxGen})`;
   $("shown-gen").dataset.gen = maxGen === null ? "" : String(maxGen);
   const a = st.archive || {};
@@ -222,6 +229,9 @@ function showStatus(st, events) {
     `merged archive: ${fmt(a.size)} solutions (version ${fmt(a.version)}), hv ${fmt(a.hv, 6)}, from ${contrib || "-"}` +
     ((st.termination || {}).reason ? `; termination: ${st.termination.reason}` : "");
   drawGraph(st);
+  const last = events.length ? JSON.stringify(events[events.length - 1]) + events.length : "";
+  if (last === view.eventsKey) return; // the same events as drawn
+  view.eventsKey = last;
   const ol = $("events");
   ol.replaceChildren();
   for (const e of events.slice(-200).reverse()) {

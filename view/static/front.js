@@ -82,7 +82,7 @@ function drawParcoords(pf) {
     if (next < pf.n) requestAnimationFrame(chunk);
     else drawnAll(L.el, pf);
   };
-  chunk();
+  requestAnimationFrame(chunk); // the members in tasks of their own, after the axes
 }
 
 function drawnAll(el, pf) {
@@ -172,7 +172,7 @@ function drawSplom(pf) {
     if (++i < pf.m) requestAnimationFrame(row);
     else drawnAll(L.el, pf);
   };
-  row();
+  requestAnimationFrame(row);
 }
 
 function smNear(pf, x, y) {
