@@ -92,8 +92,7 @@ WRAP = """(parts) => {
     };
   }
 }"""
-PARTS = ["showStatus", "drawGraph", "drawHypervolume", "drawParcoords", "drawSplom", "markSelected",
-         "drawTrajectories"]  # fmt: skip
+PARTS = ["showStatus", "drawGraph", "drawHypervolume", "drawParcoords", "drawSplom", "markSelected"]
 
 # The island table has K rows, both front plots have drawn the whole front and, with a scene,
 # the 3-D view a member; polled once per animation frame, so the frame that drew them has gone.
@@ -354,8 +353,7 @@ def main(argv: list[str] | None = None) -> None:
         ["drawing: hypervolume chart, ms", s["drawHypervolume_ms"]],
         ["drawing: parallel coordinates / scatter matrix, ms",
          pair(s, "drawParcoords_ms", "drawSplom_ms")],
-        ["drawing: selection marks / trajectories, ms",
-         f"{s['markSelected_ms']:.1f} / {s['drawTrajectories_ms']:.0f}"],
+        ["drawing: selection marks, ms", f"{s['markSelected_ms']:.1f}"],
         ["push channel, kB/s", s["stream_bytes_per_s"] / 1e3],
         ["/api/front, kB", res["front_bytes"] / 1e3],
         ["page errors (all loads)", s["page_errors"]],

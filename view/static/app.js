@@ -336,6 +336,15 @@ async function selectMember(i, redraw) {
   if (m.trajectories && view.scene) await drawTrajectories(m);
 }
 
+function samePlan(m) {
+  // whether member m's trajectories are the ones drawn: a new archive version often keeps
+  // the selected member's plan, and the scene (software WebGL: seconds) need not be redrawn
+  const plan = JSON.stringify(m.trajectories);
+  const same = plan === view.plan;
+  view.plan = plan;
+  return same;
+}
+
 // -- the UAV scene -----------------------------------------------------------------------------
 function sphere(c, r) {
   const xs = [], ys = [], zs = [];
@@ -393,6 +402,12 @@ function plotly() {
 }
 
 async function drawTrajectories(m) {
+  if (!samePlan(m)) await drawScene(m);
+  $("scene3d").dataset.member = String(m.index);
+  $("scene3d").dataset.version = String(m.version);
+}
+
+async function drawScene(m) {
   await plotly();
   const sc = view.scene;
   view.base = view.base || sceneBase();
@@ -422,8 +437,6 @@ async function drawTrajectories(m) {
     shapes,
     showlegend: false,
   }, { displaylogo: false, responsive: true });
-  $("scene3d").dataset.member = String(m.index);
-  $("scene3d").dataset.version = String(m.version);
 }
 
 // -- control -----------------------------------------------------------------------------------
