@@ -163,6 +163,22 @@ class RunFolder:
         )
 
     @property
+    def costs_path(self) -> Path:
+        """Beside the folder: the command's wall and CPU time, which the folder lacks."""
+        return self.out.with_name(self.out.name + ".costs.json")
+
+    def save_costs(self) -> None:
+        keys = ("wall_s", "tree_cpu_s", "others_cores")
+        self.costs_path.write_text(json.dumps({k: getattr(self, k) for k in keys}) + "\n")
+
+    def load_costs(self) -> RunFolder:
+        """The wall and CPU time a run of an earlier invocation saved (NaN if none)."""
+        if self.costs_path.exists():
+            for k, v in json.loads(self.costs_path.read_text()).items():
+                setattr(self, k, float(v))
+        return self
+
+    @property
     def start_s(self) -> float:
         """When the coordinator started the run (the islands were paused until then)."""
         for e in self.events:
@@ -255,6 +271,7 @@ def run_archipel(
         d = [b - a for a, b in zip(cpu0, cpu1, strict=False)]
         busy = (sum(d[:8]) - d[3] - d[4]) / CLK_TCK
         folder.others_cores = max(0.0, busy - folder.tree_cpu_s) / wall
+    folder.save_costs()
     return folder
 
 
@@ -1006,6 +1023,12 @@ def uav_objectives(scenario: str) -> tuple[str, tuple[str, ...]] | None:
     return sc.name, UAVProblem(sc).objective_names
 
 
+def finished(out: Path) -> bool:
+    """A run folder that holds the summary of a run that was not interrupted."""
+    p = out / "summary.json"
+    return p.exists() and not json.loads(p.read_text()).get("interrupted", True)
+
+
 def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Final merged hypervolume, best zero-threat distance and time to targets, per
     configuration over the seeds."""
@@ -1019,8 +1042,8 @@ def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
             opts = flags(islands=c.islands, population=c.population, generations=a.generations)
             opts += ["--seed", str(seed), *shlex.split(a.run_args)]
             opts += ["--algorithm", c.algorithms] if c.algorithms else []
-            if a.reuse and (out / "summary.json").exists():
-                f = RunFolder.read(out, math.nan)
+            if a.reuse and finished(out):
+                f = RunFolder.read(out, math.nan).load_costs()
             else:
                 f = run_archipel(out, [*scenario_args(a.scenario), *opts], a.timeout)
             folders[c.label].append((seed, f))
@@ -1034,6 +1057,7 @@ def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     res = {"settings": vars_of(a), **quality_figures(folders, a.target, a.target_fractions)}
     if uav is not None:
         res["distance"] = distance_figures(traces, uav[0], a.distance_fractions, a.generations)
+        res["equal_cpu"] = equal_cpu_figures(folders, traces, a.generations)
     res["wilcoxon"] = quality_tests(res, a.seeds)
     if a.plot:
         quality_plot(res, Path(a.plot))
@@ -1129,6 +1153,40 @@ def distance_figures(
     return res
 
 
+def equal_cpu_figures(
+    folders: dict[str, list[tuple[int, RunFolder]]],
+    traces: dict[str, list[DistanceTrace]],
+    gens: int,
+) -> dict[str, Any]:
+    """The best zero-threat distance each run had when its CPU time (command and islands)
+    reached the median CPU time of the first configuration's runs: at generation gens x
+    budget / its CPU time, the CPU taken as spent evenly over the generations (a run that
+    used less than the budget counts at its last generation: it was not run longer)."""
+    base = next(iter(folders))
+    budget = spread([f.tree_cpu_s for _, f in folders[base]])["median"]
+    res: dict[str, Any] = {"budget_cpu_s": budget, "configs": {}}
+    for name, fs in folders.items():
+        runs = []
+        for (seed, f), t in zip(fs, traces[name], strict=True):
+            share = budget / f.tree_cpu_s  # NaN without a CPU time
+            g = math.nan if math.isnan(share) else gens * min(1.0, share)
+            if math.isnan(g):
+                d = math.nan
+            else:
+                d = t.final if g >= gens else float(t.best_at(np.array([g]))[0])
+            runs.append({"seed": seed, "cpu_s": f.tree_cpu_s, "gen": g, "distance": d})
+        res["configs"][name] = {
+            "runs": runs,
+            "cpu_s": spread([x["cpu_s"] for x in runs]),
+            "cpu_us_per_evaluation": spread(
+                [1e6 * f.tree_cpu_s / f.summary["evaluations"] for _, f in fs]
+            ),
+            "gen": spread([x["gen"] for x in runs]),
+            "distance": spread([x["distance"] for x in runs]),
+        }
+    return res
+
+
 def paired_measures(res: dict[str, Any], name: str) -> dict[str, np.ndarray]:
     """The per-seed measures of one configuration the tests compare (never reached: +inf)."""
     runs = res["configs"][name]["runs"]
@@ -1138,7 +1196,12 @@ def paired_measures(res: dict[str, Any], name: str) -> dict[str, np.ndarray]:
         out["distance"] = np.array([x["distance"] for x in druns])
         for q in res["distance"]["targets"]:
             out[f"gen to {q}"] = np.array([x["gen_to"][q] for x in druns])
-    return {k: np.where(np.isnan(v), np.inf, v) for k, v in out.items()}
+        cruns = res["equal_cpu"]["configs"][name]["runs"]
+        out["distance at equal CPU"] = np.array([x["distance"] for x in cruns])
+    # a target never reached counts as +inf; a missing figure (NaN) leaves its seed out
+    return {
+        k: np.where(np.isnan(v), np.inf, v) if k.startswith("gen") else v for k, v in out.items()
+    }
 
 
 def quality_tests(res: dict[str, Any], seeds: list[int]) -> dict[str, Any]:
@@ -1152,12 +1215,14 @@ def quality_tests(res: dict[str, Any], seeds: list[int]) -> dict[str, Any]:
         other = paired_measures(res, name)
         out[name] = {}
         for k, x in other.items():
-            t = signed_rank(x, base[k])
+            y = base[k]
+            ok = ~(np.isnan(x) | np.isnan(y))
+            x, y = x[ok], y[ok]
             out[name][k] = {
-                "p": t.p,
-                "better": int((x < base[k]).sum()),
-                "worse": int((x > base[k]).sum()),
-                "seeds": len(seeds),
+                "p": signed_rank(x, y).p if ok.any() else math.nan,
+                "better": int((x < y).sum()),
+                "worse": int((x > y).sum()),
+                "seeds": int(ok.sum()),
             }
     return out
 
@@ -1194,6 +1259,15 @@ def print_quality(res: dict[str, Any]) -> None:
         for q in d["targets"]:
             head += [f"<= +{q}", "gen med", "s med"]
         print(table(head, rows, 4))
+        e = res["equal_cpu"]
+        print(f"at equal CPU time ({e['budget_cpu_s']:.1f} s, the first configuration's median)")
+        rows = []
+        for name, c in e["configs"].items():
+            r = [name, c["cpu_s"]["median"], c["cpu_s"]["min"], c["cpu_s"]["max"]]
+            r += [c["cpu_us_per_evaluation"]["median"], c["gen"]["median"]]
+            rows.append([*r, c["distance"]["median"], c["distance"]["min"]])
+        head = ["islands x N", "CPU s med", "min", "max", "CPU us/eval", "gen med"]
+        print(table([*head, "dist med", "min"], rows, 2))
     for name, tests in res["wilcoxon"].items():
         cells = ", ".join(
             f"{k} p={v['p']:.3f} ({v['better']} better, {v['worse']} worse)"
