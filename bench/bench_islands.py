@@ -1057,7 +1057,7 @@ def measure_quality(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     res = {"settings": vars_of(a), **quality_figures(folders, a.target, a.target_fractions)}
     if uav is not None:
         res["distance"] = distance_figures(traces, uav[0], a.distance_fractions, a.generations)
-        res["equal_cpu"] = equal_cpu_figures(folders, traces, a.generations)
+        res["equal_cpu"] = equal_cpu_figures(folders, traces, a.generations, a.cpu_budget)
     res["wilcoxon"] = quality_tests(res, a.seeds)
     if a.plot:
         quality_plot(res, Path(a.plot))
@@ -1157,13 +1157,16 @@ def equal_cpu_figures(
     folders: dict[str, list[tuple[int, RunFolder]]],
     traces: dict[str, list[DistanceTrace]],
     gens: int,
+    budget: float | None = None,
 ) -> dict[str, Any]:
     """The best zero-threat distance each run had when its CPU time (command and islands)
-    reached the median CPU time of the first configuration's runs: at generation gens x
+    reached ``budget`` (default: the median CPU time of the first configuration's runs): at
+    generation gens x
     budget / its CPU time, the CPU taken as spent evenly over the generations (a run that
     used less than the budget counts at its last generation: it was not run longer)."""
     base = next(iter(folders))
-    budget = spread([f.tree_cpu_s for _, f in folders[base]])["median"]
+    if budget is None:
+        budget = spread([f.tree_cpu_s for _, f in folders[base]])["median"]
     res: dict[str, Any] = {"budget_cpu_s": budget, "configs": {}}
     for name, fs in folders.items():
         runs = []
@@ -1260,7 +1263,7 @@ def print_quality(res: dict[str, Any]) -> None:
             head += [f"<= +{q}", "gen med", "s med"]
         print(table(head, rows, 4))
         e = res["equal_cpu"]
-        print(f"at equal CPU time ({e['budget_cpu_s']:.1f} s, the first configuration's median)")
+        print(f"at equal CPU time ({e['budget_cpu_s']:.1f} s)")
         rows = []
         for name, c in e["configs"].items():
             r = [name, c["cpu_s"]["median"], c["cpu_s"]["min"], c["cpu_s"]["max"]]
@@ -1607,6 +1610,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="UAV scenarios: distance targets, fractions over the best known plan [0.05 0.02]",
     )
     q.add_argument("--plot", metavar="PNG", help="draw hv, distance ratio and its median curve")
+    q.add_argument(
+        "--cpu-budget",
+        type=float,
+        metavar="S",
+        help="CPU seconds of the equal-CPU comparison [the first configuration's median]",
+    )
     q.add_argument(
         "--reuse",
         action="store_true",
