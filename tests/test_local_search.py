@@ -13,6 +13,7 @@ from support.processes import ROOT, Procs, finish
 
 from archipel.experiment.best_known import (
     CONTESTED_DISTANCE,
+    CONTESTED_LATTICE_PLAN,
     CONTESTED_PLAN,
     CONTESTED_THREAT,
     LATTICE_DISTANCE,
@@ -54,7 +55,14 @@ def test_the_best_known_plans_are_what_the_constants_say():
         assert r["feasible"] and r["objectives"]["threat"] == 0.0
         assert abs(r["objectives"]["distance"] - distance) < 0.01
     assert best_known_distance("paper") < LATTICE_DISTANCE
-    assert np.isnan(best_known_distance("contested"))
+    assert np.isnan(best_known_distance("paper-literal"))
+
+
+def test_the_contested_best_known_plan_is_feasible_at_threat_zero_and_the_distance_it_claims():
+    r = evaluate_file(ROOT / "scenarios" / "contested.toml", CONTESTED_LATTICE_PLAN)
+    assert r["feasible"] and r["objectives"]["threat"] == 0.0
+    assert abs(r["objectives"]["distance"] - best_known_distance("contested")) < 0.01
+    assert best_known_distance("contested") < CONTESTED_DISTANCE
 
 
 def test_the_contested_reference_plan_is_feasible_with_the_threat_and_distance_it_claims():
