@@ -154,6 +154,9 @@ def click_member(page, plot: str, other: str | None) -> str:
     page.mouse.click(box["x"] + x, box["y"] + y)
     page.wait_for_function(f"document.querySelector('#member').dataset.selected !== '{other}'")
     chosen = page.get_attribute("#member", "data-selected")
+    page.wait_for_function(  # the selection's canvas has drawn it
+        f"document.querySelectorAll('{plot} canvas')[1].dataset.selected === '{chosen}'"
+    )
     r, g, b, alpha = page.evaluate(PIXEL, [plot, 1, x, y])
     assert (r, g, b, alpha) == (0xDD, 0x44, 0x00, 255), "the selection is not drawn there"
     return chosen

@@ -326,13 +326,14 @@ function drawFront() {
 }
 
 async function selectMember(i, redraw) {
+  // the mark on the front at once; the member's text and plan once the server sends them
   view.selected = i;
   const sel = $("member");
   sel.dataset.selected = String(i);
+  if (redraw) markSelected();
   const m = await getJSON(`/api/member?i=${i}${view.frontQuery ? "&" + view.frontQuery.slice(1) : ""}`);
   if (!m || view.selected !== i) return;
   sel.innerHTML = `selected member ${i}: ${memberText(i).replaceAll("<br>", ", ")}`;
-  if (redraw) markSelected();
   if (m.trajectories && view.scene) await drawTrajectories(m);
 }
 
