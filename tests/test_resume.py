@@ -19,13 +19,14 @@ from typing import Any
 import numpy as np
 import pytest
 from support.processes import ROOT, WAIT, Procs, Watch, archipel, finish
-from support.runs import events, gens, load_front
+from support.runs import events, gens, load_front, logged, until_logged
 
 from archipel.coordinator.archive import dominated_or_equal
 from archipel.coordinator.node import Coordinator
 from archipel.coordinator.options import CoordinatorOptions
 from archipel.coordinator.resume import next_log_path, read_chain
 from archipel.shared import results
+from archipel.shared.bus import keys
 from archipel.shared.bus.session import free_tcp_port, local_endpoint
 from archipel.shared.log.reader import read_log
 from archipel.shared.moea.population import Population
@@ -313,10 +314,7 @@ def test_an_island_whose_coordinator_stays_away_checkpoints_and_exits(procs, tmp
     w.until(lambda s: gens(s).get("0", 0) >= 20, "island 0 running")
     # an outsider that hears the island once the coordinator is gone
     rec = procs.start(["record", "--connect", e, "--run", run, "-o", str(log), "--no-config"])
-    deadline = time.monotonic() + 60
-    while not (log.exists() and read_log(log).counts.get(f"archipel/{run}/island/0/stats")):
-        assert time.monotonic() < deadline, procs.output(rec)
-        time.sleep(0.2)
+    until_logged(log, logged(keys.stats(run, 0)), "island 0's statistics in the outsider's log")
     os.killpg(c.pid, signal.SIGKILL)
     killed = time.monotonic()
     code = finish(procs, i0, timeout=90)
